@@ -1,0 +1,154 @@
+"""The effect plug-in interface and its registry.
+
+An effect is one physical law of the catalogue (PHYSICS.md). It is *pure*: given the
+time and the rotor state it returns forces at axial stations of the rotor (``kind =
+"force"``) or additions to the probe readings (``kind = "reading"``). The engine, not
+the effect, writes MuJoCo's applied forces. An effect with internal states (the AMB
+controller) also returns their time derivatives, which MuJoCo integrates inside each
+RK4 stage.
+"""
+from __future__ import annotations
+
+import math
+from abc import ABC
+from dataclasses import dataclass
+from typing import ClassVar
+
+REGISTRY: dict[str, type["Effect"]] = {}
+ALWAYS_ON = ("amb", "unbalance")
+
+
+@dataclass(frozen=True)
+class Param:
+    default: float
+    unit: str
+    doc: str
+    fit: bool = True          # adjusted by the diagnosis
+    lo: float = -math.inf     # physical range, inclusive
+    hi: float = math.inf
+    angle: bool = False       # wraps modulo 2 pi
+
+
+class State:
+    """Rotor state at one instant, as the engine hands it to the effects.
+
+    x, y, z: centre of gravity, m. r02, r12: x and y components of the spin axis
+    (the slopes dX/dz, dY/dz for small tilt). theta: rotor angle from the keyphasor
+    mark, rad. omega: spin speed, rad/s. alpha: d(omega)/dt, rad/s^2. slip_hz: field
+    minus shaft frequency, Hz. slip_angle: pi * integral of slip_hz dt, rad.
+    reading: probe readings (x1, y1, x2, y2, z), m, reading effects included.
+    states: internal states of each effect by name.
+    """
+
+    __slots__ = ("t", "x", "y", "z", "r02", "r12", "theta", "omega", "alpha",
+                 "slip_hz", "slip_angle", "reading", "states")
+
+    def __init__(self):
+        self.t = self.x = self.y = self.z = self.r02 = self.r12 = 0.0
+        self.theta = self.omega = self.alpha = self.slip_hz = self.slip_angle = 0.0
+        self.reading = [0.0] * 5
+        self.states: dict[str, list[float]] = {}
+
+    def at(self, zeta: float) -> tuple[float, float]:
+        """Radial displacement (X, Y) of the rotor axis at axial station zeta, m."""
+        return self.x + zeta * self.r02, self.y + zeta * self.r12
+
+
+class Effect(ABC):
+    """One catalogue effect. Subclasses set the class attributes and the laws they have."""
+
+    name: ClassVar[str]
+    kind: ClassVar[str] = "force"            # "force", "reading" or "contact"
+    params: ClassVar[dict[str, Param]] = {}
+    requires: ClassVar[tuple[str, ...]] = ()
+    planes: ClassVar[tuple[str, ...]] = ()    # labels of the stations force() returns
+    state_names: ClassVar[tuple[str, ...]] = ()
+    preload_states: ClassVar[tuple[str, ...]] = ()   # integrators the engine presets to carry gravity
+
+    def __init__(self, machine, values: dict[str, float] | None = None, others: dict | None = None):
+        self.machine = machine
+        self.p = {k: v.default for k, v in self.params.items()}
+        self.p.update(values or {})
+        self.others = others or {}
+
+    # laws (override those that apply) ---------------------------------------
+    def force(self, s: State) -> tuple:
+        """Forces at rotor stations: a tuple of (zeta m, F_x N, F_y N, F_z N), one per plane."""
+        return ()
+
+    def reading(self, s: State) -> tuple:
+        """Additions to the probe readings (x1, y1, x2, y2), m."""
+        return (0.0, 0.0, 0.0, 0.0)
+
+    def derivatives(self, s: State) -> tuple:
+        """Time derivatives of the internal states, in the order of ``state_names``."""
+        return ()
+
+    # linear / harmonic description (see twin.linear) ---------------------------
+    def linearize(self, lm) -> None:
+        """Add this effect's linear, time-invariant part to the linear model ``lm``."""
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self.p})"
+
+
+def register(cls: type[Effect]) -> type[Effect]:
+    """Class decorator: make an effect known under its catalogue name."""
+    if cls.name in REGISTRY and REGISTRY[cls.name] is not cls:
+        raise ValueError(f"effect {cls.name!r} is already registered by {REGISTRY[cls.name].__module__}")
+    REGISTRY[cls.name] = cls
+    return cls
+
+
+def unregister(name: str) -> None:
+    REGISTRY.pop(name, None)
+
+
+def lookup(name: str) -> type[Effect]:
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"unknown effect {name!r}; valid effects: {', '.join(sorted(REGISTRY))}") from None
+
+
+def check_effect_params(name: str, values: dict, where: str = "") -> dict[str, float]:
+    """Validate parameters of effect ``name``; raise ValueError naming the key and the range."""
+    from twin.machine import MachineError
+
+    cls = lookup(name)
+    where = where or name
+    out = {}
+    for k, v in values.items():
+        if k not in cls.params:
+            valid = ", ".join(cls.params) or "none"
+            raise MachineError(f"unknown key {where}.{k} = {v!r}; valid parameters of {name}: {valid}")
+        spec = cls.params[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise MachineError(f"{where}.{k} = {v!r}: expected a number in [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
+        if not spec.lo <= v <= spec.hi:
+            raise MachineError(f"{where}.{k} = {v!r}: out of range, allowed [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
+        out[k] = float(v)
+    return out
+
+
+def build_effects(machine, names, always_on=ALWAYS_ON) -> dict[str, Effect]:
+    """Instantiate the named effects (plus the always-on ones), with the machine's parameters.
+
+    Effects come out in dependency order, so that an effect sees the ones it requires.
+    """
+    wanted = list(dict.fromkeys([*always_on, *names]))
+    for n in wanted:
+        lookup(n)
+        for r in REGISTRY[n].requires:
+            if r not in wanted:
+                raise ValueError(f"effect {n!r} needs {r!r}; add it: --effects {','.join([*wanted, r][len(always_on):])}")
+    built: dict[str, Effect] = {}
+    pending = list(wanted)
+    while pending:
+        for n in pending:
+            cls = REGISTRY[n]
+            if all(r in built for r in cls.requires):
+                built[n] = cls(machine, machine.effects.get(n, {}), {r: built[r] for r in cls.requires})
+                pending.remove(n)
+                break
+    return built

@@ -1,0 +1,41 @@
+"""Probe-track runout: rho_j(phi) = sum_{k=1..3} a_jk cos(k phi + psi_jk) at sensor plane j.
+
+The x probe reads rho_j(theta_r), the y probe rho_j(theta_r - pi/2). It is added to the
+reading, so the AMB controller acts on it too; it is not a force.
+"""
+import math
+
+from twin.effects.base import Effect, Param, register
+
+PLANES, ORDERS = (1, 2), (1, 2, 3)
+
+
+@register
+class Runout(Effect):
+    name = "runout"
+    kind = "reading"
+    params = {
+        **{f"a{j}{k}": Param(0.0, "m", f"runout amplitude, plane {j}, order {k}", lo=-1e-3, hi=1e-3)
+           for j in PLANES for k in ORDERS},
+        **{f"psi{j}{k}": Param(0.0, "rad", f"runout phase, plane {j}, order {k}", angle=True)
+           for j in PLANES for k in ORDERS},
+    }
+
+    def rho(self, j: int, phi: float) -> float:
+        p = self.p
+        return sum(p[f"a{j}{k}"] * math.cos(k * phi + p[f"psi{j}{k}"]) for k in ORDERS)
+
+    def reading(self, s):
+        th, q = s.theta, s.theta - math.pi / 2
+        return (self.rho(1, th), self.rho(1, q), self.rho(2, th), self.rho(2, q))
+
+    def harmonic_readings(self):
+        """[(k, [R_x1, R_y1, R_x2, R_y2])]: reading = Re(R e^{j k theta_r}), m."""
+        out = []
+        for k in ORDERS:
+            row = []
+            for j in PLANES:
+                a = self.p[f"a{j}{k}"] * complex(math.cos(self.p[f"psi{j}{k}"]), math.sin(self.p[f"psi{j}{k}"]))
+                row += [a, a * complex(math.cos(-k * math.pi / 2), math.sin(-k * math.pi / 2))]
+            out.append((k, row))
+        return out

@@ -1,0 +1,42 @@
+"""Unbalanced magnetic pull of the two-pole induction motor (paper eqs 1-15).
+
+The pull's axis u = (cos theta_s, sin theta_s) turns at omega_s = omega + pi f_slip,
+theta_s = field_angle + theta_r + pi int f_slip dt (t = 0 at the record's start).
+F = k (u . d) u at the motor plane, k = scale * k_m, d the rotor axis displacement there.
+"""
+import math
+
+from twin.effects.base import Effect, Param, register
+
+
+@register
+class UMP(Effect):
+    name = "ump"
+    planes = ("motor",)
+    params = {
+        "scale": Param(1.0, "1", "multiplies k_m of the motor data", lo=0.0, hi=20.0),
+        "field_angle": Param(0.0, "rad", "pull axis angle theta_s0 at t = 0", angle=True),
+    }
+
+    def __init__(self, machine, values=None, others=None):
+        super().__init__(machine, values, others)
+        self.z_m = machine["geometry"]["motor_z"]
+        self.k = self.p["scale"] * machine.k_m
+
+    def axis_angle(self, s) -> float:
+        """theta_s, rad."""
+        return self.p["field_angle"] + s.theta + s.slip_angle
+
+    def force(self, s):
+        th = self.axis_angle(s)
+        c, sn = math.cos(th), math.sin(th)
+        x, y = s.at(self.z_m)
+        f = self.k * (c * x + sn * y)
+        return ((self.z_m, f * c, f * sn, 0.0),)
+
+    def pull(self, slip_hz: float) -> complex:
+        """Complex pull stiffness, N/m: k for the plain pull (ump_eddy changes it)."""
+        return complex(self.k)
+
+    def linearize(self, lm):
+        lm.add_ump(self)

@@ -1,0 +1,184 @@
+"""Linear model of the levitated rotor: state space, modes, critical speeds.
+
+Radial motion only, about the centred equilibrium (gravity is carried by the
+integrators). Coordinates q = (x, y, p_x, p_y): centre of gravity and slopes, so the
+axis at station z is X = x + z p_x, Y = y + z p_y. Rigid-body equations with the
+gyroscopic coupling of the spinning rotor (omega about +z):
+    m x'' = Q_x,  m y'' = Q_y,
+    J_t p_x'' + J_p omega p_y' = Q_px,   J_t p_y'' - J_p omega p_x' = Q_py,
+with Q = sum over stations of (F_x, F_y, z F_x, z F_y).
+State: (q, q', I_a, w_a) with the PID integral I and filter state w of the four
+radial axes a = x1, y1, x2, y2 (see twin.effects.amb). 16 states.
+
+The motor's pull F = k_c (u . d) u splits (complex coordinates, u = e^{j theta_s}) into
+an isotropic part k_c d / 2, which is time-invariant and belongs here, and a turning
+part k_c conj(d) e^{2 j theta_s} / 2, which twin.harmonic handles.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+AXES4 = ("x1", "y1", "x2", "y2")
+NQ, NS = 4, 16
+
+
+def station_rows(zeta: float) -> np.ndarray:
+    """2x4 map from q to the axis displacement (X, Y) at station zeta."""
+    return np.array([[1.0, 0.0, zeta, 0.0], [0.0, 1.0, 0.0, zeta]])
+
+
+def cplx_matrix(a: complex) -> np.ndarray:
+    """Real 2x2 matrix of z -> a z in complex coordinates z = x + j y."""
+    return np.array([[a.real, -a.imag], [a.imag, a.real]])
+
+
+class LinearModel:
+    """State space x' = A x + B u of the machine with the given effects at spin omega (rad/s)."""
+
+    def __init__(self, machine, effects: dict, omega: float = 0.0, slip_hz: float = 0.0):
+        self.machine, self.effects = machine, effects
+        self.omega, self.slip_hz = float(omega), float(slip_hz)
+        r, g = machine["rotor"], machine["geometry"]
+        self.z_s = (g["sensor1_z"], g["sensor2_z"])
+        self.mass = r["mass"]
+        self.M = np.diag([r["mass"], r["mass"], r["J_transverse"], r["J_transverse"]])
+        self.J_p = r["J_polar"]
+        self.gains = np.ones(4)
+        self.K_extra = np.zeros((NQ, NQ))  # stiffness terms Q = K_extra q
+        self.ump = None
+        self.ump_factor = None
+        self.amb = None
+        for e in effects.values():
+            e.linearize(self)
+        if self.amb is None:
+            raise ValueError("the linear model needs the amb effect")
+        if self.ump is not None:
+            self.add_stiffness(self.ump.z_m, cplx_matrix(self.pull_stiffness() / 2))
+        self._build()
+
+    # hooks used by Effect.linearize ------------------------------------------
+    def set_amb(self, z_b, k_s, k_i, K_t, K_ac, inv_ti, t_d, tau_d):
+        self.amb = dict(z_b=z_b, k_s=k_s, k_i=k_i, K_t=K_t, K_ac=K_ac, inv_ti=inv_ti, t_d=t_d, tau_d=tau_d)
+
+    def scale_gains(self, factors):
+        self.gains = self.gains * np.asarray(factors, float)
+
+    def add_stiffness(self, zeta: float, K2: np.ndarray):
+        """A force F = K2 (X, Y) at station zeta, proportional to the displacement there."""
+        T = station_rows(zeta)
+        self.K_extra += T.T @ K2 @ T
+
+    def add_ump(self, ump):
+        self.ump = ump
+
+    def pull_stiffness(self) -> complex:
+        """Complex pull stiffness k_c of the motor, N/m (eddy factor included), 0 without ump."""
+        if self.ump is None:
+            return 0j
+        k = self.ump.pull(self.slip_hz)
+        return k * self.ump_factor(self.slip_hz) if self.ump_factor else k
+
+    # matrices ------------------------------------------------------------------
+    def _build(self):
+        a = self.amb
+        Minv = np.linalg.inv(self.M)
+        G = np.zeros((NQ, NQ))
+        G[2, 3], G[3, 2] = self.J_p * self.omega, -self.J_p * self.omega
+        Tb = np.vstack([station_rows(a["z_b"][0]), station_rows(a["z_b"][1])])  # 4x4 bearing rows
+        Ts = np.vstack([station_rows(self.z_s[0]), station_rows(self.z_s[1])])  # 4x4 sensor rows
+        self.Ts = Ts
+        Kg = a["K_ac"] * self.gains                       # per-axis K_a K_c (1 -/+ delta)
+        cP = a["K_t"] * (1 + a["t_d"] / a["tau_d"])       # bracket per metre of reading
+        # i_c = -Kg [cP * r + inv_ti I - t_d/tau_d w], r = Ts q + rho
+        Ki_q = -(Kg * cP)[:, None] * Ts                  # 4x4: current from q
+        Ki_I = -np.diag(Kg * a["inv_ti"])
+        Ki_w = np.diag(Kg * a["t_d"] / a["tau_d"])
+        K_q = Tb.T @ (a["k_s"] * Tb + a["k_i"] * Ki_q) + self.K_extra
+        A = np.zeros((NS, NS))
+        A[0:4, 4:8] = np.eye(4)
+        A[4:8, 0:4] = Minv @ K_q
+        A[4:8, 4:8] = -Minv @ G
+        A[4:8, 8:12] = Minv @ Tb.T @ (a["k_i"] * Ki_I)
+        A[4:8, 12:16] = Minv @ Tb.T @ (a["k_i"] * Ki_w)
+        A[8:12, 0:4] = a["K_t"] * Ts
+        A[12:16, 0:4] = a["K_t"] * Ts / a["tau_d"]
+        A[12:16, 12:16] = -np.eye(4) / a["tau_d"]
+        self.A = A
+        # reading input rho (4): enters exactly like Ts q
+        Br = np.zeros((NS, 4))
+        Br[4:8] = Minv @ Tb.T @ (a["k_i"] * (-(Kg * cP)[:, None] * np.eye(4)))
+        Br[8:12] = a["K_t"] * np.eye(4)
+        Br[12:16] = a["K_t"] * np.eye(4) / a["tau_d"]
+        self.B_reading = Br
+        self._Minv = Minv
+
+    def B_force(self, zeta: float) -> np.ndarray:
+        """16x2 input matrix of a force (F_x, F_y) at station zeta, N."""
+        B = np.zeros((NS, 2))
+        B[4:8] = self._Minv @ station_rows(zeta).T
+        return B
+
+    def C_station(self, zeta: float) -> np.ndarray:
+        """2x16 output matrix of the displacement (X, Y) at station zeta, m."""
+        C = np.zeros((2, NS))
+        C[:, 0:4] = station_rows(zeta)
+        return C
+
+    @property
+    def C_sensors(self) -> np.ndarray:
+        """4x16 output matrix of the sensor-plane displacements x1, y1, x2, y2, m."""
+        C = np.zeros((4, NS))
+        C[:, 0:4] = self.Ts
+        return C
+
+    def resolvent(self, nu: float, B: np.ndarray) -> np.ndarray:
+        """(j nu I - A)^-1 B."""
+        return np.linalg.solve(1j * nu * np.eye(NS) - self.A, B)
+
+    # modes ------------------------------------------------------------------------
+    def eigenvalues(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)
+
+    def rotor_modes(self, f_max_hz: float = 300.0):
+        """Lightly damped rotor modes: [(frequency Hz, damping ratio)], by frequency.
+
+        The damped natural frequency is Im(lambda)/2 pi; the controller's own filter
+        and integrator poles (real, or above f_max_hz) are left out.
+        """
+        lam = self.eigenvalues()
+        out = []
+        for l in lam:
+            if l.imag > 1e-6 and l.imag / (2 * np.pi) < f_max_hz:
+                out.append((l.imag / (2 * np.pi), -l.real / abs(l)))
+        return sorted(out)
+
+
+def critical_speeds(machine, effects: dict, rpm_max: float = 6000.0, n: int = 600, slip_hz=None):
+    """Damped critical speeds, rpm: spin speeds at which a rotor mode's damped natural
+    frequency equals the spin frequency (intersections of the Campbell diagram with 1X)."""
+    from twin.slip import slip_hz as table_slip
+
+    rpm = np.linspace(60.0, rpm_max, n)
+
+    def freq_minus_spin(r):
+        w = r * np.pi / 30
+        f_s = table_slip(machine, r) if slip_hz is None else slip_hz
+        modes = LinearModel(machine, effects, w, f_s).rotor_modes()
+        return np.array([f for f, _ in modes]) - r / 60
+
+    vals = [freq_minus_spin(r) for r in rpm]
+    nm = min(len(v) for v in vals)
+    out = []
+    for k in range(nm):
+        g = np.array([v[k] for v in vals])
+        for i in np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]:
+            lo, hi = rpm[i], rpm[i + 1]
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                gm = freq_minus_spin(mid)[k]
+                if np.sign(gm) == np.sign(g[i]):
+                    lo = mid
+                else:
+                    hi = mid
+            out.append(0.5 * (lo + hi))
+    return sorted(out)

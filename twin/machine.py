@@ -1,0 +1,246 @@
+"""The machine file: a validated TOML description of the spindle.
+
+Every physical constant of the twin lives here; the MJCF model, the linear model
+and the effects all read it. Units are SI unless a key's suffix says otherwise
+(``_g_mm``: gram-millimetres, ``_rpm``, ``_hz``).
+"""
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+MU0 = 4e-7 * math.pi  # H/m
+
+
+class MachineError(ValueError):
+    """A machine file that cannot describe a real machine."""
+
+
+@dataclass(frozen=True)
+class Key:
+    kind: str  # "float", "int", "vec2", "list"
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = True  # lo excluded when True
+    hi_open: bool = False
+
+    def describe(self) -> str:
+        if self.lo is None and self.hi is None:
+            return "any value"
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"{'(' if self.lo_open else '['}{lo}, {hi}{')' if self.hi_open or self.hi is None else ']'}"
+
+    def ok(self, v: float) -> bool:
+        if not math.isfinite(v):
+            return False
+        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
+            return False
+        if self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi):
+            return False
+        return True
+
+
+POS = Key("float", 0.0)
+ANY = Key("float")
+SCHEMA: dict[str, dict[str, Key]] = {
+    "rotor": {"mass": POS, "J_transverse": POS, "J_polar": POS, "length": POS, "radius": POS},
+    "geometry": {
+        "bearing1_z": ANY, "bearing2_z": ANY, "sensor1_z": ANY, "sensor2_z": ANY,
+        "motor_z": ANY, "backup_clearance": POS,
+    },
+    "amb": {"gap": POS, "magnet_gain": POS, "bias_current": POS},
+    "controller": {
+        "gain": POS, "reset_time": POS, "prediction_time": Key("float", 0.0, lo_open=False),
+        "derivative_time_constant": POS, "sensor_gain": POS, "amplifier_gain": POS,
+    },
+    "motor": {
+        "pole_pairs": Key("int", 1, lo_open=False), "parallel_paths": Key("int", 1, lo_open=False),
+        "series_turns_per_phase": Key("int", 1, lo_open=False), "winding_factor": Key("float", 0.0, 1.0),
+        "rotor_diameter": POS, "stator_bore": POS, "air_gap": POS, "length": POS,
+        "magnetizing_current_peak": Key("float", 0.0, lo_open=False), "flux_ratio": Key("float", 0.0, 1.0),
+    },
+    "unbalance": {"plane1_z": ANY, "plane1_g_mm": Key("vec2"), "plane2_z": ANY, "plane2_g_mm": Key("vec2")},
+    "slip": {"speed_rpm": Key("list", 0.0), "min_hz": Key("list", 0.0, lo_open=False),
+             "max_hz": Key("list", 0.0, lo_open=False)},
+    "measured": {"spin_down_critical_rpm": Key("list", 0.0)},
+}
+OPTIONAL_SECTIONS = {"measured"}
+
+
+def _check_value(path: str, key: Key, v):
+    if key.kind in ("float", "int"):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise MachineError(f"{path} = {v!r}: expected a number in {key.describe()}")
+        if key.kind == "int" and (isinstance(v, float) and not v.is_integer()):
+            raise MachineError(f"{path} = {v!r}: expected an integer in {key.describe()}")
+        if not key.ok(float(v)):
+            raise MachineError(f"{path} = {v!r}: out of range, allowed {key.describe()}")
+        return int(v) if key.kind == "int" else float(v)
+    if not isinstance(v, list) or any(isinstance(e, bool) or not isinstance(e, (int, float)) for e in v):
+        raise MachineError(f"{path} = {v!r}: expected a list of numbers")
+    if key.kind == "vec2" and len(v) != 2:
+        raise MachineError(f"{path} = {v!r}: expected two numbers [x, y]")
+    if key.kind == "list":
+        if not v:
+            raise MachineError(f"{path} = []: expected at least one number")
+        for e in v:
+            if not key.ok(float(e)):
+                raise MachineError(f"{path} = {v!r}: element {e!r} out of range, allowed {key.describe()}")
+    return [float(e) for e in v]
+
+
+def validate(raw: dict) -> dict:
+    """Return a checked copy of a parsed machine file, or raise MachineError naming the key."""
+    from twin.effects import REGISTRY, check_effect_params
+
+    out: dict = {}
+    for section in raw:
+        if section not in SCHEMA and section != "effects":
+            raise MachineError(f"unknown section [{section}]; valid sections: {', '.join([*SCHEMA, 'effects'])}")
+    for section, keys in SCHEMA.items():
+        table = raw.get(section)
+        if table is None:
+            if section in OPTIONAL_SECTIONS:
+                continue
+            raise MachineError(f"missing section [{section}]")
+        if not isinstance(table, dict):
+            raise MachineError(f"[{section}] must be a table")
+        for k in table:
+            if k not in keys:
+                raise MachineError(f"unknown key {section}.{k} = {table[k]!r}; valid keys: {', '.join(keys)}")
+        out[section] = {}
+        for k, spec in keys.items():
+            if k not in table:
+                raise MachineError(f"missing key {section}.{k}")
+            out[section][k] = _check_value(f"{section}.{k}", spec, table[k])
+    g = out["geometry"]
+    if g["backup_clearance"] >= out["amb"]["gap"]:
+        raise MachineError(
+            f"geometry.backup_clearance = {g['backup_clearance']!r}: must be below amb.gap = "
+            f"{out['amb']['gap']!r}, allowed (0, {out['amb']['gap']:g})")
+    if not g["bearing1_z"] < g["bearing2_z"]:
+        raise MachineError(f"geometry.bearing1_z = {g['bearing1_z']!r}: must lie below bearing2_z = {g['bearing2_z']!r}")
+    s = out["slip"]
+    n = len(s["speed_rpm"])
+    for k in ("min_hz", "max_hz"):
+        if len(s[k]) != n:
+            raise MachineError(f"slip.{k}: {len(s[k])} values for {n} speeds in slip.speed_rpm")
+    if any(b <= a for a, b in zip(s["speed_rpm"], s["speed_rpm"][1:])):
+        raise MachineError(f"slip.speed_rpm = {s['speed_rpm']!r}: must be strictly increasing")
+    effects = raw.get("effects", {})
+    if not isinstance(effects, dict):
+        raise MachineError("[effects] must hold one table per effect, [effects.NAME]")
+    out["effects"] = {}
+    for name, params in effects.items():
+        if name not in REGISTRY:
+            raise MachineError(f"unknown effect [effects.{name}]; valid effects: {', '.join(sorted(REGISTRY))}")
+        if not isinstance(params, dict):
+            raise MachineError(f"[effects.{name}] must be a table of parameters")
+        out["effects"][name] = check_effect_params(name, params, f"effects.{name}")
+    return out
+
+
+class Machine:
+    """A validated machine with its derived constants (paper eq 11, eq 12)."""
+
+    def __init__(self, data: dict, source: str = "<dict>"):
+        self.data = validate(data)
+        self.source = source
+
+    # construction ---------------------------------------------------------
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "Machine":
+        """Load a machine file; ``None`` gives the packaged reference machine."""
+        if path is None:
+            text = resources.files("twin").joinpath("data/reference.toml").read_text()
+            source = "reference"
+        else:
+            try:
+                text = Path(path).read_text()
+            except OSError as e:
+                raise MachineError(f"{path}: cannot read machine file ({e.strerror})") from None
+            source = str(path)
+        try:
+            raw = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise MachineError(f"{source}: not valid TOML ({e})") from None
+        try:
+            return cls(raw, source)
+        except MachineError as e:
+            raise MachineError(f"{source}: {e}") from None
+
+    @classmethod
+    def reference(cls) -> "Machine":
+        return cls.load(None)
+
+    def with_effects(self, effects: dict[str, dict]) -> "Machine":
+        """A copy whose [effects] tables are replaced by ``effects``."""
+        raw = copy.deepcopy(self.data)
+        raw["effects"] = copy.deepcopy(effects)
+        return Machine(raw, self.source)
+
+    def __getitem__(self, section: str) -> dict:
+        return self.data[section]
+
+    @property
+    def effects(self) -> dict[str, dict]:
+        return self.data["effects"]
+
+    # derived constants -----------------------------------------------------
+    @property
+    def k_s(self) -> float:
+        """Negative (position) stiffness of one AMB axis, N/m: 4 G i0^2 / g0^3 (paper eq12)."""
+        a = self["amb"]
+        return 4 * a["magnet_gain"] * a["bias_current"] ** 2 / a["gap"] ** 3
+
+    @property
+    def k_i(self) -> float:
+        """Force-current factor of one AMB axis, N/A: 4 G i0 / g0^2 (paper eq12)."""
+        a = self["amb"]
+        return 4 * a["magnet_gain"] * a["bias_current"] / a["gap"] ** 2
+
+    @property
+    def M0(self) -> float:
+        """Stator magnetomotive force amplitude, A: 3 N I_m K_pd / pi (paper eq11)."""
+        mo = self["motor"]
+        return 3 * mo["series_turns_per_phase"] * mo["magnetizing_current_peak"] * mo["winding_factor"] / math.pi
+
+    @property
+    def k_m(self) -> float:
+        """UMP negative stiffness of the motor, N/m: rho mu0 pi R M0^2 l_m / (2 c^3) (paper eq11)."""
+        mo = self["motor"]
+        R = mo["rotor_diameter"] / 2
+        return mo["flux_ratio"] * MU0 * math.pi * R * self.M0 ** 2 * mo["length"] / (2 * mo["air_gap"] ** 3)
+
+    def unbalance_kgm(self, plane: int) -> complex:
+        """Rotor-fixed unbalance of plane 1 or 2 as U_x + j U_y, kg m (1 g mm = 1e-6 kg m)."""
+        ux, uy = self["unbalance"][f"plane{plane}_g_mm"]
+        return complex(ux, uy) * 1e-6
+
+    def to_toml(self) -> str:
+        """The machine as TOML text (effects included), readable by ``Machine.load``."""
+        lines = [f"# twin machine file (from {self.source})"]
+        for section, table in self.data.items():
+            if section == "effects":
+                continue
+            lines.append(f"\n[{section}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+        for name, params in self.effects.items():
+            lines.append(f"\n[effects.{name}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in params.items()]
+        return "\n".join(lines) + "\n"
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(e) for e in v) + "]"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    return repr(float(v))

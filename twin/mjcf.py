@@ -1,0 +1,95 @@
+"""MJCF of the spindle, generated from the machine file.
+
+Named elements (Python looks them up by these names, never by index):
+- body ``rotor`` with free joint ``rotor``; body ``stator`` (fixed).
+- sites ``bearing1``, ``bearing2``, ``sensor1``, ``sensor2``, ``motor``,
+  ``unbalance1``, ``unbalance2``, ``keyphasor`` (the reference mark, on +x at t = 0).
+- geoms ``journal1``, ``journal2`` (rotor, at the backup bearings) and
+  ``backup1_k``, ``backup2_k`` (stator ring segments): the touchdown contact pairs.
+- actuators ``state_*``: zero-force integrators whose activations hold the
+  controller states and the rotor angle, so that MuJoCo's RK4 integrates them in
+  every stage (act' = ctrl, set by the engine's callback).
+
+``mjcf/spindle.xml`` in the repository is this file for the reference machine.
+"""
+from __future__ import annotations
+
+import math
+
+SEGMENTS = 36                    # stator ring segments of each backup bearing
+RING_THICKNESS = 2e-3            # m, radial
+RING_HALF_WIDTH_AXIAL = 5e-3     # m
+CONTACT_SOLREF = "0.0005 1"      # s, damping ratio: a stiff steel-on-steel touchdown
+GRAVITY = (0.0, -9.81, 0.0)      # m/s^2, horizontal spindle, y up
+TIMESTEP = 5e-5                  # s, the default; the engine may change it
+
+
+def state_actuators(effect_states: list[str]) -> list[str]:
+    return [f"state_{n}" for n in effect_states]
+
+
+def _f(v: float) -> str:
+    return f"{v:.9g}"
+
+
+def generate(machine, state_names: list[str]) -> str:
+    """The MJCF text for ``machine`` with one integrator actuator per internal state."""
+    r, g, mo = machine["rotor"], machine["geometry"], machine["motor"]
+    u = machine["unbalance"]
+    R = r["radius"]
+    L = r["length"]
+    R_in = R + g["backup_clearance"]
+    half_t = R_in * math.tan(math.pi / SEGMENTS) * 1.05
+    lines = [
+        '<mujoco model="amb_spindle">',
+        '  <compiler angle="radian" autolimits="true"/>',
+        f'  <option timestep="{_f(TIMESTEP)}" integrator="RK4" gravity="{" ".join(_f(x) for x in GRAVITY)}">',
+        '    <flag contact="disable"/>',
+        '  </option>',
+        '  <visual><global offwidth="1280" offheight="720"/></visual>',
+        '  <default>',
+        '    <geom contype="0" conaffinity="0" rgba="0.6 0.6 0.65 1"/>',
+        '    <general dyntype="integrator" gainprm="0" biastype="none" gear="0 0 0 0 0 0"/>',
+        '  </default>',
+        '  <worldbody>',
+        '    <body name="stator">',
+    ]
+    stator_parts = [("amb1_stator", g["bearing1_z"], R + machine["amb"]["gap"], 0.02),
+                    ("amb2_stator", g["bearing2_z"], R + machine["amb"]["gap"], 0.02),
+                    ("motor_stator", g["motor_z"], mo["stator_bore"] / 2, mo["length"] / 2)]
+    for name, z, rb, hl in stator_parts:
+        lines.append(f'      <geom name="{name}" type="cylinder" pos="0 0 {_f(z)}" size="{_f(rb + 0.02)} {_f(hl)}" '
+                     'rgba="0.3 0.35 0.5 0.25" group="2"/>')
+    for j, z in ((1, g["bearing1_z"]), (2, g["bearing2_z"])):
+        for k in range(SEGMENTS):
+            phi = 2 * math.pi * k / SEGMENTS
+            rc = R_in + RING_THICKNESS / 2
+            lines.append(
+                f'      <geom name="backup{j}_{k}" type="box" pos="{_f(rc * math.cos(phi))} {_f(rc * math.sin(phi))} {_f(z)}" '
+                f'euler="0 0 {_f(phi)}" size="{_f(RING_THICKNESS / 2)} {_f(half_t)} {_f(RING_HALF_WIDTH_AXIAL)}" '
+                'contype="0" conaffinity="1" solref="' + CONTACT_SOLREF + '" rgba="0.8 0.5 0.2 1" group="3"/>')
+    lines += [
+        '    </body>',
+        '    <body name="rotor">',
+        '      <freejoint name="rotor"/>',
+        f'      <inertial pos="0 0 0" mass="{_f(r["mass"])}" '
+        f'diaginertia="{_f(r["J_transverse"])} {_f(r["J_transverse"])} {_f(r["J_polar"])}"/>',
+        f'      <geom name="shaft" type="cylinder" size="{_f(R)} {_f(L / 2)}"/>',
+        f'      <geom name="motor_rotor" type="cylinder" pos="0 0 {_f(g["motor_z"])}" '
+        f'size="{_f(mo["rotor_diameter"] / 2)} {_f(mo["length"] / 2)}" rgba="0.7 0.4 0.2 1"/>',
+        f'      <geom name="journal1" type="sphere" pos="0 0 {_f(g["bearing1_z"])}" size="{_f(R)}" '
+        f'contype="1" conaffinity="0" friction="0.1 0.005 0.0001" solref="{CONTACT_SOLREF}" group="3"/>',
+        f'      <geom name="journal2" type="sphere" pos="0 0 {_f(g["bearing2_z"])}" size="{_f(R)}" '
+        f'contype="1" conaffinity="0" friction="0.1 0.005 0.0001" solref="{CONTACT_SOLREF}" group="3"/>',
+    ]
+    sites = [("bearing1", g["bearing1_z"], 0.0), ("bearing2", g["bearing2_z"], 0.0),
+             ("sensor1", g["sensor1_z"], 0.0), ("sensor2", g["sensor2_z"], 0.0),
+             ("motor", g["motor_z"], 0.0), ("unbalance1", u["plane1_z"], 0.0),
+             ("unbalance2", u["plane2_z"], 0.0), ("keyphasor", g["sensor1_z"], R)]
+    for name, z, x in sites:
+        lines.append(f'      <site name="{name}" pos="{_f(x)} 0 {_f(z)}" size="0.004"/>')
+    lines += ['    </body>', '  </worldbody>', '  <actuator>']
+    for n in state_actuators(state_names):
+        lines.append(f'    <general name="{n}" joint="rotor"/>')
+    lines += ['  </actuator>', '</mujoco>']
+    return "\n".join(lines) + "\n"

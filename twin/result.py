@@ -1,0 +1,75 @@
+"""One result object for simulations and measurements alike.
+
+Time ``t`` (s) and named channels, all sampled at the same instants:
+- ``x1, y1, x2, y2``: sensor-plane displacements (probe readings), m
+- ``speed_rpm``: shaft speed, rpm; ``slip_hz``: field minus shaft frequency, Hz
+- ``keyphasor``: 1 on the first sample at or after the reference mark passes the x probes
+- ``theta``: rotor angle from the keyphasor mark, rad (unwrapped)
+- ``force.<effect>.<plane>.<x|y|z>``: force of each effect at each of its planes, N
+Files, analysis and recordings all read this object.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DISPLACEMENTS = ("x1", "y1", "x2", "y2")
+UNITS = {"x1": "m", "y1": "m", "x2": "m", "y2": "m", "speed_rpm": "rpm", "slip_hz": "Hz",
+         "keyphasor": "1", "theta": "rad"}
+
+
+@dataclass
+class Result:
+    t: np.ndarray
+    channels: dict[str, np.ndarray]
+    meta: dict = field(default_factory=dict)
+    events: list[dict] = field(default_factory=list)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.channels[name]
+        except KeyError:
+            raise KeyError(f"no channel {name!r}; channels: {', '.join(self.channels)}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.channels
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def fs(self) -> float:
+        """Sampling rate, Hz."""
+        return 1.0 / float(np.median(np.diff(self.t))) if len(self.t) > 1 else float("nan")
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) + 1.0 / self.fs if len(self.t) > 1 else 0.0
+
+    def displacements(self) -> np.ndarray:
+        """The four displacement channels as a (4, N) array, m."""
+        return np.vstack([self.channels[c] for c in DISPLACEMENTS])
+
+    def unit(self, name: str) -> str:
+        return "N" if name.startswith("force.") else UNITS.get(name, "")
+
+    def forces(self) -> dict[str, np.ndarray]:
+        return {k: v for k, v in self.channels.items() if k.startswith("force.")}
+
+    def slice(self, t0: float, t1: float) -> "Result":
+        m = (self.t >= t0) & (self.t < t1)
+        return Result(self.t[m], {k: v[m] for k, v in self.channels.items()}, dict(self.meta), list(self.events))
+
+    def with_channels(self, **chans) -> "Result":
+        c = dict(self.channels)
+        c.update(chans)
+        return Result(self.t, c, dict(self.meta), list(self.events))
+
+
+def keyphasor_from_angle(theta: np.ndarray) -> np.ndarray:
+    """1 on the first sample at or after each pass of theta through a multiple of 2 pi."""
+    rev = np.floor(np.asarray(theta) / (2 * np.pi))
+    kp = np.zeros(len(rev), dtype=np.int8)
+    kp[1:] = (rev[1:] > rev[:-1]).astype(np.int8)
+    return kp
