@@ -37,7 +37,7 @@ class SimulationError(RuntimeError):
 
 @dataclass
 class Options:
-    dt: float = 5e-5                 # s, RK4 step (at most; adjusted to divide 1/fs)
+    dt: float = 1e-4                 # s, RK4 step at most; reduced for stability, adjusted to divide 1/fs
     fs: float = 5000.0               # Hz, sampling rate of the record
     controller: str = "continuous"   # or "digital"
     controller_hz: float = 20000.0   # Hz, sampling rate of the digital controller (>= 10 kHz)
@@ -77,9 +77,8 @@ class Simulation:
         m = self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(m)
         self._lookup(names_states)
-        n_sample = max(1, round((1.0 / self.opt.fs) / self.opt.dt))
-        if abs(n_sample * self.opt.dt * self.opt.fs - 1) > 1e-9:
-            n_sample = math.ceil((1.0 / self.opt.fs) / self.opt.dt)
+        dt_max = min(self.opt.dt, self.stable_step())
+        n_sample = max(1, math.ceil((1.0 / self.opt.fs) / dt_max * (1 - 1e-9)))
         self.steps_per_sample = n_sample
         m.opt.timestep = 1.0 / (self.opt.fs * n_sample)
         if not self.opt.gravity:
@@ -90,6 +89,16 @@ class Simulation:
         fr = self.effects["touchdown"].p["friction"]
         for j in (1, 2):
             m.geom_friction[self.journal_ids[j - 1], 0] = fr
+
+    def stable_step(self) -> float:
+        """Largest RK4 step, s, that keeps |lambda| dt <= 2.5 for the fastest pole of the
+        linear model (RK4's real-axis limit is 2.79); the AMB's derivative filter
+        (tau_d = 50 us) sets it."""
+        from twin.linear import LinearModel
+
+        lin = {k: v for k, v in self.effects.items() if k != "touchdown"}
+        lam = np.abs(LinearModel(self.machine, lin, 0.0).eigenvalues()).max()
+        return 2.5 / lam
 
     # set-up ------------------------------------------------------------------------
     def _lookup(self, names_states):

@@ -16,6 +16,8 @@ part k_c conj(d) e^{2 j theta_s} / 2, which twin.harmonic handles.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 AXES4 = ("x1", "y1", "x2", "y2")
@@ -139,46 +141,67 @@ class LinearModel:
     def eigenvalues(self) -> np.ndarray:
         return np.linalg.eigvals(self.A)
 
-    def rotor_modes(self, f_max_hz: float = 300.0):
-        """Lightly damped rotor modes: [(frequency Hz, damping ratio)], by frequency.
+    def rotor_modes(self, f_max_hz: float = 300.0, zeta_max: float = 0.7):
+        """Rotor modes: [Mode(freq_hz, zeta, whirl)] sorted by frequency.
 
-        The damped natural frequency is Im(lambda)/2 pi; the controller's own filter
-        and integrator poles (real, or above f_max_hz) are left out.
-        """
-        lam = self.eigenvalues()
+        The damped natural frequency is Im(lambda)/2 pi. The controller's own poles
+        (real, overdamped, or above f_max_hz) are left out. Whirl is "forward" when
+        the mode's x + j y turns with the spin, from its eigenvector at the CG."""
+        lam, vec = np.linalg.eig(self.A)
         out = []
-        for l in lam:
-            if l.imag > 1e-6 and l.imag / (2 * np.pi) < f_max_hz:
-                out.append((l.imag / (2 * np.pi), -l.real / abs(l)))
-        return sorted(out)
+        for l, v in zip(lam, vec.T):
+            f = l.imag / (2 * np.pi)
+            z = -l.real / abs(l) if abs(l) > 0 else 1.0
+            if l.imag > 1e-6 and f < f_max_hz and z < zeta_max and f > 0.5:
+                fw = np.abs(v[0] + 1j * v[1]) + np.abs(v[2] + 1j * v[3])
+                bw = np.abs(v[0] - 1j * v[1]) + np.abs(v[2] - 1j * v[3])
+                whirl = "forward" if fw > 1.05 * bw else ("backward" if bw > 1.05 * fw else "planar")
+                out.append(Mode(float(f), float(z), whirl))
+        out.sort()
+        for i in range(len(out) - 1):   # a degenerate (isotropic) pair: one forward, one backward
+            a, b = out[i], out[i + 1]
+            if abs(a.freq_hz - b.freq_hz) < 1e-5 * a.freq_hz and a.whirl == b.whirl == "planar":
+                out[i], out[i + 1] = a._replace(whirl="forward"), b._replace(whirl="backward")
+        return out
 
 
-def critical_speeds(machine, effects: dict, rpm_max: float = 6000.0, n: int = 600, slip_hz=None):
-    """Damped critical speeds, rpm: spin speeds at which a rotor mode's damped natural
-    frequency equals the spin frequency (intersections of the Campbell diagram with 1X)."""
+class Mode(NamedTuple):
+    freq_hz: float
+    zeta: float
+    whirl: str
+
+
+def critical_speeds(machine, effects: dict, rpm_max: float = 6000.0, n: int = 300, whirl=("forward", "planar")):
+    """Damped critical speeds: spin speeds at which a rotor mode's damped natural
+    frequency equals the spin frequency (the Campbell diagram's crossings with 1X).
+    Returns [{"rpm", "freq_hz", "zeta", "whirl"}] by speed; ``whirl`` selects which modes
+    count (unbalance excites forward whirl; anisotropy makes modes planar)."""
     from twin.slip import slip_hz as table_slip
 
-    rpm = np.linspace(60.0, rpm_max, n)
+    def modes(r):
+        return LinearModel(machine, effects, r * np.pi / 30, table_slip(machine, r)).rotor_modes()
 
-    def freq_minus_spin(r):
-        w = r * np.pi / 30
-        f_s = table_slip(machine, r) if slip_hz is None else slip_hz
-        modes = LinearModel(machine, effects, w, f_s).rotor_modes()
-        return np.array([f for f, _ in modes]) - r / 60
-
-    vals = [freq_minus_spin(r) for r in rpm]
-    nm = min(len(v) for v in vals)
+    rpm = np.linspace(30.0, rpm_max, n)
+    table = [modes(r) for r in rpm]
     out = []
+    nm = min(len(t) for t in table)
     for k in range(nm):
-        g = np.array([v[k] for v in vals])
+        g = np.array([t[k].freq_hz * 60 - r for t, r in zip(table, rpm)])
         for i in np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]:
-            lo, hi = rpm[i], rpm[i + 1]
-            for _ in range(40):
+            lo, hi, glo = rpm[i], rpm[i + 1], g[i]
+            for _ in range(30):
                 mid = 0.5 * (lo + hi)
-                gm = freq_minus_spin(mid)[k]
-                if np.sign(gm) == np.sign(g[i]):
+                gm = modes(mid)[k].freq_hz * 60 - mid
+                if np.sign(gm) == np.sign(glo):
                     lo = mid
                 else:
                     hi = mid
-            out.append(0.5 * (lo + hi))
-    return sorted(out)
+            md = modes(0.5 * (lo + hi))[k]
+            if md.whirl in whirl:
+                out.append({"rpm": float(0.5 * (lo + hi)), "freq_hz": md.freq_hz, "zeta": md.zeta, "whirl": md.whirl})
+    out.sort(key=lambda c: c["rpm"])
+    merged = []
+    for c in out:   # an isotropic pair (x and y) crosses at one speed
+        if not merged or abs(c["rpm"] - merged[-1]["rpm"]) > 0.5 or c["whirl"] != merged[-1]["whirl"]:
+            merged.append(c)
+    return merged

@@ -72,4 +72,7 @@ def keyphasor_from_angle(theta: np.ndarray) -> np.ndarray:
     rev = np.floor(np.asarray(theta) / (2 * np.pi))
     kp = np.zeros(len(rev), dtype=np.int8)
     kp[1:] = (rev[1:] > rev[:-1]).astype(np.int8)
+    if len(rev):
+        frac = np.asarray(theta)[0] / (2 * np.pi)
+        kp[0] = abs(frac - round(frac)) < 1e-9     # a crossing exactly at the first sample
     return kp

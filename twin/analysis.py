@@ -1,0 +1,134 @@
+"""Signal analysis in the field's conventions.
+
+- NRMSE (PHYSICS.md): sqrt of the mean over the four channels and all samples of
+  (measured - model)^2, each channel de-meaned, over the same mean of measured^2.
+- 1X: keyphasor-referenced, x(t) = A cos(theta_r - phi): amplitude A (0-pk, m; pk-pk
+  is 2A) and phase lag phi from the keyphasor, increasing against rotation.
+- Full spectrum of x + j y: forward whirl at positive, backward at negative frequency;
+  a circular forward orbit of radius A shows as a line of height A at +f.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+CHANNELS = ("x1", "y1", "x2", "y2")
+
+
+def _demean(a: np.ndarray) -> np.ndarray:
+    return a - a.mean(axis=-1, keepdims=True)
+
+
+def nrmse(measured: np.ndarray, model: np.ndarray) -> float:
+    """Overall NRMSE of (4, N) arrays (PHYSICS.md error measure)."""
+    m, y = _demean(np.asarray(measured, float)), _demean(np.asarray(model, float))
+    return float(np.sqrt(np.sum((m - y) ** 2) / np.sum(m ** 2)))
+
+
+def nrmse_channels(measured: np.ndarray, model: np.ndarray) -> list[float]:
+    """Per-channel NRMSE, each normalised by its own measured mean square."""
+    m, y = _demean(np.asarray(measured, float)), _demean(np.asarray(model, float))
+    return [float(np.sqrt(np.sum((a - b) ** 2) / np.sum(a ** 2))) for a, b in zip(m, y)]
+
+
+def noise_floor(signals: np.ndarray, fs: float) -> np.ndarray:
+    """White-noise RMS of each channel, m: from the median of a Welch spectrum, which
+    the few narrow rotor lines do not move."""
+    from scipy.signal import welch
+
+    nper = int(min(4096, signals.shape[-1]))
+    f, p = welch(signals, fs=fs, nperseg=nper, average="median", axis=-1)
+    keep = f > 0.02 * fs                      # above the rotor's orders
+    level = np.median(p[..., keep], axis=-1)  # one-sided density, m^2/Hz
+    return np.sqrt(level * fs / 2)
+
+
+def one_x(x: np.ndarray, theta: np.ndarray) -> complex:
+    """Keyphasor-referenced 1X phasor X (m): x ~ Re(X e^{j theta}), over whole revolutions."""
+    n = _whole_revs(theta)
+    return complex(2 * np.mean(x[:n] * np.exp(-1j * theta[:n])))
+
+
+def _whole_revs(theta: np.ndarray) -> int:
+    rev = np.floor((theta - theta[0]) / (2 * np.pi))
+    full = int(rev[-1])
+    if full < 1:
+        return len(theta)
+    return int(np.searchsorted(rev, full, side="left"))
+
+
+def amplitude_phase(X: complex) -> tuple[float, float]:
+    """(amplitude pk-pk m, phase lag deg in [0, 360)) of a 1X phasor."""
+    return 2 * abs(X), float(np.degrees(-np.angle(X)) % 360.0)
+
+
+def one_x_track(t, x, theta, revs_per_window: int = 1):
+    """Complex 1X per window of whole revolutions: (t_mid s, X m), for envelopes and beats."""
+    k = np.floor((theta - theta[0]) / (2 * np.pi) / revs_per_window).astype(int)
+    edges = np.nonzero(np.diff(k))[0] + 1
+    starts, stops = edges[:-1], edges[1:]
+    z = x * np.exp(-1j * theta)
+    cs = np.concatenate([[0], np.cumsum(z)])
+    n = stops - starts
+    X = 2 * (cs[stops] - cs[starts]) / n
+    tm = 0.5 * (t[starts] + t[stops - 1])
+    return tm, X
+
+
+def beat(t, X, f_max: float = 2.0, f_min: float | None = None) -> dict:
+    """Beat of a complex 1X track X(t) ~ P + Q e^{j 2 pi f t}: frequency f (Hz, the slip
+    frequency for the motor's pull) and depth (a_max - a_min)/(a_max + a_min) of |X|."""
+    t = np.asarray(t) - t[0]
+    T = t[-1] if len(t) > 1 else 1.0
+    f_min = 0.25 / T if f_min is None else f_min
+    X = X - 0  # copy
+    def fit(f):
+        E = np.column_stack([np.ones_like(t), np.exp(2j * np.pi * f * t)])
+        c, *_ = np.linalg.lstsq(E, X, rcond=None)
+        return float(np.sum(np.abs(X - E @ c) ** 2)), c
+    grid = np.concatenate([np.linspace(f_min, f_max, 2000), -np.linspace(f_min, f_max, 2000)])
+    errs = np.array([fit(f)[0] for f in grid])
+    i = int(np.argmin(errs))
+    lo, hi = grid[i] - (f_max - f_min) / 1999, grid[i] + (f_max - f_min) / 1999
+    from scipy.optimize import minimize_scalar
+    f = minimize_scalar(lambda f: fit(f)[0], bounds=(min(lo, hi), max(lo, hi)), method="bounded").x
+    _, (P, Q) = fit(f)
+    a, b = abs(P), abs(Q)
+    return {"frequency_hz": float(abs(f)), "depth": float(min(a, b) / max(a, b)) if max(a, b) > 0 else 0.0,
+            "carrier_m": float(a), "sideband_m": float(b)}
+
+
+def full_spectrum(x, y, fs: float, pad: int = 4):
+    """Full spectrum of x + j y (Hann window): (frequency Hz, amplitude m), both signs."""
+    z = (x - np.mean(x)) + 1j * (y - np.mean(y))
+    w = np.hanning(len(z))
+    n = int(2 ** np.ceil(np.log2(len(z) * pad)))
+    Z = np.fft.fftshift(np.fft.fft(z * w, n)) / np.sum(w)
+    f = np.fft.fftshift(np.fft.fftfreq(n, 1.0 / fs))
+    return f, np.abs(Z)
+
+
+def spectral_lines(f, A, *, n: int = 12, floor: float = 0.0, min_sep_hz: float = 0.0):
+    """Largest local maxima of a spectrum: [(frequency Hz, amplitude m)], largest first."""
+    pk = np.nonzero((A[1:-1] > A[:-2]) & (A[1:-1] >= A[2:]) & (A[1:-1] > floor))[0] + 1
+    pk = pk[np.argsort(-A[pk])]
+    out = []
+    for i in pk:
+        if all(abs(f[i] - g) > min_sep_hz for g, _ in out):
+            out.append((float(f[i]), float(A[i])))
+        if len(out) >= n:
+            break
+    return out
+
+
+def label_frequency(fr: float, f_rot: float, f_slip: float, tol: float) -> str | None:
+    """Name a full-spectrum frequency after the machine's known frequencies, or None."""
+    cands = {"1X": f_rot, "-1X": -f_rot, "2X": 2 * f_rot, "-2X": -2 * f_rot, "3X": 3 * f_rot,
+             "-3X": -3 * f_rot, "f + f_slip": f_rot + f_slip, "-(f + f_slip)": -(f_rot + f_slip),
+             "1X - f_slip": f_rot - f_slip, "1X + 2 f_slip": f_rot + 2 * f_slip,
+             "3X + 2 f_slip": 3 * f_rot + 2 * f_slip, "-(3X + 2 f_slip)": -(3 * f_rot + 2 * f_slip),
+             "f_slip": f_slip, "-f_slip": -f_slip}
+    name, best = None, tol
+    for k, v in cands.items():
+        if abs(fr - v) <= best:
+            name, best = k, abs(fr - v)
+    return name

@@ -1,0 +1,239 @@
+"""Measurement files (shared/reference/measurement-format.md): read, check, write.
+
+Reading rebuilds the rotor angle from the keyphasor by a regression over all
+pulses. A pulse marks the first sample at or after the mark passes the x probes, so
+each crossing lies on average half a sample before its pulse. Probe offsets (each
+channel's mean) are removed and kept in ``meta["probe_offsets_m"]``.
+"""
+from __future__ import annotations
+
+import gzip
+import io
+import json
+import math
+import os
+import tempfile
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from twin.result import DISPLACEMENTS, Result
+
+REQUIRED = ("t", "x1", "y1", "x2", "y2", "speed_rpm")
+OPTIONAL = ("slip_hz", "keyphasor")
+COLUMNS = REQUIRED + OPTIONAL
+
+
+class MeasurementError(ValueError):
+    """A measurement file that cannot be read as one; the message names file, row and column."""
+
+
+def _open_text(path: Path) -> str:
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise MeasurementError(f"{path}: cannot read ({e.strerror})") from None
+    if raw[:2] == b"\x1f\x8b" or path.suffix == ".gz":
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as e:
+            raise MeasurementError(f"{path}: bad gzip stream ({e})") from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise MeasurementError(f"{path}: not a text file (byte {e.start} is not UTF-8)") from None
+
+
+def read(path, machine=None, allow_gaps: bool = False) -> Result:
+    """Read and check a measurement file; return a Result with ``theta`` rebuilt."""
+    path = Path(path)
+    text = _open_text(path)
+    lines = text.splitlines()
+    if not lines or not lines[0].strip():
+        raise MeasurementError(f"{path}: empty file, expected a header row {','.join(REQUIRED)}")
+    header = [h.strip() for h in lines[0].split(",")]
+    seen = set()
+    for h in header:
+        if h in seen:
+            raise MeasurementError(f"{path}: row 1: duplicate column {h!r}")
+        seen.add(h)
+    for c in REQUIRED:
+        if c not in header:
+            raise MeasurementError(f"{path}: row 1: missing required column {c!r} (header: {','.join(header)})")
+    body = [ln for ln in lines[1:]]
+    while body and not body[-1].strip():
+        body.pop()
+    if not body:
+        raise MeasurementError(f"{path}: header only, no samples")
+    cols = {c: header.index(c) for c in COLUMNS if c in header}
+    data = _parse(path, body, len(header), cols)
+    n = data.shape[0]
+    ch = {c: data[:, i] for i, c in enumerate(cols)}
+    masked = 0
+    bad = ~np.isfinite(data)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        name = list(cols)[c]
+        if not (allow_gaps and name in DISPLACEMENTS):
+            hint = "; use --allow-gaps to mask short dropouts" if name in DISPLACEMENTS else ""
+            raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {data[r, c]} is not a finite number{hint}")
+    t = ch["t"]
+    if n < 2:
+        raise MeasurementError(f"{path}: only {n} sample, need a record")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        r = int(np.nonzero(dt <= 0)[0][0])
+        raise MeasurementError(f"{path}: row {r + 3}, column 't': time {t[r + 1]!r} does not increase (previous {t[r]!r})")
+    h = float(np.median(dt))
+    off = np.abs(dt - h) > 0.01 * h
+    if off.any():
+        r = int(np.nonzero(off)[0][0])
+        raise MeasurementError(f"{path}: row {r + 3}, column 't': sampling step {dt[r]:.6g} s differs by more than 1% "
+                               f"from the record's {h:.6g} s")
+    gap = machine["amb"]["gap"] if machine is not None else 0.75e-3
+    for c in DISPLACEMENTS:
+        v = ch[c]
+        big = np.abs(v) > gap
+        if big.any():
+            r = int(np.nonzero(big)[0][0])
+            raise MeasurementError(f"{path}: row {r + 2}, column {c!r}: {v[r]!r} is larger than the bearing gap "
+                                   f"{gap:g} m; displacements must be in metres")
+        if allow_gaps:
+            nanm = ~np.isfinite(v)
+            masked += int(nanm.sum())
+    sp = ch["speed_rpm"]
+    if np.any(sp <= 0):
+        r = int(np.nonzero(sp <= 0)[0][0])
+        raise MeasurementError(f"{path}: row {r + 2}, column 'speed_rpm': speed {sp[r]!r} must be above zero")
+    meta = {"source": str(path), "masked_samples": masked}
+    if "slip_hz" not in ch:
+        if machine is None:
+            raise MeasurementError(f"{path}: no 'slip_hz' column and no machine slip table to take it from")
+        from twin.slip import slip_hz as table_slip
+        ch["slip_hz"] = table_slip(machine, sp)
+        meta["slip_from"] = "slip table"
+    else:
+        meta["slip_from"] = "slip_hz column"
+    offsets = {}
+    for c in DISPLACEMENTS:
+        v = ch[c]
+        mu = float(np.nanmean(v))
+        offsets[c] = mu
+        ch[c] = v - mu
+        if allow_gaps:
+            ch[c] = np.where(np.isfinite(ch[c]), ch[c], 0.0)
+    meta["probe_offsets_m"] = offsets
+    ch["theta"], meta["angle_from"] = rotor_angle(t, sp, ch.get("keyphasor"))
+    if "keyphasor" in ch:
+        ch["keyphasor"] = ch["keyphasor"].astype(np.int8)
+    t0 = float(t[0])
+    res = Result(t - t0, ch, meta)
+    res.meta["t0"] = t0
+    if allow_gaps:
+        res.meta["mask"] = np.all(np.isfinite(data[:, [cols[c] for c in DISPLACEMENTS]]), axis=1)
+    return res
+
+
+def _parse(path, body, ncol, cols) -> np.ndarray:
+    """Numbers of the wanted columns; on any bad field, name its row and column."""
+    use = list(cols.values())
+    try:
+        arr = np.loadtxt(io.StringIO("\n".join(body)), delimiter=",", usecols=use, ndmin=2, dtype=float)
+        if arr.shape[0] == len(body):
+            return arr
+    except ValueError:
+        pass
+    names = list(cols)
+    for r, line in enumerate(body):
+        fields = line.split(",")
+        if len(fields) != ncol:
+            raise MeasurementError(f"{path}: row {r + 2}: {len(fields)} fields, the header has {ncol}")
+        for name, i in zip(names, use):
+            try:
+                float(fields[i])
+            except ValueError:
+                raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {fields[i].strip()!r} is not a number") from None
+    raise MeasurementError(f"{path}: cannot parse the samples")
+
+
+def rotor_angle(t, speed_rpm, keyphasor=None):
+    """Rotor angle theta(t), rad, and how it was found.
+
+    With a keyphasor: the crossing times t_k = t[pulse k] - dt/2 are regressed on the
+    revolution number k (a line at steady speed, a cubic for a ramp), so no single
+    sample's timing decides the phase. Without one, the speed column is integrated
+    and theta(0) = 0, so 1X phases are not referenced to the mark."""
+    t = np.asarray(t, float)
+    dt = float(np.median(np.diff(t)))
+    w = np.asarray(speed_rpm, float) * math.pi / 30
+    if keyphasor is not None:
+        idx = np.nonzero(np.asarray(keyphasor) > 0.5)[0]
+        if len(idx) >= 3:
+            tk = t[idx] - 0.5 * dt
+            k = np.arange(len(idx), dtype=float)
+            steady = np.ptp(w) < 1e-3 * np.mean(w)
+            deg = 1 if steady else min(5, max(1, len(idx) // 20))
+            # revolution count as a polynomial of time, then theta = 2 pi count
+            sc = (t[-1] - t[0]) or 1.0
+            coef = np.polynomial.polynomial.polyfit((tk - t[0]) / sc, k, deg)
+            theta = 2 * math.pi * np.polynomial.polynomial.polyval((t - t[0]) / sc, coef)
+            return theta, "keyphasor"
+    theta = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
+    return theta, "speed column (no keyphasor: phases not referenced)"
+
+
+# writing ----------------------------------------------------------------------------
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write to a temporary name beside ``path`` and rename into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def to_csv_bytes(res: Result) -> bytes:
+    """The measurement-format CSV of a result (t from 0)."""
+    cols = [res.t - res.t[0]] + [res[c] for c in DISPLACEMENTS] + [res["speed_rpm"], res["slip_hz"]]
+    kp = res["keyphasor"].astype(int)
+    buf = io.StringIO()
+    buf.write("t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor\n")
+    arr = np.column_stack(cols)
+    fmt = "%.6f,%.6e,%.6e,%.6e,%.6e,%.3f,%.4f"
+    lines = [fmt % tuple(row) + f",{k}" for row, k in zip(arr.tolist(), kp.tolist())]
+    buf.write("\n".join(lines))
+    buf.write("\n")
+    return buf.getvalue().encode()
+
+
+def write(res: Result, path, sidecar: dict | None = None) -> None:
+    """Write ``res`` as a measurement file (gzip when the name ends in .gz), atomically.
+    ``sidecar``: a description written as JSON beside it (name.json), like the examples'."""
+    path = Path(path)
+    data = to_csv_bytes(res)
+    if path.suffix == ".gz":
+        data = gzip.compress(data, compresslevel=6, mtime=0)
+    atomic_write_bytes(path, data)
+    if sidecar is not None:
+        atomic_write_bytes(sidecar_path(path), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
+
+
+def sidecar_path(path) -> Path:
+    path = Path(path)
+    name = path.name
+    for suf in (".csv.gz", ".csv", ".gz"):
+        if name.endswith(suf):
+            name = name[: -len(suf)]
+            break
+    return path.with_name(name + ".json")
