@@ -78,17 +78,28 @@ class Simulation:
         self.data = mujoco.MjData(m)
         self._lookup(names_states)
         dt_max = min(self.opt.dt, self.stable_step())
-        n_sample = max(1, math.ceil((1.0 / self.opt.fs) / dt_max * (1 - 1e-9)))
+        if self.opt.controller == "digital":
+            n_ctrl = max(1, math.ceil((1.0 / self.opt.controller_hz) / dt_max * (1 - 1e-9)))
+            dt = 1.0 / (self.opt.controller_hz * n_ctrl)
+            n_sample = round((1.0 / self.opt.fs) / dt)
+            if n_sample < 1 or abs(n_sample * dt * self.opt.fs - 1) > 1e-9:
+                raise ValueError(f"the digital controller rate {self.opt.controller_hz:g} Hz must be a whole "
+                                 f"multiple of the sampling rate {self.opt.fs:g} Hz")
+            self.steps_per_tick = n_ctrl
+        else:
+            n_sample = max(1, math.ceil((1.0 / self.opt.fs) / dt_max * (1 - 1e-9)))
+            dt = 1.0 / (self.opt.fs * n_sample)
         self.steps_per_sample = n_sample
-        m.opt.timestep = 1.0 / (self.opt.fs * n_sample)
+        m.opt.timestep = dt
         if not self.opt.gravity:
             m.opt.gravity[:] = 0.0
         self.force_effects = [e for e in self.effects.values() if e.kind == "force"]
         self.reading_effects = [e for e in self.effects.values() if e.kind == "reading"]
         self.digital = self.opt.controller == "digital"
         fr = self.effects["touchdown"].p["friction"]
-        for j in (1, 2):
-            m.geom_friction[self.journal_ids[j - 1], 0] = fr
+        for g in range(m.ngeom):   # MuJoCo takes the larger friction of a pair: set both sides
+            if m.geom_contype[g] or m.geom_conaffinity[g]:
+                m.geom_friction[g, 0] = fr
 
     def stable_step(self) -> float:
         """Largest RK4 step, s, that keeps |lambda| dt <= 2.5 for the fastest pole of the
@@ -97,6 +108,8 @@ class Simulation:
         from twin.linear import LinearModel
 
         lin = {k: v for k, v in self.effects.items() if k != "touchdown"}
+        if "amb" not in lin:
+            return math.inf
         lam = np.abs(LinearModel(self.machine, lin, 0.0).eigenvalues()).max()
         return 2.5 / lam
 
@@ -188,9 +201,9 @@ class Simulation:
             d.ctrl[ctrl0:ctrl0 + n] = self._derivs(s)
         return cb, s
 
-    def initial_state(self, profile: SpeedProfile, theta_start: float):
-        """Levitated equilibrium under gravity plus the harmonic steady state at the
-        start speed: (qpos 7, qvel 6, act) at the profile's first instant."""
+    def initial_state(self, profile: SpeedProfile, steady: bool = True):
+        """Levitated equilibrium under gravity, plus (``steady``) the harmonic steady state
+        at the start speed: (qpos 7, qvel 6, act) at the profile's first instant."""
         from twin.harmonic import SteadyState
 
         t0 = profile.t_start
@@ -200,8 +213,17 @@ class Simulation:
         act = np.zeros(self.n_states)
         act[-1] = th0
         lin_eff = {k: v for k, v in self.effects.items() if k != "touchdown"}
-        if w0 > 0:
+        self.start_note = "levitated"
+        if w0 > 0 and steady:
             ss = SteadyState(self.machine, lin_eff, w0, f0, theta0=th0 - w0 * t0)
+            orbit = ss.states(t0 + np.linspace(0, 2 * np.pi / w0, 64))
+            reach = max(np.max(np.hypot(orbit[0] + z * orbit[2], orbit[1] + z * orbit[3])) for z in self.z_backup)
+            if reach > 0.8 * self.clearance:
+                self.start_note = (f"levitated: the steady orbit ({reach * 1e6:.0f} um) would reach "
+                                   f"the backup clearance")
+                steady = False
+        if w0 > 0 and steady:
+            self.start_note = "steady state"
             X = ss.states([t0])[:, 0]
             x, y, px, py = X[0:4]
             vx, vy, vpx, vpy = X[4:8]
@@ -263,11 +285,16 @@ class Simulation:
             k += cnt
         return "rotor.angle"
 
-    def run(self, profile: SpeedProfile, t_record: float = 0.0) -> Result:
-        """Integrate from the profile's start to its end; record from t_record on."""
+    def run(self, profile: SpeedProfile, t_record: float = 0.0, start: str = "steady") -> Result:
+        """Integrate from the profile's start to its end; record from t_record on.
+
+        ``start``: "steady" begins in the harmonic steady state of the start speed (a
+        machine that has been running), "levitated" at the centred rotor."""
+        if start not in ("steady", "levitated"):
+            raise ValueError(f"start must be 'steady' or 'levitated', not {start!r}")
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        qpos, qvel, act = self.initial_state(profile, 0.0)
+        qpos, qvel, act = self.initial_state(profile, steady=start == "steady")
         d.time = profile.t_start
         d.qpos[self.qadr:self.qadr + 7] = qpos
         d.qvel[self.vadr:self.vadr + 6] = qvel
@@ -280,7 +307,7 @@ class Simulation:
         n_samples = max(0, (n_total - n_skip) // self.steps_per_sample)
         rec = _Recorder(self, n_samples)
         rec.t_record = t_record
-        ctrl_steps = max(1, round(1.0 / (self.opt.controller_hz * dt))) if self.digital else None
+        ctrl_steps = self.steps_per_tick if self.digital else None
         base = math.gcd(self.steps_per_sample, ctrl_steps) if self.digital else self.steps_per_sample
         bar = _Progress(self.opt.progress, n_total)
         contact_on = False
@@ -309,20 +336,24 @@ class Simulation:
         return rec.result()
 
     def _digital_tick(self, s, profile, T):
-        """Sample the probes and update the discrete PID (forward Euler integral,
-        exact filter step); the controller's view is held until the next tick."""
+        """One tick of the discrete PID (Tustin: trapezoidal integral and filter), then a
+        zero-order hold: the controller's view (new sample, new states) is held until the
+        next tick, so its current is too."""
         d = self.data
         n = self.n_states
-        self._state(s, d.time, d.qpos, d.qvel, d.act[self.act0:self.act0 + n], profile.at)
         amb = self.effects["amb"]
-        st = list(self._held[1]) if self._held[1] is not None else list(d.act[self.act0:self.act0 + 10])
-        a_f = 1 - math.exp(-T / amb.tau_d)
-        if self._held[0] is not None:
+        self._state(s, d.time, d.qpos, d.qvel, d.act[self.act0:self.act0 + n], profile.at)
+        new = list(s.reading)
+        if self._held[0] is None:
+            st = list(d.act[self.act0:self.act0 + 10])
+        else:
+            st, prev = self._held[1], self._held[0]
+            h = T / (2 * amb.tau_d)
             for a in range(5):
-                e = amb.K_t * s.reading[a]
-                st[2 * a] += T * e
-                st[2 * a + 1] += a_f * (e - st[2 * a + 1])
-        self._held[0], self._held[1] = list(s.reading), st
+                e0, e1 = amb.K_t * prev[a], amb.K_t * new[a]
+                st[2 * a] += 0.5 * T * (e0 + e1)
+                st[2 * a + 1] = (st[2 * a + 1] * (1 - h) + h * (e0 + e1)) / (1 + h)
+        self._held[0], self._held[1] = new, st
 
     def _watch_touchdown(self, d, rec, contact_on):
         m = self.model
@@ -415,6 +446,7 @@ class _Recorder:
                 "effects": {k: dict(v.p) for k, v in sim.effects.items()
                             if k != "touchdown" or sim.studies_touchdown},
                 "fs": sim.opt.fs, "dt": sim.model.opt.timestep, "controller": sim.opt.controller,
+                "start": sim.start_note,
                 "complete": n == self.n}
         return Result(self.t[:n], ch, meta, list(self.events))
 

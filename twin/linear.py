@@ -160,7 +160,7 @@ class LinearModel:
         out.sort()
         for i in range(len(out) - 1):   # a degenerate (isotropic) pair: one forward, one backward
             a, b = out[i], out[i + 1]
-            if abs(a.freq_hz - b.freq_hz) < 1e-5 * a.freq_hz and a.whirl == b.whirl == "planar":
+            if abs(a.freq_hz - b.freq_hz) < 1e-5 * a.freq_hz and abs(a.zeta - b.zeta) < 1e-5:
                 out[i], out[i + 1] = a._replace(whirl="forward"), b._replace(whirl="backward")
         return out
 

@@ -21,7 +21,7 @@ RING_THICKNESS = 2e-3            # m, radial
 RING_HALF_WIDTH_AXIAL = 5e-3     # m
 CONTACT_SOLREF = "0.0005 1"      # s, damping ratio: a stiff steel-on-steel touchdown
 GRAVITY = (0.0, -9.81, 0.0)      # m/s^2, horizontal spindle, y up
-TIMESTEP = 5e-5                  # s, the default; the engine may change it
+TIMESTEP = 1e-4                  # s, the default; the engine may change it
 
 
 def state_actuators(effect_states: list[str]) -> list[str]:
@@ -67,7 +67,8 @@ def generate(machine, state_names: list[str]) -> str:
             lines.append(
                 f'      <geom name="backup{j}_{k}" type="box" pos="{_f(rc * math.cos(phi))} {_f(rc * math.sin(phi))} {_f(z)}" '
                 f'euler="0 0 {_f(phi)}" size="{_f(RING_THICKNESS / 2)} {_f(half_t)} {_f(RING_HALF_WIDTH_AXIAL)}" '
-                'contype="0" conaffinity="1" solref="' + CONTACT_SOLREF + '" rgba="0.8 0.5 0.2 1" group="3"/>')
+                f'contype="0" conaffinity="1" friction="0.1 0.005 0.0001" solref="{CONTACT_SOLREF}" '
+                'rgba="0.8 0.5 0.2 1" group="3"/>')
     lines += [
         '    </body>',
         '    <body name="rotor">',

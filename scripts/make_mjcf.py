@@ -1,0 +1,10 @@
+"""Regenerate mjcf/spindle.xml, the MJCF of the reference machine (as the engine builds it)."""
+from pathlib import Path
+
+from twin.engine import Simulation
+from twin.machine import Machine
+
+if __name__ == "__main__":
+    out = Path(__file__).resolve().parents[1] / "mjcf" / "spindle.xml"
+    out.write_text(Simulation(Machine.reference()).xml)
+    print(f"wrote {out}")

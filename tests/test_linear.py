@@ -1,0 +1,40 @@
+"""The linear model: modes and critical speeds against PHYSICS.md."""
+import numpy as np
+import pytest
+
+from twin.effects import build_effects
+from twin.linear import LinearModel, critical_speeds
+
+
+def test_standstill_rigid_body_modes(machine):
+    # PHYSICS.md: cylindrical near 2000 rpm (zeta 0.12), conical 3033 rpm (zeta 0.18)
+    modes = LinearModel(machine, build_effects(machine, []), 0.0).rotor_modes()
+    assert len(modes) == 4
+    cyl, con = modes[0], modes[2]
+    assert cyl.freq_hz * 60 == pytest.approx(2000, rel=0.01)
+    assert cyl.zeta == pytest.approx(0.12, abs=0.005)
+    assert con.freq_hz * 60 == pytest.approx(3033, rel=0.005)
+    assert con.zeta == pytest.approx(0.18, abs=0.005)
+
+
+def test_gyroscopic_split_of_the_conical_pair(machine):
+    # PHYSICS.md: about +-20 rpm at 3000 rpm
+    modes = LinearModel(machine, build_effects(machine, []), 3000 * np.pi / 30).rotor_modes()
+    bw, fw = modes[2], modes[3]
+    assert (bw.whirl, fw.whirl) == ("backward", "forward")
+    half_split = (fw.freq_hz - bw.freq_hz) * 60 / 2
+    assert 15 < half_split < 30
+
+
+def test_forward_critical_speeds(machine):
+    cs = critical_speeds(machine, build_effects(machine, []))
+    rpm = [c["rpm"] for c in cs]
+    assert rpm[0] == pytest.approx(2000, rel=0.01)
+    assert rpm[1] == pytest.approx(3056, rel=0.01)
+
+
+def test_anisotropy_splits_x_and_y(machine):
+    m = machine.with_effects({"anisotropy": {"delta1": 0.1, "delta2": 0.1}})
+    modes = LinearModel(m, build_effects(m, ["anisotropy"]), 0.0).rotor_modes()
+    # stiffness ~ gain: x softer (1 - delta), y stiffer (1 + delta)
+    assert modes[1].freq_hz - modes[0].freq_hz > 2.0

@@ -1,0 +1,78 @@
+"""The machine file: reference values, derived constants, refusals."""
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from twin.machine import Machine, MachineError
+
+REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "machine.toml"
+
+
+def test_derived_constants_match_physics_md(machine):
+    # PHYSICS.md: k_s = 35 669 N/m, k_i = 17.83 N/A, k_m = 13 395 N/m
+    assert machine.k_s == pytest.approx(35669, abs=1)
+    assert machine.k_i == pytest.approx(17.83, abs=0.01)
+    assert machine.k_m == pytest.approx(13395, abs=1)
+
+
+@pytest.mark.skipif(not REF.exists(), reason="shared/reference not beside the repository")
+def test_default_machine_carries_exactly_the_reference_values(machine):
+    ref = tomllib.loads(REF.read_text())
+    for section, table in ref.items():
+        for k, v in table.items():
+            assert machine[section][k] == v, f"{section}.{k}"
+
+
+def raw(machine):
+    return {k: dict(v) for k, v in machine.data.items()}
+
+
+@pytest.mark.parametrize("section,key,value,words", [
+    ("rotor", "mass", -6.13, "rotor.mass = -6.13"),
+    ("amb", "gap", 0.0, "amb.gap = 0.0"),
+    ("motor", "flux_ratio", 1.5, "motor.flux_ratio = 1.5"),
+    ("geometry", "backup_clearance", 1e-3, "geometry.backup_clearance"),
+    ("rotor", "mass", "heavy", "expected a number"),
+    ("rotor", "colour", 3, "unknown key rotor.colour"),
+])
+def test_bad_values_are_refused_with_key_and_value(machine, section, key, value, words):
+    d = raw(machine)
+    d[section][key] = value
+    with pytest.raises(MachineError, match=words.replace(".", r"\.").replace("(", r"\(")):
+        Machine(d)
+
+
+def test_unknown_effect_lists_the_valid_names(machine):
+    d = raw(machine)
+    d["effects"] = {"magic": {}}
+    with pytest.raises(MachineError) as e:
+        Machine(d)
+    assert "unknown effect [effects.magic]" in str(e.value)
+    for n in ("amb", "anisotropy", "runout", "touchdown", "ump", "ump_eddy", "unbalance"):
+        assert n in str(e.value)
+
+
+def test_effect_parameters_are_checked(machine):
+    d = raw(machine)
+    d["effects"] = {"ump": {"scael": 1.2}}
+    with pytest.raises(MachineError, match="unknown key effects.ump.scael"):
+        Machine(d)
+    d["effects"] = {"ump": {"scale": -1.0}}
+    with pytest.raises(MachineError, match=r"effects\.ump\.scale = -1\.0: out of range"):
+        Machine(d)
+
+
+def test_machine_file_round_trip(tmp_path, machine):
+    m = machine.with_effects({"ump": {"scale": 1.3, "field_angle": 0.5}})
+    p = tmp_path / "m.toml"
+    p.write_text(m.to_toml())
+    back = Machine.load(p)
+    assert back.data == m.data
+
+
+def test_bad_file_names_the_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[rotor]\nmass = ")
+    with pytest.raises(MachineError, match="bad.toml: not valid TOML"):
+        Machine.load(p)
