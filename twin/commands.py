@@ -1,5 +1,172 @@
-"""Sub-commands beyond simulate and modes: compare, diagnose, demo."""
+"""Sub-commands that read measurements: compare, diagnose, and the demo."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _refuse_overwrite(out, *inputs):
+    from twin.cli import UsageError
+
+    if out is None:
+        return
+    o = Path(out).resolve()
+    for i in inputs:
+        if i is not None and Path(i).resolve() == o:
+            raise UsageError(f"{out} is an input of this run; refusing to overwrite it")
+
+
+def write_json(path, obj) -> None:
+    from twin.measurement import atomic_write_bytes
+
+    atomic_write_bytes(path, (json.dumps(_plain(obj), indent=1) + "\n").encode())
+
+
+def _plain(o):
+    if isinstance(o, dict):
+        return {str(k): _plain(v) for k, v in o.items() if not str(k).startswith("_")}
+    if isinstance(o, (list, tuple)):
+        return [_plain(v) for v in o]
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return o
+
+
+def _read(args, machine):
+    from twin import measurement
+
+    return measurement.read(args.measurement, machine, allow_gaps=getattr(args, "allow_gaps", False))
+
+
+def cmd_compare(args) -> int:
+    from twin.cli import _effect_list, machine_from_args
+    from twin.compare import compare, format_report
+
+    _refuse_overwrite(args.json, args.measurement, args.machine)
+    _refuse_overwrite(args.rrd, args.measurement, args.machine)
+    machine, names = machine_from_args(args, _effect_list(args.effects))
+    meas = _read(args, machine)
+    rep, model = compare(meas, machine, names, engine=args.engine)
+    print(format_report(rep))
+    if args.json:
+        write_json(args.json, rep)
+    if args.rrd:
+        from twin import recording
+        recording.save_compare(meas, {"model": model}, rep, args.rrd)
+        print(f"wrote {args.rrd}")
+    return 0
+
+
+def cmd_diagnose(args) -> int:
+    from twin.cli import _effect_list, machine_from_args
+    from twin.diagnose import applied_machine, diagnose, format_report
+    from twin.measurement import atomic_write_bytes
+
+    for out in (args.json, args.apply, args.rrd):
+        _refuse_overwrite(out, args.measurement, args.machine)
+    machine, names = machine_from_args(args, _effect_list(args.effects))
+    meas = _read(args, machine)
+    t0 = time.monotonic()
+    tty = sys.stderr.isatty()
+    rep = diagnose(meas, machine, names, progress=(lambda s: print(f"  {s}", file=sys.stderr)) if tty else None)
+    rep["wall_time_s"] = time.monotonic() - t0
+    print(format_report(rep))
+    if args.json:
+        write_json(args.json, rep)
+    if args.apply:
+        fitted = applied_machine(rep, machine)
+        if fitted is None:
+            print(f"nothing significant to apply; {args.apply} not written")
+        else:
+            atomic_write_bytes(args.apply, fitted.to_toml().encode())
+            print(f"wrote {args.apply} with {rep['verdict'][0]} fitted")
+    if args.rrd:
+        from twin import recording
+        recording.save_diagnosis(meas, rep, args.rrd)
+        print(f"wrote {args.rrd}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """Simulate the reference machine with a hidden pull, diagnose it, and show the error fall."""
+    from twin import measurement
+    from twin.cli import add_sensor_errors
+    from twin.compare import compare, format_report as fmt_compare
+    from twin.diagnose import applied_machine, diagnose, format_report
+    from twin.engine import Options, simulate
+    from twin.machine import Machine
+
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ref = Machine.reference()
+    hidden = ref.with_effects({"ump": {"scale": 1.3, "field_angle": 1.0}})
+    print(f"1/4 simulating the reference spindle at {args.rpm:g} rpm for {args.duration:g} s, "
+          "with the motor's pull hidden in it (scale 1.3)")
+    t0 = time.monotonic()
+    res = simulate(hidden, ["ump"], rpm=args.rpm, duration=args.duration, settle=2.0, options=Options())
+    res = add_sensor_errors(res, 0.3, 5.0, 1)
+    meas_path = out / "demo_measurement.csv.gz"
+    measurement.write(res, meas_path, sidecar={"description": "twin demo: hidden ump", "effects": {
+        "amb": {}, "unbalance": {}, "ump": {"scale": 1.3, "field_angle": 1.0}}, "speed_rpm": args.rpm,
+        "noise_um_rms": 0.3})
+    print(f"    wrote {meas_path} ({time.monotonic() - t0:.1f} s)")
+    meas = measurement.read(meas_path, ref)
+    print("2/4 comparing with the plain model (amb + unbalance)")
+    rep0, model0 = compare(meas, ref, [])
+    print("    " + fmt_compare(rep0).replace("\n", "\n    "))
+    print("3/4 diagnosing")
+    t0 = time.monotonic()
+    rep = diagnose(meas, ref, [])
+    print("    " + format_report(rep).replace("\n", "\n    "))
+    print(f"    ({time.monotonic() - t0:.1f} s)")
+    fitted = applied_machine(rep, ref)
+    if fitted is not None:
+        (out / "demo_fitted.toml").write_text(fitted.to_toml())
+        rep1, model1 = compare(meas, fitted, list(fitted.effects))
+        print(f"4/4 with {rep['verdict'][0]} added: NRMSE {rep0['nrmse']:.4f} -> {rep1['nrmse']:.4f} "
+              f"(noise floor {rep1['noise_floor_nrmse']:.4f}); fitted machine in {out / 'demo_fitted.toml'}")
+    else:
+        model1 = None
+        print("4/4 nothing significant found")
+    try:
+        from twin import recording
+    except ImportError:
+        recording = None
+    if recording is not None and recording.available():
+        path = out / "demo.rrd"
+        recording.save_diagnosis(meas, rep, path)
+        print(f"    recording: {path} (open it with: twin view {path})")
+    return 0
 
 
 def add_subcommands(sub, machine_opts):
-    pass
+    s = sub.add_parser("compare", help="hold the model against a measurement")
+    s.add_argument("measurement", metavar="MEAS", help="measurement file (.csv or .csv.gz)")
+    machine_opts(s)
+    s.add_argument("--engine", choices=("auto", "harmonic", "mujoco"), default="auto",
+                   help="model: harmonic steady state (steady records) or MuJoCo run; auto picks")
+    s.add_argument("--json", metavar="OUT", help="write the report as JSON")
+    s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording")
+    s.add_argument("--allow-gaps", action="store_true", help="mask short NaN dropouts instead of refusing")
+    s.set_defaults(func=cmd_compare)
+
+    s = sub.add_parser("diagnose", help="find, name and fit the effect the model lacks")
+    s.add_argument("measurement", metavar="MEAS", help="measurement file (.csv or .csv.gz)")
+    machine_opts(s)
+    s.add_argument("--json", metavar="OUT", help="write the diagnosis as JSON")
+    s.add_argument("--apply", metavar="FITTED.toml", help="write the machine file with the best effect fitted")
+    s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording")
+    s.add_argument("--allow-gaps", action="store_true", help="mask short NaN dropouts instead of refusing")
+    s.set_defaults(func=cmd_diagnose)
+
+    s = sub.add_parser("demo", help="the main job on the reference machine: simulate, diagnose, record")
+    s.add_argument("--out-dir", default="twin-demo", help="folder for the demo's files (default twin-demo)")
+    s.add_argument("--rpm", type=float, default=2304.0)
+    s.add_argument("--duration", type=float, default=16.0, help="recorded time, s")
+    s.set_defaults(func=cmd_demo)

@@ -171,9 +171,15 @@ def rotor_angle(t, speed_rpm, keyphasor=None):
         idx = np.nonzero(np.asarray(keyphasor) > 0.5)[0]
         if len(idx) >= 3:
             tk = t[idx] - 0.5 * dt
-            k = np.arange(len(idx), dtype=float)
+            # number the revolutions pulse to pulse: the speed column's angle over each
+            # interval, rounded, so a doubled (0) or missed (2) pulse cannot shift the count
+            th_sp = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
+            inc = np.round(np.diff(np.interp(tk, t, th_sp)) / (2 * math.pi))
+            k = np.concatenate([[0.0], np.cumsum(inc)])
+            keep = np.concatenate([[True], inc > 0])
+            tk, k = tk[keep], k[keep]
             steady = np.ptp(w) < 1e-3 * np.mean(w)
-            deg = 1 if steady else min(5, max(1, len(idx) // 20))
+            deg = 1 if steady else min(5, max(1, len(tk) // 20))
             # revolution count as a polynomial of time, then theta = 2 pi count
             sc = (t[-1] - t[0]) or 1.0
             coef = np.polynomial.polynomial.polyfit((tk - t[0]) / sc, k, deg)

@@ -30,25 +30,24 @@ class SpeedProfile:
         self.dslip = np.append(np.diff(self.slip) / h, 0.0)
         dtheta = self.omega[:-1] * h + 0.5 * self.alpha[:-1] * h * h
         dphi = math.pi * (self.slip[:-1] * h + 0.5 * self.dslip[:-1] * h * h)
-        theta = np.concatenate([[0.0], np.cumsum(dtheta)])
-        phi = np.concatenate([[0.0], np.cumsum(dphi)])
-        i0 = int(np.searchsorted(self.t, 0.0, side="right") - 1)
-        i0 = min(max(i0, 0), len(self.t) - 1)
-        self.theta, self.phi = theta, phi
-        self.theta -= self._eval(0.0, theta, phi)[0]
-        self.phi -= self._eval(0.0, theta, phi)[3]
-        self._lists = [a.tolist() for a in (self.t, self.omega, self.alpha, self.theta,
-                                           self.slip, self.dslip, self.phi)]
+        self.theta = np.concatenate([[0.0], np.cumsum(dtheta)])
+        self.phi = np.concatenate([[0.0], np.cumsum(dphi)])
         self._t0, self._n = float(self.t[0]), len(self.t)
         self._uniform_h = float(h[0]) if np.allclose(h, h[0], rtol=1e-9) else None
+        self._refresh()
+        th0, _, _, phi0, _ = self.at(0.0)      # angle and slip angle are zero at t = 0
+        self.theta -= th0
+        self.phi -= phi0
+        self._refresh()
 
-    def _eval(self, t, theta, phi):
-        i = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 1))
-        tau = t - self.t[i]
-        w, a = self.omega[i], self.alpha[i]
-        f, df = self.slip[i], self.dslip[i]
-        return (theta[i] + w * tau + 0.5 * a * tau * tau, w + a * tau, a,
-                phi[i] + math.pi * (f * tau + 0.5 * df * tau * tau), f + df * tau)
+    def _refresh(self):
+        self._lists = [a.tolist() for a in (self.t, self.omega, self.alpha, self.theta,
+                                           self.slip, self.dslip, self.phi)]
+
+    def shift_angle(self, theta0: float) -> None:
+        """Make the rotor angle theta0 (rad) at t = 0."""
+        self.theta += theta0
+        self._refresh()
 
     def at(self, t: float):
         """(theta rad, omega rad/s, alpha rad/s^2, slip_angle rad, slip Hz) at time t (scalar, fast)."""

@@ -74,5 +74,5 @@ def keyphasor_from_angle(theta: np.ndarray) -> np.ndarray:
     kp[1:] = (rev[1:] > rev[:-1]).astype(np.int8)
     if len(rev):
         frac = np.asarray(theta)[0] / (2 * np.pi)
-        kp[0] = abs(frac - round(frac)) < 1e-9     # a crossing exactly at the first sample
+        kp[0] = 0 <= frac - np.floor(frac) < 1e-9   # a crossing exactly at the first sample
     return kp

@@ -27,6 +27,7 @@ def pid_bracket(e: float, integral: float, w: float, inv_ti: float, t_d: float, 
 @register
 class AMB(Effect):
     name = "amb"
+    harmonic = True
     planes = ("bearing1", "bearing2", "axial")
     state_names = tuple(f"{k}_{a}" for a in AXES for k in ("int", "filt"))
     preload_states = tuple(f"int_{a}" for a in AXES)

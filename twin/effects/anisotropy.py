@@ -11,11 +11,14 @@ from twin.effects.base import Effect, Param, register
 @register
 class Anisotropy(Effect):
     name = "anisotropy"
+    harmonic = True
+    signature = "unequal suspension of the x and y axes"
+    fit_grid = {"delta1": (-0.1, 0.0, 0.1), "delta2": (-0.1, 0.0, 0.1)}
     requires = ("amb",)
     planes = ("bearing1", "bearing2")
     params = {
-        "delta1": Param(0.0, "1", "relative gain split of bearing 1 (x softer for delta > 0)", lo=-0.9, hi=0.9),
-        "delta2": Param(0.0, "1", "relative gain split of bearing 2", lo=-0.9, hi=0.9),
+        "delta1": Param(0.0, "1", "relative gain split of bearing 1 (x softer for delta > 0)", lo=-0.9, hi=0.9, step=0.03),
+        "delta2": Param(0.0, "1", "relative gain split of bearing 2", lo=-0.9, hi=0.9, step=0.03),
     }
 
     def gain_factors(self) -> tuple[float, float, float, float]:

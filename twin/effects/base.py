@@ -26,7 +26,9 @@ class Param:
     fit: bool = True          # adjusted by the diagnosis
     lo: float = -math.inf     # physical range, inclusive
     hi: float = math.inf
-    angle: bool = False       # wraps modulo 2 pi
+    angle: bool = False       # wraps modulo ``period``
+    period: float = 2 * math.pi
+    step: float = 0.1         # typical size of a fit step (initial simplex)
 
 
 class State:
@@ -64,6 +66,10 @@ class Effect(ABC):
     planes: ClassVar[tuple[str, ...]] = ()    # labels of the stations force() returns
     state_names: ClassVar[tuple[str, ...]] = ()
     preload_states: ClassVar[tuple[str, ...]] = ()   # integrators the engine presets to carry gravity
+    harmonic: ClassVar[bool] = False   # has a linear/harmonic form (linearize, harmonic_*) for fast fits
+    signature: ClassVar[str] = ""      # what the effect looks like, in a vibration engineer's words
+    fit_grid: ClassVar[dict[str, tuple]] = {}            # starting values of the fit, per parameter
+    complex_pairs: ClassVar[tuple[tuple[str, str], ...]] = ()  # (a, psi): output linear in a e^{j psi}
 
     def __init__(self, machine, values: dict[str, float] | None = None, others: dict | None = None):
         self.machine = machine

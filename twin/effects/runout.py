@@ -14,8 +14,11 @@ PLANES, ORDERS = (1, 2), (1, 2, 3)
 class Runout(Effect):
     name = "runout"
     kind = "reading"
+    harmonic = True
+    signature = "probe-track runout, locked to the keyphasor"
+    complex_pairs = tuple((f"a{j}{k}", f"psi{j}{k}") for j in PLANES for k in ORDERS)
     params = {
-        **{f"a{j}{k}": Param(0.0, "m", f"runout amplitude, plane {j}, order {k}", lo=-1e-3, hi=1e-3)
+        **{f"a{j}{k}": Param(0.0, "m", f"runout amplitude, plane {j}, order {k}", lo=0.0, hi=1e-3, step=1e-6)
            for j in PLANES for k in ORDERS},
         **{f"psi{j}{k}": Param(0.0, "rad", f"runout phase, plane {j}, order {k}", angle=True)
            for j in PLANES for k in ORDERS},

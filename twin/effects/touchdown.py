@@ -11,5 +11,6 @@ from twin.effects.base import Effect, Param, register
 class Touchdown(Effect):
     name = "touchdown"
     kind = "contact"
+    harmonic = True   # not touching in a steady run: nothing to add
     params = {"friction": Param(0.1, "1", "sliding friction coefficient of the backup bearing",
                                 fit=False, lo=0.0, hi=2.0)}

@@ -12,11 +12,16 @@ from twin.effects.base import Effect, Param, register
 @register
 class UMP(Effect):
     name = "ump"
+    harmonic = True
+    signature = "the motor's magnetic pull"
     planes = ("motor",)
     params = {
-        "scale": Param(1.0, "1", "multiplies k_m of the motor data", lo=0.0, hi=20.0),
-        "field_angle": Param(0.0, "rad", "pull axis angle theta_s0 at t = 0", angle=True),
+        "scale": Param(1.0, "1", "multiplies k_m of the motor data", lo=0.0, hi=20.0, step=0.2),
+        # the pull has no sign (u and -u pull alike), so the angle counts modulo pi
+        "field_angle": Param(0.0, "rad", "pull axis angle theta_s0 at t = 0", angle=True, period=math.pi,
+                             step=0.4),
     }
+    fit_grid = {"scale": (0.6, 1.5), "field_angle": tuple(k * math.pi / 4 for k in range(4))}
 
     def __init__(self, machine, values=None, others=None):
         super().__init__(machine, values, others)

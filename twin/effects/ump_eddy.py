@@ -12,9 +12,12 @@ from twin.effects.base import Effect, Param, register
 @register
 class UMPEddy(Effect):
     name = "ump_eddy"
+    harmonic = True
+    signature = "the motor's pull, weakened and turned back by rotor-cage currents"
     requires = ("ump",)
     planes = ("motor",)
-    params = {"tau": Param(0.1, "s", "rotor-cage time constant tau_r", lo=0.0, hi=100.0)}
+    params = {"tau": Param(0.1, "s", "rotor-cage time constant tau_r", lo=0.0, hi=100.0, step=0.5)}
+    fit_grid = {"tau": (0.3, 1.0, 3.0, 10.0)}
 
     def factor(self, slip_hz: float) -> complex:
         """1/(1 + j x), x = 2 pi f_slip tau."""

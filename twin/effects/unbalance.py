@@ -11,6 +11,7 @@ from twin.effects.base import Effect, Param, register
 @register
 class Unbalance(Effect):
     name = "unbalance"
+    harmonic = True
     planes = ("plane1", "plane2")
     params = {"scale": Param(1.0, "1", "multiplies the machine's unbalance", fit=False, lo=0.0)}
 

@@ -1,0 +1,125 @@
+"""Hold the model against a measurement: where it fails, line by line and in time."""
+from __future__ import annotations
+
+import numpy as np
+
+from twin import analysis
+from twin.analysis import CHANNELS
+from twin.evaluate import evaluator_for
+from twin.result import Result
+
+
+def noise_floor(meas) -> tuple[np.ndarray, float]:
+    """(noise RMS per channel m, NRMSE that a perfect model would leave)."""
+    sig = analysis.noise_floor(meas.displacements(), meas.fs)
+    m = meas.displacements()
+    mm = np.sum((m - m.mean(1, keepdims=True)) ** 2)
+    return sig, float(np.sqrt(len(meas) * np.sum(sig ** 2) / mm))
+
+
+def frequencies(meas) -> tuple[float, float]:
+    """(shaft frequency Hz, slip frequency Hz), record means."""
+    f_rot = float(np.mean(meas["speed_rpm"])) / 60
+    th = meas["theta"]
+    if meas.meta.get("angle_from") == "keyphasor":
+        f_rot = float((th[-1] - th[0]) / (meas.t[-1] - meas.t[0]) / (2 * np.pi))
+    return f_rot, float(np.mean(meas["slip_hz"]))
+
+
+def residual_lines(meas, residual: np.ndarray, n: int = 8, floor: float = 0.0):
+    """Largest lines of the residual's full spectrum per plane, labelled."""
+    f_rot, f_slip = frequencies(meas)
+    out = []
+    res_hz = 2.0 / meas.duration
+    for p, (a, b) in enumerate(((0, 1), (2, 3)), start=1):
+        f, A = analysis.full_spectrum(residual[a], residual[b], meas.fs)
+        for fr, amp in analysis.spectral_lines(f, A, n=n, floor=floor, min_sep_hz=res_hz):
+            out.append({"plane": p, "frequency_hz": fr, "amplitude_m": amp,
+                        "label": analysis.label_frequency(fr, f_rot, f_slip, max(res_hz, 0.01))})
+    out.sort(key=lambda l: -l["amplitude_m"])
+    return out
+
+
+def worst_stretches(t, residual: np.ndarray, n: int = 3, window_s: float | None = None):
+    """The windows of time where the residual's RMS is largest: [(t0, t1, rms m)]."""
+    T = t[-1] - t[0]
+    w = window_s or max(T / 16, 0.1)
+    edges = np.arange(t[0], t[-1] + 1e-12, w)
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        m = (t >= a) & (t < b)
+        if m.any():
+            out.append((float(a), float(b), float(np.sqrt(np.mean(residual[:, m] ** 2)))))
+    out.sort(key=lambda x: -x[2])
+    return [{"t_start_s": a, "t_end_s": b, "rms_m": r} for a, b, r in out[:n]]
+
+
+def beat_of(meas, x) -> dict:
+    f_rot, f_slip = frequencies(meas)
+    tm, X = analysis.one_x_track(meas.t, x, meas["theta"])
+    if len(tm) < 8:
+        return {"frequency_hz": None, "depth": None}
+    return analysis.beat(tm, X, f_max=min(2.0, f_rot / 4))
+
+
+def compare(meas, machine, names, engine: str = "auto") -> dict:
+    """The report of ``twin compare``: errors, 1X, beats, residual lines, worst stretches."""
+    ev = evaluator_for(meas, names, engine)
+    model = ev.signals(machine, names)
+    mdat = meas.displacements()
+    resid = (mdat - mdat.mean(1, keepdims=True)) - (model - model.mean(1, keepdims=True))
+    sig, nf = noise_floor(meas)
+    th = meas["theta"]
+    f_rot, f_slip = frequencies(meas)
+    rep = {
+        "measurement": meas.meta.get("source"),
+        "model_effects": ["amb", "unbalance", *[n for n in names if n not in ("amb", "unbalance")]],
+        "engine": ev.kind,
+        "speed_rpm": float(np.mean(meas["speed_rpm"])), "steady": ev.kind == "harmonic",
+        "f_rot_hz": f_rot, "f_slip_hz": f_slip,
+        "nrmse": analysis.nrmse(mdat, model),
+        "nrmse_channels": dict(zip(CHANNELS, analysis.nrmse_channels(mdat, model))),
+        "noise_floor_nrmse": nf,
+        "noise_rms_m": dict(zip(CHANNELS, map(float, sig))),
+        "one_x": {}, "beat": {},
+    }
+    for i, c in enumerate(CHANNELS):
+        Xm, Xy = analysis.one_x(mdat[i], th), analysis.one_x(model[i], th)
+        (am, pm), (ay, py) = analysis.amplitude_phase(Xm), analysis.amplitude_phase(Xy)
+        rep["one_x"][c] = {"measured_pkpk_m": am, "measured_lag_deg": pm, "model_pkpk_m": ay, "model_lag_deg": py}
+        rep["beat"][c] = {"measured": beat_of(meas, mdat[i]), "model": beat_of(meas, model[i])}
+    rep["residual_lines"] = residual_lines(meas, resid)
+    rep["worst_stretches"] = worst_stretches(meas.t, resid)
+    model_res = Result(meas.t, {**dict(zip(CHANNELS, model)), "theta": th}, {"source": "model"})
+    return rep, model_res
+
+
+def format_report(rep: dict) -> str:
+    um = 1e6
+    L = [f"measurement  {rep['measurement']}",
+         f"model        {' + '.join(rep['model_effects'])} ({rep['engine']})",
+         f"operating    {rep['speed_rpm']:.1f} rpm, f = {rep['f_rot_hz']:.3f} Hz, f_slip = {rep['f_slip_hz']:.4f} Hz",
+         f"NRMSE        {rep['nrmse']:.4f}   (noise floor {rep['noise_floor_nrmse']:.4f})",
+         "             " + "  ".join(f"{c} {v:.4f}" for c, v in rep["nrmse_channels"].items()),
+         "",
+         "1X (pk-pk um, lag deg)   measured          model",
+         ]
+    for c, v in rep["one_x"].items():
+        L.append(f"  {c:<4}                  {v['measured_pkpk_m'] * um:7.2f} {v['measured_lag_deg']:6.1f}   "
+                 f"{v['model_pkpk_m'] * um:7.2f} {v['model_lag_deg']:6.1f}")
+    L.append("")
+    L.append("beat (Hz, depth)         measured          model")
+    for c, v in rep["beat"].items():
+        a, b = v["measured"], v["model"]
+        fa = f"{a['frequency_hz']:.4f} {a['depth']:5.3f}" if a.get("frequency_hz") else "   -"
+        fb = f"{b['frequency_hz']:.4f} {b['depth']:5.3f}" if b.get("frequency_hz") else "   -"
+        L.append(f"  {c:<4}                  {fa:<17} {fb}")
+    L.append("")
+    L.append("residual lines (full spectrum of x + j y)")
+    for ln in rep["residual_lines"][:8]:
+        L.append(f"  plane {ln['plane']}  {ln['frequency_hz']:9.3f} Hz  {ln['amplitude_m'] * um:7.3f} um  "
+                 f"{ln['label'] or ''}")
+    L.append("largest residual")
+    for s in rep["worst_stretches"]:
+        L.append(f"  {s['t_start_s']:7.2f} - {s['t_end_s']:7.2f} s   RMS {s['rms_m'] * um:.3f} um")
+    return "\n".join(L)
