@@ -65,6 +65,7 @@ def beat_of(meas, x) -> dict:
 def compare(meas, machine, names, engine: str = "auto") -> dict:
     """The report of ``twin compare``: errors, 1X, beats, residual lines, worst stretches."""
     ev = evaluator_for(meas, names, engine)
+    align = ev.align(machine, names) if hasattr(ev, "align") else None
     model = ev.signals(machine, names)
     mdat = meas.displacements()
     resid = (mdat - mdat.mean(1, keepdims=True)) - (model - model.mean(1, keepdims=True))
@@ -81,7 +82,7 @@ def compare(meas, machine, names, engine: str = "auto") -> dict:
         "nrmse_channels": dict(zip(CHANNELS, analysis.nrmse_channels(mdat, model))),
         "noise_floor_nrmse": nf,
         "noise_rms_m": dict(zip(CHANNELS, map(float, sig))),
-        "one_x": {}, "beat": {},
+        "one_x": {}, "beat": {}, "angle_alignment": align,
     }
     for i, c in enumerate(CHANNELS):
         Xm, Xy = analysis.one_x(mdat[i], th), analysis.one_x(model[i], th)

@@ -71,6 +71,7 @@ class Problem:
         self.steady = is_steady(meas)
         self.harm = HarmonicEvaluator(meas) if self.steady else None
         self._td = None
+        self.alignment = None
 
     def evaluator(self, names):
         if self.harm is not None and has_harmonic_form(names):
@@ -99,15 +100,22 @@ class Problem:
 
 
 # fitting -----------------------------------------------------------------------------------
-def fit_candidate(pb: Problem, effect: str, fixed: dict[str, dict]) -> dict:
-    """Fit ``effect`` on top of the base model plus ``fixed`` (already chosen effects)."""
-    vars_ = fit_variables(effect)
+def fit_candidate(pb: Problem, effect: str | None, fixed: dict[str, dict]) -> dict:
+    """Fit ``effect`` on top of the base model plus ``fixed`` (already chosen effects).
+
+    The parameters of the effects already in the model (and of ``fixed``) are fitted
+    with it, from their present values, so that an effect fitted earlier without this
+    one can settle. ``effect=None`` refits the model as it is (the fair baseline)."""
+    own = fit_variables(effect) if effect is not None else []
+    refit = [v for e in [*pb.base, *fixed] for v in fit_variables(e) if v not in own]
+    vars_ = list(dict.fromkeys([*refit, *own]))
     names = pb.names_with([*fixed, *[e for e, _ in vars_]])
     ev = pb.evaluator(names)
     pairs = {(e, a): psi for e, _ in vars_ for a, psi in lookup(e).complex_pairs}
     linear = [(e, k) for (e, k) in vars_ if (e, k) in pairs]
     lin_angles = {(e, pairs[(e, a)]) for (e, a) in linear}
     nonlin = [(e, k) for (e, k) in vars_ if (e, k) not in linear and (e, k) not in lin_angles]
+    fixed = {**{e: dict(pb.machine.effects.get(e, {})) for e in pb.base}, **fixed}
 
     def params_of(x, lin=None):
         out = {e: dict(p) for e, p in fixed.items()}
@@ -120,20 +128,25 @@ def fit_candidate(pb: Problem, effect: str, fixed: dict[str, dict]) -> dict:
                 out[e][a], out[e][pairs[(e, a)]] = float(abs(c)), float(np.angle(c))
         return out
 
+    nuis = 2 if isinstance(ev, HarmonicEvaluator) else 0   # the rotor-angle alignment
+
     def objective(x):
+        if nuis:
+            ev.set_shift(x[len(x) - nuis:])
+            x = x[:len(x) - nuis]
         p = params_of(x)
         if linear:
             c, sse = _linear_solve(pb, ev, names, p, linear, pairs)
             return sse, c
         return float(np.sum(ev.sse(pb.machine_with(p), names))), None
 
-    start = _starts(pb, nonlin, fixed)
-    if nonlin:
+    start = [np.concatenate([x, np.zeros(nuis)]) for x in _starts(pb, nonlin, fixed, set(refit))]
+    if nonlin or nuis:
         scored = sorted(((objective(x)[0], tuple(x)) for x in start), key=lambda s: s[0])
         best_x, best_f = np.array(scored[0][1]), scored[0][0]
-        steps = np.array([lookup(e).params[k].step for e, k in nonlin])
-        lo = np.array([lookup(e).params[k].lo for e, k in nonlin])
-        hi = np.array([lookup(e).params[k].hi for e, k in nonlin])
+        steps = np.array([lookup(e).params[k].step for e, k in nonlin] + [0.3] * nuis)
+        lo = np.array([lookup(e).params[k].lo for e, k in nonlin] + [-1.0] * nuis)
+        hi = np.array([lookup(e).params[k].hi for e, k in nonlin] + [1.0] * nuis)
         n_refine = 2 if isinstance(ev, HarmonicEvaluator) else 1
         for f0, x0 in scored[:n_refine]:
             x0 = np.array(x0)
@@ -141,28 +154,31 @@ def fit_candidate(pb: Problem, effect: str, fixed: dict[str, dict]) -> dict:
             simplex = np.clip(simplex, lo, hi)
             r = minimize(lambda x: objective(np.clip(x, lo, hi))[0], x0, method="Nelder-Mead",
                          options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-9 * max(f0, 1e-30),
-                                  "maxfev": 400 if isinstance(ev, HarmonicEvaluator) else 40})
+                                  "maxfev": 600 if isinstance(ev, HarmonicEvaluator) else 40})
             if r.fun < best_f:
                 best_x, best_f = np.clip(r.x, lo, hi), r.fun
     else:
         best_x = np.zeros(0)
     best_f, lin = objective(best_x)
-    fitted = normalise(params_of(best_x, lin))
-    own = dict.fromkeys(e for e, _ in vars_)
-    return {"effect": effect, "fitted": {e: fitted[e] for e in own},
-            "all": fitted, "sse": best_f, "n_params": len(vars_), "names": names,
-            "engine": ev.kind}
+    fitted = normalise(params_of(best_x[:len(best_x) - nuis], lin))
+    mine = dict.fromkeys(e for e, _ in own)
+    return {"effect": effect, "fitted": {e: fitted[e] for e in mine},
+            "all": fitted, "sse": best_f, "n_params": len(own), "names": names,
+            "engine": ev.kind, "shift": tuple(best_x[len(best_x) - nuis:]) if nuis else None}
 
 
-def _starts(pb: Problem, nonlin, fixed):
-    """Starting points: the effect's grid (or its default), plus the values in the model."""
+def _starts(pb: Problem, nonlin, fixed, refit):
+    """Starting points: for a new effect its grid (or default); for a refitted one its value."""
     grids = []
     for e, k in nonlin:
         p = lookup(e).params[k]
-        g = lookup(e).fit_grid.get(k) or (p.default,)
-        cur = fixed.get(e, {}).get(k, pb.machine.effects.get(e, {}).get(k) if e in pb.base else None)
-        if cur is not None:
-            g = (cur, *g)
+        cur = fixed.get(e, {}).get(k)
+        if (e, k) in refit:
+            g = (cur if cur is not None else p.default,)
+        else:
+            g = lookup(e).fit_grid.get(k) or (p.default,)
+            if cur is not None:
+                g = (cur, *g)
         grids.append(tuple(dict.fromkeys(g)))
     return [np.array(x, float) for x in itertools.product(*grids)] if grids else [np.zeros(0)]
 
@@ -227,6 +243,8 @@ def evidence(pb: Problem, base_extra: dict, cand: dict) -> str:
     f_rot, f_slip = frequencies(pb.meas)
     ev = pb.evaluator(cand["names"])
     if isinstance(ev, HarmonicEvaluator):
+        if cand.get("shift") is not None:
+            ev.set_shift(cand["shift"])
         Yb = ev.coefficients(ev.steady_state(pb.machine_with(base_extra), pb.names_with(base_extra)))
         Yc = ev.coefficients(ev.steady_state(pb.machine_with(cand["all"]), cand["names"]))
         dY = Yc - Yb
@@ -237,7 +255,7 @@ def evidence(pb: Problem, base_extra: dict, cand: dict) -> str:
             fr = ev.nu[i] / (2 * np.pi)
             if z[i] < 0.1 * z[order[0]] or z[i] < 1e-9:
                 break
-            lab = analysis.label_frequency(fr, f_rot, f_slip, 1e-3) or f"{fr:.3f} Hz"
+            lab = analysis.label_frequency(fr, f_rot, f_slip, 0.01) or f"{fr:.3f} Hz"
             if lab not in [l for l, _ in lines]:
                 lines.append((lab, z[i]))
         parts = [f"{lab} ({amp * 1e6:.2f} um)" for lab, amp in lines[:3]]
@@ -299,11 +317,14 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
     pb = Problem(meas, machine, model_names)
     say = progress or (lambda s: None)
     names0 = pb.names_with({})
-    sse_base = pb.sse({}, names0)
+    base_fit = fit_candidate(pb, None, {})
+    sse_base = base_fit["sse"]
+    sse_given = _given_sse(pb)
     mm = pb.harm.mm if pb.harm is not None else float(np.sum((lambda m: (m - m.mean(1, keepdims=True)) ** 2)(meas.displacements())))
     cands = candidates_for(model_names)
+    best_shift = base_fit["shift"]
     chosen: dict[str, dict] = {}
-    verdict, first_round, sse_now = [], [], sse_base
+    verdict, first_round, sse_now, applied, notes = [], [], sse_base, None, []
     td_base: dict = {}
     for rnd in range(max_effects):
         results = []
@@ -327,6 +348,8 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         results.sort(key=lambda r: r["score"])
         if rnd == 0:
             first_round = results
+            best0 = next((r for r in results if r["significant"]), None)
+            applied = best0["all"] if best0 else None
             cands = [r["effect"] for r in results if r["significant"]]
         sig = [r for r in results if r["significant"]]
         if not sig:
@@ -334,9 +357,17 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         best = sig[0]
         verdict.append(best["effect"])
         chosen = {**chosen, **best["all"]}
+        best_shift = best["shift"]
         sse_now = pb.sse(chosen) if best["engine"] == "mujoco" and pb.harm is not None else best["sse"]
+        if best["engine"] == "mujoco":
+            notes.append(f"{best['effect']} has no harmonic form: no further effects were searched on top "
+                         "of it (each would need MuJoCo runs)")
+            break
     final_names = pb.names_with(chosen)
     ev = pb.evaluator(final_names)
+    if isinstance(ev, HarmonicEvaluator) and best_shift is not None:
+        ev.set_shift(best_shift)
+        pb.alignment = ev.alignment()
     model_sig = ev.signals(pb.machine_with(chosen), final_names)
     if ev is pb._td and pb.harm is not None:
         model_sig = pb.harm.signals(pb.machine_with(chosen), final_names)
@@ -344,18 +375,31 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
     report = {
         "measurement": meas.meta.get("source"),
         "model_effects": ["amb", "unbalance", *model_names],
-        "nrmse": math.sqrt(max(sse_base, 0) / mm),
+        "nrmse": math.sqrt(max(sse_given, 0) / mm),
         "noise_floor_nrmse": pb.nf,
         "candidates": [_public(r) for r in first_round],
         "unexplained": [{k: v for k, v in u.items() if k != "label"} | ({"label": u["label"]} if u["label"] else {})
                         for u in unexplained],
         "verdict": verdict,
-        "nrmse_after": math.sqrt(max(pb.sse(chosen, final_names), 0) / mm) if verdict else math.sqrt(max(sse_base, 0) / mm),
+        "nrmse_after": math.sqrt(max(sse_now, 0) / mm),
         "fitted": chosen,
         "engine": "harmonic" if pb.harm is not None else "mujoco",
+        "angle_alignment": pb.alignment,
+        "applied": applied,
+        "notes": notes,
     }
     report["_problem"] = pb
     return report
+
+
+def _given_sse(pb: Problem) -> float:
+    """The model exactly as given (only the rotor-angle alignment fitted)."""
+    names = pb.names_with({})
+    ev = pb.evaluator(names)
+    machine = pb.machine_with({})
+    if isinstance(ev, HarmonicEvaluator):
+        ev.align(machine, names)
+    return float(np.sum(ev.sse(machine, names)))
 
 
 class _scaled:
@@ -381,10 +425,8 @@ def applied_machine(report: dict, machine):
     """The machine file with the best significant effect added and fitted."""
     if not report["verdict"]:
         return None
-    best = report["verdict"][0]
-    cand = next(c for c in report["candidates"] if c["effect"] == best)
     eff = {n: dict(p) for n, p in machine.effects.items()}
-    for e, p in {**cand.get("with", {}), best: cand["params"]}.items():
+    for e, p in report["applied"].items():   # the best effect, and the model's refitted ones
         eff.setdefault(e, {}).update(p)
     return machine.with_effects(eff)
 

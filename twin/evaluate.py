@@ -38,6 +38,26 @@ def operating_point(meas) -> tuple[float, float, float]:
     return float(w), float(th0), float(np.mean(meas["slip_hz"]))
 
 
+def coverage_gap(pulse_idx, theta0, omega, t0, h) -> float:
+    """Largest gap (in samples, 0..1) between the sub-sample phases at which the pulses
+    sample the crossings. The period in samples P is known to about 1/revolutions; the
+    phases {c + k P} cover the sample grid in steps of 1/q, with q the smallest
+    denominator of a fraction within that tolerance of P's fractional part."""
+    if len(pulse_idx) < 3:
+        return 1.0
+    k = np.round((theta0 + omega * (t0 + h * pulse_idx)) / (2 * np.pi))
+    n_rev = float(k[-1] - k[0])
+    if n_rev < 2:
+        return 1.0
+    P = (pulse_idx[-1] - pulse_idx[0]) / n_rev
+    tol = 1.5 / n_rev
+    phi = P % 1.0
+    for q in range(1, int(n_rev) + 1):
+        if abs(q * phi - round(q * phi)) <= q * tol:
+            return 1.0 / q
+    return 1.0 / n_rev
+
+
 def _active(names):
     return [n for n in names if n not in ("amb", "unbalance", "touchdown")]
 
@@ -48,21 +68,106 @@ class HarmonicEvaluator:
     def __init__(self, meas, M: int = M_DEFAULT):
         self.meas = meas
         self.omega, self.theta0, self.slip = operating_point(meas)
+        self.omega_kp, self.theta0_kp = self.omega, self.theta0
         self.M = M
-        Omega = self.omega + math.pi * self.slip
         self.nodes = [(s * k, m) for k in (1, 2, 3) for s in (1, -1) for m in range(-M, M + 1)]
         self.index = {n: i for i, n in enumerate(self.nodes)}
-        self.nu = np.array([k * self.omega + 2 * m * Omega for k, m in self.nodes])
+        self.order = np.array([k + 2 * m for k, m in self.nodes], float)   # d nu / d omega
         mt = meas.displacements()
         mt = mt - mt.mean(axis=1, keepdims=True)
+        self.mt = mt
         self.m2 = np.sum(mt ** 2, axis=1)
         self.mm = float(self.m2.sum())
         t = meas.t
-        self.B = np.zeros((len(self.nodes), 4), complex)   # E^H m
+        self.tc = 0.5 * (t[0] + t[-1])
+        self.shift = (0.0, 0.0)
+        self._bounds = None
+        self._project(self.omega, expansions=True)
+
+    def _nu(self, omega):
+        Omega = omega + math.pi * self.slip
+        return np.array([k * omega + 2 * m * Omega for k, m in self.nodes])
+
+    def _project(self, omega, expansions=False):
+        """B = E^H m at spin omega; with ``expansions`` also the terms of B's expansion in
+        a small change of omega (t - t_c)^1, ^2, so that aligning costs no new projections."""
+        self.nu = self._nu(omega)
+        t, mt = self.meas.t, self.mt
+        B = np.zeros((len(self.nodes), 4), complex)
+        B1, B2 = np.zeros_like(B), np.zeros_like(B)
         for a in range(0, len(t), 20000):
-            E = np.exp(1j * np.outer(t[a:a + 20000], self.nu))
-            self.B += E.conj().T @ mt[:, a:a + 20000].T
+            tt = t[a:a + 20000]
+            E = np.exp(-1j * np.outer(tt, self.nu))
+            mm = mt[:, a:a + 20000].T
+            B += E.T @ mm
+            if expansions:
+                dt = (tt - self.tc)[:, None]
+                B1 += (E * dt).T @ mm
+                B2 += (E * dt * dt).T @ mm
+        self.B, self._omega_B = B, omega
+        if expansions:
+            self._B0, self._B1, self._B2, self._omega0 = B, B1, B2, omega
         self.G = self._gram(t)
+
+    def _shift(self, d_omega):
+        """Projections at omega0 + d_omega by the expansion (exp(-j dnu (t - t_c)) to 2nd order)."""
+        dnu = self.order[:, None] * d_omega
+        ph = np.exp(-1j * dnu * self.tc)
+        return ph * (self._B0 - 1j * dnu * self._B1 - 0.5 * dnu ** 2 * self._B2)
+
+    def shift_bounds(self) -> tuple[float, float]:
+        """What the keyphasor cannot tell: bounds on the angle at mid-record (rad) and on
+        omega (rad/s), from the pulses themselves. Their sub-sample phases, against the
+        fitted line, are usually spread over a whole sample, and the regression then
+        averages the quantisation out (bounds of 4 sigma). At speeds where a revolution
+        is a whole number of samples they are locked to one phase of the sampling, and
+        the keyphasor alone leaves up to half a sample of angle and a sample over the
+        record of drift. Without a keyphasor the angle is free."""
+        if self._bounds is not None:
+            return self._bounds
+        m, h = self.meas, float(np.median(np.diff(self.meas.t)))
+        T = float(m.t[-1] - m.t[0]) or h
+        w = self.omega_kp
+        if "keyphasor" not in m or m.meta.get("angle_from") != "keyphasor":
+            self._bounds = (math.pi, 2 * w * h / T)
+            return self._bounds
+        idx = np.nonzero(m["keyphasor"] > 0)[0]
+        gap = coverage_gap(idx, self.theta0_kp, w, m.t[0], h)
+        stat = 4 * 0.2887 / math.sqrt(max(len(idx), 1))
+        self._bounds = (w * h * (0.5 * gap + stat), w * h / T * (2 * gap + 4 * math.sqrt(12) * stat))
+        return self._bounds
+
+    def set_shift(self, x) -> None:
+        """Align the model's rotor angle: x = (angle shift, omega shift) in units of
+        ``shift_bounds``, each within [-1, 1]. Costs no new projections."""
+        dth_max, dw_max = self.shift_bounds()
+        dth, dw = float(x[0]) * dth_max, float(x[1]) * dw_max
+        self.shift = (float(x[0]), float(x[1]))
+        self.B = self._shift(dw)
+        self.nu = self._nu(self._omega0 + dw)
+        self.G = self._gram(self.meas.t)
+        self.omega = self.omega_kp + dw
+        self.theta0 = self.theta0_kp + dth - dw * self.tc
+
+    def alignment(self) -> dict:
+        dth_max, dw_max = self.shift_bounds()
+        return {"angle_shift_rad": self.shift[0] * dth_max, "omega_shift_rad_s": self.shift[1] * dw_max}
+
+    def align(self, machine, names) -> dict:
+        """Fit the angle alignment alone, for this model."""
+        from scipy.optimize import minimize
+
+        eff = build_effects(machine, _active(names))
+
+        def sse(x):
+            self.set_shift(x)
+            return float(np.sum(self.sse_of(self.coefficients(
+                SteadyState(machine, eff, self.omega, self.slip, self.theta0, self.M)))))
+
+        r = minimize(sse, np.zeros(2), method="Nelder-Mead", bounds=[(-1, 1), (-1, 1)],
+                     options={"initial_simplex": [[0, 0], [0.3, 0], [0, 0.3]], "xatol": 1e-3, "fatol": 0})
+        self.set_shift(r.x)
+        return self.alignment()
 
     def _gram(self, t):
         """G = E~^H E~ of the de-meaned line basis, in closed form (geometric series)."""

@@ -77,14 +77,14 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
         name = list(cols)[c]
         if not (allow_gaps and name in DISPLACEMENTS):
             hint = "; use --allow-gaps to mask short dropouts" if name in DISPLACEMENTS else ""
-            raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {data[r, c]} is not a finite number{hint}")
+            raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {float(data[r, c])} is not a finite number{hint}")
     t = ch["t"]
     if n < 2:
         raise MeasurementError(f"{path}: only {n} sample, need a record")
     dt = np.diff(t)
     if np.any(dt <= 0):
         r = int(np.nonzero(dt <= 0)[0][0])
-        raise MeasurementError(f"{path}: row {r + 3}, column 't': time {t[r + 1]!r} does not increase (previous {t[r]!r})")
+        raise MeasurementError(f"{path}: row {r + 3}, column 't': time {float(t[r + 1]):g} s does not increase (previous {float(t[r]):g} s)")
     h = float(np.median(dt))
     off = np.abs(dt - h) > 0.01 * h
     if off.any():
@@ -97,7 +97,7 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
         big = np.abs(v) > gap
         if big.any():
             r = int(np.nonzero(big)[0][0])
-            raise MeasurementError(f"{path}: row {r + 2}, column {c!r}: {v[r]!r} is larger than the bearing gap "
+            raise MeasurementError(f"{path}: row {r + 2}, column {c!r}: {float(v[r]):g} is larger than the bearing gap "
                                    f"{gap:g} m; displacements must be in metres")
         if allow_gaps:
             nanm = ~np.isfinite(v)
@@ -105,7 +105,7 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
     sp = ch["speed_rpm"]
     if np.any(sp <= 0):
         r = int(np.nonzero(sp <= 0)[0][0])
-        raise MeasurementError(f"{path}: row {r + 2}, column 'speed_rpm': speed {sp[r]!r} must be above zero")
+        raise MeasurementError(f"{path}: row {r + 2}, column 'speed_rpm': speed {float(sp[r]):g} rpm must be above zero")
     meta = {"source": str(path), "masked_samples": masked}
     if "slip_hz" not in ch:
         if machine is None:

@@ -1,0 +1,199 @@
+"""Diagnosis on data with a hidden effect that the twin makes itself (``twin simulate``
+with the effect on), diagnosed with the effect off."""
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin import measurement
+from twin.cli import main
+from twin.diagnose import diagnose
+from twin.machine import Machine
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "example_ump_2200rpm.csv.gz"
+NOISE = ["--noise-um", "0.3", "--offset-um", "5", "--seed", "3", "--settle", "1"]
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    """Simulate a record once per case: ``made(name, args)`` -> path."""
+    root = tmp_path_factory.mktemp("hidden")
+    cache = {}
+
+    def make(name, args):
+        if name not in cache:
+            p = root / f"{name}.csv.gz"
+            assert main(["simulate", *args, *NOISE, "--out", str(p)]) == 0
+            cache[name] = p
+        return cache[name]
+    return make
+
+
+def run(path, machine=None, names=()):
+    machine = machine or Machine.reference()
+    rep = diagnose(measurement.read(path, machine), machine, list(names))
+    rep.pop("_problem")
+    return rep
+
+
+def params(rep, effect):
+    c = next(c for c in rep["candidates"] if c["effect"] == effect)
+    return {**{f"{e}.{k}": v for e, p in c.get("with", {}).items() for k, v in p.items()},
+            **c["params"]}
+
+
+def angle_close(a, b, period=2 * math.pi, tol=0.1):
+    d = (a - b + period / 2) % period - period / 2
+    return abs(d) < tol
+
+
+def assert_found(rep, effect):
+    assert rep["verdict"] and rep["verdict"][0] == effect, rep["verdict"]
+    assert rep["candidates"][0]["effect"] == effect and rep["candidates"][0]["significant"]
+    # the error falls at least three-fold, to within twice the noise floor
+    assert rep["nrmse_after"] < rep["nrmse"] / 3
+    assert rep["nrmse_after"] < 2 * rep["noise_floor_nrmse"]
+
+
+def test_hidden_ump_is_found_and_fitted(made):
+    p = made("ump", ["--rpm", "2304", "--duration", "8", "--effects", "ump",
+                     "--set", "ump.scale=1.3", "--set", "ump.field_angle=2.1"])
+    rep = run(p)
+    assert_found(rep, "ump")
+    f = params(rep, "ump")
+    assert f["scale"] == pytest.approx(1.3, rel=0.1)
+    assert angle_close(f["field_angle"], 2.1, period=math.pi)
+    assert "f + f_slip" in rep["candidates"][0]["evidence"] and "beat at f_slip" in rep["candidates"][0]["evidence"]
+
+
+def test_hidden_anisotropy_is_found_and_fitted(made):
+    p = made("aniso", ["--rpm", "2000", "--duration", "3", "--effects", "anisotropy",
+                       "--set", "anisotropy.delta1=0.08", "--set", "anisotropy.delta2=-0.05"])
+    rep = run(p)
+    assert_found(rep, "anisotropy")
+    f = params(rep, "anisotropy")
+    assert f["delta1"] == pytest.approx(0.08, rel=0.1)
+    assert f["delta2"] == pytest.approx(-0.05, rel=0.1)
+
+
+def test_hidden_runout_is_found_and_fitted(made):
+    # 3100 rpm: the keyphasor pulses sample the crossings at spread sub-sample phases
+    # (at 3000 rpm, 100 samples a revolution, a 1X runout and half a sample of
+    # keyphasor phase cannot be told apart)
+    p = made("runout", ["--rpm", "3100", "--duration", "3", "--effects", "runout",
+                        "--set", "runout.a11=2e-6", "--set", "runout.psi11=0.5",
+                        "--set", "runout.a12=1e-6", "--set", "runout.psi12=1.0",
+                        "--set", "runout.a23=0.8e-6", "--set", "runout.psi23=2.0"])
+    rep = run(p)
+    assert_found(rep, "runout")
+    f = params(rep, "runout")
+    for k, a, psi in (("11", 2e-6, 0.5), ("12", 1e-6, 1.0), ("23", 0.8e-6, 2.0)):
+        assert f[f"a{k}"] == pytest.approx(a, rel=0.1)
+        assert angle_close(f[f"psi{k}"], psi)
+    for k in ("13", "21", "22"):
+        assert f[f"a{k}"] < 0.1 * 0.8e-6
+
+
+def test_hidden_ump_eddy_is_found_and_fitted(made):
+    # low speed (small slip) and a long rotor time constant: x = 2 pi f_slip tau ~ 1
+    p = made("eddy", ["--rpm", "1800", "--duration", "10", "--effects", "ump,ump_eddy",
+                      "--set", "ump.scale=1.3", "--set", "ump.field_angle=2.0", "--set", "ump_eddy.tau=4.0"])
+    rep = run(p)
+    assert_found(rep, "ump_eddy")
+    f = params(rep, "ump_eddy")
+    assert f["tau"] == pytest.approx(4.0, rel=0.1)
+    assert f["ump.scale"] == pytest.approx(1.3, rel=0.1)
+    assert angle_close(f["ump.field_angle"], 2.0, period=math.pi)
+
+
+def test_null_case_has_an_empty_verdict(made):
+    p = made("null", ["--rpm", "2500", "--duration", "3"])
+    rep = run(p)
+    assert rep["verdict"] == []
+    assert rep["nrmse"] < 2 * rep["noise_floor_nrmse"]
+    assert not any(c["significant"] for c in rep["candidates"])
+
+
+def test_foundation_tone_is_unexplained(made, tmp_path):
+    # a tone at a fixed 23 Hz, unrelated to the speed, on the x probes of plane 1
+    p = made("null", ["--rpm", "2500", "--duration", "3"])
+    res = measurement.read(p, Machine.reference())
+    tone = 2e-6 * np.sin(2 * np.pi * 23.0 * res.t + 0.3)
+    q = tmp_path / "tone.csv.gz"
+    measurement.write(res.with_channels(x1=res["x1"] + tone), q)
+    rep = run(q)
+    assert rep["verdict"] == []
+    u = rep["unexplained"][0]
+    assert u["frequency_hz"] == pytest.approx(23.0, abs=0.2)
+    assert u["amplitude_m"] == pytest.approx(2e-6, rel=0.15)
+    assert "x1" in u["channels"]
+
+
+@pytest.mark.skipif(not EXAMPLE.exists(), reason="shared/reference not beside the repository")
+def test_external_example_is_the_motor_pull():
+    meta = json.loads(EXAMPLE.with_name("example_ump_2200rpm.json").read_text())
+    rep = run(EXAMPLE)
+    assert_found(rep, "ump")
+    assert params(rep, "ump")["scale"] == pytest.approx(meta["effects"]["ump"]["scale"], rel=0.05)
+
+
+def test_two_effects_apply_then_diagnose_again(made, tmp_path, capsys):
+    p = made("two", ["--rpm", "2304", "--duration", "8", "--effects", "ump,anisotropy",
+                     "--set", "ump.scale=1.3", "--set", "ump.field_angle=0.4",
+                     "--set", "anisotropy.delta1=0.06", "--set", "anisotropy.delta2=0.04"])
+    fitted, out1, out2 = tmp_path / "fitted.toml", tmp_path / "d1.json", tmp_path / "d2.json"
+    assert main(["diagnose", str(p), "--json", str(out1), "--apply", str(fitted)]) == 0
+    d1 = json.loads(out1.read_text())
+    first = d1["verdict"][0]
+    assert first in ("ump", "anisotropy")
+    assert set(Machine.load(fitted).effects) >= {first}
+    assert main(["diagnose", str(p), "--machine", str(fitted), "--json", str(out2)]) == 0
+    d2 = json.loads(out2.read_text())
+    second = {"ump": "anisotropy", "anisotropy": "ump"}[first]
+    assert d2["model_effects"] == ["amb", "unbalance", first]
+    assert d2["verdict"][:1] == [second]
+    assert d2["nrmse_after"] < 2 * d2["noise_floor_nrmse"]
+    # the JSON carries the fields the issue names
+    for k in ("measurement", "model_effects", "nrmse", "noise_floor_nrmse", "candidates", "unexplained", "verdict"):
+        assert k in d1
+    for k in ("effect", "params", "nrmse", "significant", "evidence"):
+        assert k in d1["candidates"][0]
+    # compare on the fitted machine: the error falls
+    assert main(["compare", str(p), "--machine", str(fitted)]) == 0
+    assert "NRMSE" in capsys.readouterr().out
+
+
+def test_apply_refuses_to_overwrite_an_input(made):
+    p = made("null", ["--rpm", "2500", "--duration", "3"])
+    assert main(["diagnose", str(p), "--apply", str(p)]) == 2
+
+
+@pytest.mark.slow
+def test_a_users_own_effect_joins_the_diagnosis(tmp_path):
+    from twin.effects import Effect, Param, register, unregister
+
+    @register
+    class CrossStiffness(Effect):
+        """A cross-coupled stiffness at bearing 1 (a seal, say)."""
+        name = "cross_stiffness_test"
+        signature = "a cross-coupled stiffness at bearing 1"
+        params = {"k_xy": Param(0.0, "N/m", "cross-coupled stiffness", lo=-1e5, hi=1e5, step=4e3)}
+
+        def force(self, s):
+            z = self.machine["geometry"]["bearing1_z"]
+            x, y = s.at(z)
+            k = self.p["k_xy"]
+            return ((z, k * y, -k * x, 0.0),)
+
+    try:
+        p = tmp_path / "own.csv.gz"
+        assert main(["simulate", "--rpm", "2000", "--duration", "0.6", "--effects", "cross_stiffness_test",
+                     "--set", "cross_stiffness_test.k_xy=15000", "--noise-um", "0.3", "--seed", "2",
+                     "--settle", "0.5", "--out", str(p)]) == 0
+        rep = run(p)
+        assert rep["verdict"][:1] == ["cross_stiffness_test"]
+        assert params(rep, "cross_stiffness_test")["k_xy"] == pytest.approx(15000, rel=0.1)
+    finally:
+        unregister("cross_stiffness_test")

@@ -1,0 +1,113 @@
+"""Reading measurement files: the rotor angle from the keyphasor, offsets, refusals."""
+import gzip
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin import measurement
+from twin.measurement import MeasurementError
+from twin.result import Result, keyphasor_from_angle
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "example_ump_2200rpm.csv.gz"
+
+
+def angle_error(a, b):
+    """Largest difference of two rotor angles, modulo one revolution, rad."""
+    return float(np.max(np.abs(np.angle(np.exp(1j * (np.asarray(a) - b))))))
+
+
+def synthetic(tmp_path, rpm=3500.0, fs=5000.0, T=2.0, theta0=0.7, offsets=(3e-6, -2e-6, 1e-6, 4e-6), name="s.csv"):
+    t = np.arange(int(T * fs)) / fs
+    w = rpm * math.pi / 30
+    th = theta0 + w * t
+    x = 20e-6 * np.cos(th - 0.3)
+    ch = {"x1": x + offsets[0], "y1": 20e-6 * np.sin(th - 0.3) + offsets[1], "x2": x + offsets[2],
+          "y2": x + offsets[3], "speed_rpm": np.full_like(t, rpm), "slip_hz": np.full_like(t, 0.2),
+          "keyphasor": keyphasor_from_angle(th), "theta": th}
+    p = tmp_path / name
+    measurement.write(Result(t, ch), p)
+    return p, th
+
+
+def test_keyphasor_regression_recovers_the_angle(tmp_path, machine):
+    p, th = synthetic(tmp_path)
+    r = measurement.read(p, machine)
+    # the half-sample correction: ignoring it would leave omega dt/2 = 0.037 rad here
+    assert angle_error(r["theta"], th) < 8e-3   # 116 pulses, each +-dt/2: ~0.004 rad
+    X = 2 * np.mean(r["x1"] * np.exp(-1j * r["theta"]))
+    assert abs(X - 20e-6 * np.exp(-0.3j)) < 0.1e-6   # well under the ~1 um the issue quotes
+
+
+def test_probe_offsets_are_removed_and_reported(tmp_path, machine):
+    p, _ = synthetic(tmp_path)
+    r = measurement.read(p, machine)
+    assert r.meta["probe_offsets_m"]["y2"] == pytest.approx(4e-6, abs=0.1e-6)
+    assert abs(np.mean(r["x1"])) < 1e-12
+
+
+def test_a_doubled_or_missing_pulse_does_not_shift_the_count(tmp_path, machine):
+    p, th = synthetic(tmp_path)
+    lines = p.read_text().splitlines()
+    rows = [ln.split(",") for ln in lines[1:]]
+    pulses = [i for i, r in enumerate(rows) if r[-1] == "1"]
+    rows[pulses[3] + 1][-1] = "1"        # a double trigger
+    rows[pulses[10]][-1] = "0"           # a missed pulse
+    p.write_text("\n".join([lines[0]] + [",".join(r) for r in rows]) + "\n")
+    r = measurement.read(p, machine)
+    assert angle_error(r["theta"], th) < 8e-3
+
+
+def test_slip_from_the_table_when_no_column(tmp_path, machine):
+    p, _ = synthetic(tmp_path, rpm=2304.0)
+    lines = p.read_text().splitlines()
+    cut = [",".join(c for i, c in enumerate(ln.split(",")) if i != 6) for ln in lines]
+    p.write_text("\n".join(cut) + "\n")
+    r = measurement.read(p, machine)
+    assert r["slip_hz"][0] == pytest.approx(0.068)
+    assert r.meta["slip_from"] == "slip table"
+
+
+@pytest.mark.skipif(not EXAMPLE.exists(), reason="shared/reference not beside the repository")
+def test_reads_the_external_example(machine):
+    r = measurement.read(EXAMPLE, machine)
+    assert len(r) == 180000 and r.fs == pytest.approx(5000)
+    w = np.polyfit(r.t, r["theta"], 1)[0]
+    assert w == pytest.approx(2200 * math.pi / 30, rel=1e-5)
+
+
+@pytest.mark.parametrize("mangle,words", [
+    (lambda s: "", "empty file"),
+    (lambda s: s.splitlines()[0] + "\n", "header only"),
+    (lambda s: s.replace("x2,", "xx,", 1), "missing required column 'x2'"),
+    (lambda s: s.replace("slip_hz", "x1", 1), "duplicate column 'x1'"),
+    (lambda s: _field(s, 5, 2, "abc"), "row 5, column 'y1': 'abc' is not a number"),
+    (lambda s: _field(s, 7, 1, "nan"), "row 7, column 'x1'"),
+    (lambda s: _field(s, 9, 0, "0.0"), "row 9, column 't'"),
+    (lambda s: _field(s, 4, 3, "25.0"), "larger than the bearing gap"),
+    (lambda s: _field(s, 4, 5, "0"), "row 4, column 'speed_rpm'"),
+])
+def test_bad_files_are_refused_naming_row_and_column(tmp_path, machine, mangle, words):
+    p, _ = synthetic(tmp_path, T=0.01)
+    p.write_text(mangle(p.read_text()))
+    with pytest.raises(MeasurementError) as e:
+        measurement.read(p, machine)
+    assert words in str(e.value) and str(p) in str(e.value)
+
+
+def _field(text, row, col, value):
+    lines = text.splitlines()
+    f = lines[row - 1].split(",")
+    f[col] = value
+    lines[row - 1] = ",".join(f)
+    return "\n".join(lines) + "\n"
+
+
+def test_bad_gzip_and_cli_exit_status(tmp_path, capsys):
+    from twin.cli import main
+    p = tmp_path / "bad.csv.gz"
+    p.write_bytes(gzip.compress(b"t,x1\n0,1\n")[:-8] + b"garbage!")
+    assert main(["compare", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "bad gzip stream" in err and "Traceback" not in err and err.count("\n") == 1
