@@ -145,6 +145,26 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_view(args) -> int:
+    """Open a saved recording in the Rerun viewer.
+
+    The viewer checks for updates and sends anonymous usage analytics by default. To
+    turn both off: ``rerun analytics disable`` once (or RERUN_ANALYTICS=0 in the
+    environment), and ``RERUN_CHECK_FOR_UPDATES=0`` (twin view sets both for its viewer)."""
+    import os
+    from twin.cli import UsageError
+    from twin import recording
+
+    if not Path(args.path).exists():
+        raise UsageError(f"{args.path}: no such recording")
+    os.environ.setdefault("RERUN_ANALYTICS", "0")
+    os.environ.setdefault("RERUN_CHECK_FOR_UPDATES", "0")
+    try:
+        return recording.view(args.path)
+    except FileNotFoundError as e:
+        raise UsageError(str(e)) from None
+
+
 def add_subcommands(sub, machine_opts):
     s = sub.add_parser("compare", help="hold the model against a measurement")
     s.add_argument("measurement", metavar="MEAS", help="measurement file (.csv or .csv.gz)")
@@ -164,6 +184,12 @@ def add_subcommands(sub, machine_opts):
     s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording")
     s.add_argument("--allow-gaps", action="store_true", help="mask short NaN dropouts instead of refusing")
     s.set_defaults(func=cmd_diagnose)
+
+    s = sub.add_parser("view", help="open a saved recording in the Rerun viewer (analytics and update "
+                                    "checks off: see 'twin view --help')",
+                       description=cmd_view.__doc__)
+    s.add_argument("path", metavar="PATH", help="a .rrd recording")
+    s.set_defaults(func=cmd_view)
 
     s = sub.add_parser("demo", help="the main job on the reference machine: simulate, diagnose, record")
     s.add_argument("--out-dir", default="twin-demo", help="folder for the demo's files (default twin-demo)")

@@ -389,7 +389,27 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         "notes": notes,
     }
     report["_problem"] = pb
+    report["_results"] = first_round
+    report["_base_shift"] = base_fit["shift"]
     return report
+
+
+def variant_signals(meas, report) -> list[tuple[str, np.ndarray]]:
+    """Model signals (4, N) of each variant: the baseline, then each candidate as fitted."""
+    pb = report["_problem"]
+    out = []
+    ev = pb.evaluator(pb.names_with({}))
+    if isinstance(ev, HarmonicEvaluator) and report["_base_shift"] is not None:
+        ev.set_shift(report["_base_shift"])
+    out.append(("baseline", ev.signals(pb.machine_with({}), pb.names_with({}))))
+    for r in report["_results"]:
+        if r["engine"] == "harmonic":
+            pb.harm.set_shift(r["shift"])
+            sig = pb.harm.signals(pb.machine_with(r["all"]), r["names"])
+        else:
+            sig = TimeDomainEvaluator(meas).signals(pb.machine_with(r["all"]), r["names"])
+        out.append((r["effect"], sig))
+    return out
 
 
 def _given_sse(pb: Problem) -> float:

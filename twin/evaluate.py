@@ -80,6 +80,7 @@ class HarmonicEvaluator:
         self.mm = float(self.m2.sum())
         t = meas.t
         self.tc = 0.5 * (t[0] + t[-1])
+        self.h = float(np.median(np.diff(t)))
         self.shift = (0.0, 0.0)
         self._bounds = None
         self._project(self.omega, expansions=True)
@@ -171,7 +172,7 @@ class HarmonicEvaluator:
 
     def _gram(self, t):
         """G = E~^H E~ of the de-meaned line basis, in closed form (geometric series)."""
-        N, h, t0 = len(t), float(np.median(np.diff(t))), float(t[0])
+        N, h, t0 = len(t), self.h, float(t[0])
 
         def S(d):
             d = np.asarray(d, float)
@@ -202,7 +203,7 @@ class HarmonicEvaluator:
 
     def sse_of(self, Y: np.ndarray) -> np.ndarray:
         cross = np.real(np.sum(self.B.conj() * Y, axis=0))
-        quad = np.real(np.einsum("ac,ab,bc->c", Y.conj(), self.G, Y))
+        quad = np.real(np.sum(Y.conj() * (self.G @ Y), axis=0))
         return self.m2 - 2 * cross + quad
 
     def nrmse(self, machine, names) -> float:

@@ -50,35 +50,34 @@ class SteadyState:
                 R[self.index[(-k, 0)]] += np.conj(c)
             U += R @ lm.B_reading.T
         self.R = R
-        # resolvent at each node
-        X0 = np.empty((nn, NS), complex)
-        Xm = np.empty((nn, NS, 2), complex) if ump is not None else None
+        # resolvent at every node in one batched solve
         Bm = lm.B_force(ump.z_m) if ump is not None else None
-        for i, nu in enumerate(self.nu):
-            rhs = U[i][:, None] if Bm is None else np.hstack([U[i][:, None], Bm])
-            sol = lm.resolvent(nu, rhs)
-            X0[i] = sol[:, 0]
-            if Bm is not None:
-                Xm[i] = sol[:, 1:]
+        rhs = U[:, :, None] if Bm is None else np.concatenate([U[:, :, None], np.broadcast_to(Bm, (nn, NS, 2))], axis=2)
+        K = 1j * self.nu[:, None, None] * np.eye(NS)[None] - lm.A[None]
+        sol = np.linalg.solve(K, rhs)
+        X0 = sol[:, :, 0]
+        Xm = sol[:, :, 1:] if Bm is not None else None
         if ump is not None:
             Cm = lm.C_station(ump.z_m)
             k_c = lm.pull_stiffness()
             c0 = k_c / 2 * np.exp(2j * (ump.p["field_angle"] + theta0))
             Pp = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
             Pm = np.conj(Pp)
-            # D_n = Cm X0_n + Cm Xm_n (P+ D_(k,m-1) + P- D_(k,m+1))
-            A = np.eye(2 * nn, dtype=complex)
-            b = np.zeros(2 * nn, complex)
-            F = np.zeros((nn, 2, 2 * nn), complex)  # F_n = F[n] @ D
-            for i, (k, m) in enumerate(self.nodes):
-                b[2 * i:2 * i + 2] = Cm @ X0[i]
-                for P, mm in ((Pp, m - 1), (Pm, m + 1)):
-                    j = self.index.get((k, mm))
-                    if j is not None:
-                        F[i][:, 2 * j:2 * j + 2] += P
-                A[2 * i:2 * i + 2] -= (Cm @ Xm[i]) @ F[i]
-            D = np.linalg.solve(A, b)
-            self.X = X0 + np.einsum("nsa,nab,b->ns", Xm, F, D)
+            # D_n = Cm X0_n + Cm Xm_n (P+ D_(k,m-1) + P- D_(k,m+1)), all nodes at once
+            jm = np.array([self.index.get((k, m - 1), -1) for k, m in self.nodes])
+            jp = np.array([self.index.get((k, m + 1), -1) for k, m in self.nodes])
+            Hm = Cm[None] @ Xm                                   # (nn, 2, 2)
+            A4 = np.zeros((nn, 2, nn, 2), complex)
+            A4[np.arange(nn), :, np.arange(nn), :] = np.eye(2)
+            for j, P in ((jm, Pp), (jp, Pm)):
+                ok = np.nonzero(j >= 0)[0]
+                A4[ok, :, j[ok], :] -= Hm[ok] @ P
+            D = np.linalg.solve(A4.reshape(2 * nn, 2 * nn), (X0 @ Cm.T).reshape(-1)).reshape(nn, 2)
+            FD = np.zeros((nn, 2), complex)
+            for j, P in ((jm, Pp), (jp, Pm)):
+                ok = np.nonzero(j >= 0)[0]
+                FD[ok] += D[j[ok]] @ P.T
+            self.X = X0 + np.einsum("nsa,na->ns", Xm, FD)
         else:
             self.X = X0
         self.Y = self.X @ lm.C_sensors.T + R   # reading coefficients (x1, y1, x2, y2)

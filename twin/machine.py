@@ -148,8 +148,8 @@ def validate(raw: dict) -> dict:
 class Machine:
     """A validated machine with its derived constants (paper eq 11, eq 12)."""
 
-    def __init__(self, data: dict, source: str = "<dict>"):
-        self.data = validate(data)
+    def __init__(self, data: dict, source: str = "<dict>", _checked: bool = False):
+        self.data = data if _checked else validate(data)
         self.source = source
 
     # construction ---------------------------------------------------------
@@ -179,10 +179,17 @@ class Machine:
         return cls.load(None)
 
     def with_effects(self, effects: dict[str, dict]) -> "Machine":
-        """A copy whose [effects] tables are replaced by ``effects``."""
-        raw = copy.deepcopy(self.data)
-        raw["effects"] = copy.deepcopy(effects)
-        return Machine(raw, self.source)
+        """A copy whose [effects] tables are replaced by ``effects`` (checked)."""
+        from twin.effects import REGISTRY, check_effect_params
+
+        out = {}
+        for name, params in effects.items():
+            if name not in REGISTRY:
+                raise MachineError(f"unknown effect [effects.{name}]; valid effects: {', '.join(sorted(REGISTRY))}")
+            out[name] = check_effect_params(name, params, f"effects.{name}")
+        data = dict(self.data)   # the machine sections are checked and never mutated
+        data["effects"] = out
+        return Machine(data, self.source, _checked=True)
 
     def __getitem__(self, section: str) -> dict:
         return self.data[section]

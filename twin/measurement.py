@@ -190,11 +190,22 @@ def rotor_angle(t, speed_rpm, keyphasor=None):
 
 
 # writing ----------------------------------------------------------------------------
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write to a temporary name beside ``path`` and rename into place."""
+def temporary_beside(path) -> tuple[int, str]:
+    """A new temporary file beside ``path`` (same folder, so a rename is atomic), with the
+    permissions a plain new file would get: (fd, name)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return fd, tmp
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write to a temporary name beside ``path`` and rename into place."""
+    path = Path(path)
+    fd, tmp = temporary_beside(path)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)

@@ -1,0 +1,46 @@
+"""Benchmark: `twin diagnose` on a 32 s record at 5 kHz, beside one plain simulation of
+the same record, measured in one run. Goals: diagnosis under 60 s of wall time, and
+faster than the record lasts (ratio to record length <= 0.5).
+
+    python scripts/bench_diagnose.py [--duration 32]
+"""
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from twin import measurement
+from twin.cli import add_sensor_errors
+from twin.diagnose import diagnose
+from twin.engine import Options, simulate
+from twin.machine import Machine
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=32.0)
+    ap.add_argument("--rpm", type=float, default=2304.0)
+    a = ap.parse_args()
+    ref = Machine.reference()
+    hidden = ref.with_effects({"ump": {"scale": 1.3, "field_angle": 2.1}})
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "bench.csv.gz"
+        t0 = time.perf_counter()
+        res = simulate(hidden, ["ump"], rpm=a.rpm, duration=a.duration, settle=3.0, options=Options(progress=False))
+        t_sim = time.perf_counter() - t0
+        measurement.write(add_sensor_errors(res, 0.3, 5.0, 1), path)
+        t0 = time.perf_counter()
+        meas = measurement.read(path, ref)
+        rep = diagnose(meas, ref, [])
+        t_diag = time.perf_counter() - t0
+    print(f"record: {a.duration:g} s at 5 kHz, {a.rpm:g} rpm, hidden ump (scale 1.3)")
+    print(f"verdict: {rep['verdict']}, NRMSE {rep['nrmse']:.4f} -> {rep['nrmse_after']:.4f} "
+          f"(noise floor {rep['noise_floor_nrmse']:.4f})")
+    print(f"plain simulation of the record (incl. 3 s settle): {t_sim:7.2f} s")
+    print(f"twin diagnose (read + fit all candidates):        {t_diag:7.2f} s   (goal < 60 s)")
+    print(f"diagnose / simulation:    {t_diag / t_sim:.3f}")
+    print(f"diagnose / record length: {t_diag / a.duration:.3f}   (goal <= 0.5)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,287 @@
+"""Rerun recordings of runs, comparisons and diagnoses.
+
+Rerun is imported only here, and only when a recording is asked for. Everything is
+logged in bulk with ``send_columns``. A saved recording is written to a temporary name
+and renamed when complete, so a killed run never leaves a truncated file behind.
+
+Entity paths (stable: scripts and tests read them), displacements in um:
+  /signals/{x1,y1,x2,y2}/{measured,model,residual}   time series on timeline ``time`` (s)
+  /signals/{ch}/variants/{name}                     diagnose: each model variant
+  /orbit/plane{1,2}/{measured,model}[_1x]            one line strip per revolution window
+  /orbit/plane{1,2}/{measured,model}_keyphasor       the keyphasor dot on each orbit
+  /envelope/{ch}/{measured,model}                    once-per-revolution peak-to-peak
+  /spectrum/plane{1,2}/{measured,model,residual}     full spectrum of x + j y (Hz, um)
+  /spectrum/plane{1,2}/peaks                         labelled peaks (1X, f + f_slip, ...)
+  /operating/speed_rpm, /operating/slip_hz
+  /error/nrmse                                       diagnose: NRMSE by variant (timeline ``variant``)
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from twin import analysis
+from twin.analysis import CHANNELS
+
+UM = 1e6
+COLOURS = {"measured": (31, 119, 180), "model": (255, 127, 14), "residual": (214, 39, 40)}
+VARIANT_COLOURS = [(44, 160, 44), (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127)]
+SPECTRUM_SPAN = 4.0     # show the full spectrum out to +- this many shaft orders
+ORBIT_REVS = 2          # revolutions per orbit strip
+
+
+def available() -> bool:
+    try:
+        import rerun  # noqa: F401
+        return True
+    except ImportError:
+        return False
+
+
+def _rr():
+    import rerun as rr
+    import rerun.blueprint as rrb
+    return rr, rrb
+
+
+class Recording:
+    """A recording stream that saves to ``path`` (file sink, renamed when complete) or
+    streams to a viewer at ``url``."""
+
+    def __init__(self, name: str, path=None, url: str | None = None):
+        rr, _ = _rr()
+        self.rr = rr
+        self.path = Path(path) if path is not None else None
+        self.rec = rr.RecordingStream(f"twin_{name}", recording_id=f"twin-{name}", send_properties=False)
+        if self.path is not None:
+            from twin.measurement import temporary_beside
+            fd, tmp = temporary_beside(self.path)
+            os.close(fd)
+            self.tmp = Path(tmp)
+            self.rec.save(str(self.tmp))
+        elif url is not None:
+            self.rec.connect_grpc(url)
+        else:
+            raise ValueError("a recording needs a path or a viewer url")
+
+    def scalars(self, entity, t, values, colour=None, name=None):
+        rr = self.rr
+        if colour is not None:
+            self.rec.log(entity, rr.SeriesLines(colors=[colour], names=[name or entity.rsplit("/", 1)[-1]]),
+                         static=True)
+        self.rec.send_columns(entity, indexes=[rr.TimeColumn("time", duration=np.asarray(t, float))],
+                              columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
+
+    def strips(self, entity, t, strips, colour, radius=0.15):
+        rr = self.rr
+        self.rec.send_columns(entity, indexes=[rr.TimeColumn("time", duration=np.asarray(t, float))],
+                              columns=rr.LineStrips2D.columns(strips=[[s] for s in strips]))
+        self.rec.log(entity, rr.LineStrips2D.from_fields(colors=[colour], radii=[radius]), static=True)
+
+    def points(self, entity, t, xy, colour, radius=1.0):
+        rr = self.rr
+        self.rec.send_columns(entity, indexes=[rr.TimeColumn("time", duration=np.asarray(t, float))],
+                              columns=rr.Points2D.columns(positions=np.asarray(xy, float)))
+        self.rec.log(entity, rr.Points2D.from_fields(colors=[colour], radii=[radius]), static=True)
+
+    def static(self, entity, archetype):
+        self.rec.log(entity, archetype, static=True)
+
+    def close(self, blueprint=None):
+        if blueprint is not None:
+            self.rec.send_blueprint(blueprint)
+        self.rec.flush()
+        self.rec.disconnect()
+        if self.path is not None:
+            os.replace(self.tmp, self.path)
+
+    def abort(self):
+        try:
+            self.rec.disconnect()
+        finally:
+            if self.path is not None and self.tmp.exists():
+                self.tmp.unlink()
+
+
+# pieces ----------------------------------------------------------------------------------
+def _revolution_windows(theta, revs=ORBIT_REVS):
+    k = np.floor((theta - theta[0]) / (2 * np.pi) / revs).astype(int)
+    edges = np.concatenate([[0], np.nonzero(np.diff(k))[0] + 1, [len(theta)]])
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b - a > 3]
+
+
+def log_signals(R: Recording, t, sig: np.ndarray, kind: str):
+    for i, c in enumerate(CHANNELS):
+        R.scalars(f"/signals/{c}/{kind}", t, sig[i] * UM, COLOURS.get(kind), f"{c} {kind} (um)")
+
+
+def log_orbits(R: Recording, t, sig: np.ndarray, theta, kind: str):
+    """Raw and 1X-filtered orbits per revolution window, with the keyphasor dot."""
+    wins = _revolution_windows(theta)
+    if not wins:
+        return
+    colour = COLOURS.get(kind, (100, 100, 100))
+    X1 = [analysis.one_x(sig[i], theta) for i in range(4)]
+    for p, (a, b) in ((1, (0, 1)), (2, (2, 3))):
+        tm = [t[s] for s, _ in wins]
+        raw = [np.column_stack([sig[a][s:e], -sig[b][s:e]]) * UM for s, e in wins]
+        fx = [np.column_stack([np.real(X1[a] * np.exp(1j * theta[s:e])),
+                               -np.real(X1[b] * np.exp(1j * theta[s:e]))]) * UM for s, e in wins]
+        R.strips(f"/orbit/plane{p}/{kind}", tm, raw, colour)
+        R.strips(f"/orbit/plane{p}/{kind}_1x", tm, fx, tuple(int(0.5 * c + 127) for c in colour), radius=0.25)
+        # keyphasor dot: where the rotor is as the mark passes the x probes (first sample of each window)
+        R.points(f"/orbit/plane{p}/{kind}_keyphasor", tm, np.array([r[0] for r in raw]), colour, radius=1.2)
+
+
+def log_envelope(R: Recording, t, sig: np.ndarray, theta, kind: str):
+    wins = _revolution_windows(theta, revs=1)
+    if not wins:
+        return
+    tm = np.array([0.5 * (t[s] + t[e - 1]) for s, e in wins])
+    for i, c in enumerate(CHANNELS):
+        pp = np.array([np.ptp(sig[i][s:e]) for s, e in wins]) * UM
+        R.scalars(f"/envelope/{c}/{kind}", tm, pp, COLOURS.get(kind), f"{c} {kind} pk-pk (um)")
+
+
+def log_spectrum(R: Recording, sig: np.ndarray, fs: float, f_rot: float, f_slip: float, kind: str, peaks=False):
+    rr = R.rr
+    span = SPECTRUM_SPAN * f_rot
+    for p, (a, b) in ((1, (0, 1)), (2, (2, 3))):
+        f, A = analysis.full_spectrum(sig[a], sig[b], fs, pad=2)
+        m = np.abs(f) <= span
+        f, A = f[m], A[m] * UM
+        step = max(1, len(f) // 20000)
+        R.static(f"/spectrum/plane{p}/{kind}",
+                 rr.LineStrips2D([np.column_stack([f[::step], -A[::step]])], colors=[COLOURS.get(kind)],
+                                 radii=[0.05]))
+        if peaks:
+            lines = analysis.spectral_lines(f, A, n=6, min_sep_hz=0.05)
+            labels = [analysis.label_frequency(fr, f_rot, f_slip, 0.05) or f"{fr:.2f} Hz" for fr, _ in lines]
+            R.static(f"/spectrum/plane{p}/peaks",
+                     rr.Points2D([(fr, -amp) for fr, amp in lines], labels=[f"{l} {amp:.2f} um" for l, (_, amp)
+                                                                             in zip(labels, lines)],
+                                 colors=[COLOURS.get(kind)], radii=[0.3], show_labels=True))
+
+
+def log_operating(R: Recording, t, res):
+    R.scalars("/operating/speed_rpm", t, res["speed_rpm"], (44, 160, 44), "speed (rpm)")
+    R.scalars("/operating/slip_hz", t, res["slip_hz"], (148, 103, 189), "slip (Hz)")
+
+
+def blueprint(kinds=("measured", "model", "residual"), with_error=False):
+    _, rrb = _rr()
+    signals = rrb.Vertical(*[rrb.TimeSeriesView(name=f"{c} (um)", origin=f"/signals/{c}") for c in CHANNELS])
+    orbits = rrb.Horizontal(rrb.Spatial2DView(name="orbit plane 1 (um)", origin="/orbit/plane1"),
+                            rrb.Spatial2DView(name="orbit plane 2 (um)", origin="/orbit/plane2"))
+    right = [orbits,
+             rrb.TimeSeriesView(name="envelope pk-pk (um)", origin="/envelope"),
+             rrb.Horizontal(rrb.Spatial2DView(name="full spectrum plane 1 (Hz, um)", origin="/spectrum/plane1"),
+                            rrb.Spatial2DView(name="full spectrum plane 2 (Hz, um)", origin="/spectrum/plane2")),
+             rrb.Horizontal(rrb.TimeSeriesView(name="speed (rpm)", origin="/operating/speed_rpm"),
+                            rrb.TimeSeriesView(name="slip (Hz)", origin="/operating/slip_hz"))]
+    if with_error:
+        right.append(rrb.TimeSeriesView(name="NRMSE by model variant", origin="/error"))
+    return rrb.Blueprint(rrb.Horizontal(signals, rrb.Vertical(*right), column_shares=[2, 3]),
+                         collapse_panels=True)
+
+
+# whole recordings ---------------------------------------------------------------------------
+def _frequencies(res):
+    from twin.compare import frequencies
+    return frequencies(res)
+
+
+def save_simulation(res, path, machine=None, url=None):
+    """A simulation alone: /signals/*/model, orbits, envelope, spectrum, operating point."""
+    R = Recording("simulate", path, url)
+    try:
+        write_simulation(R, res)
+        R.close(blueprint(kinds=("model",)))
+    except BaseException:
+        R.abort()
+        raise
+
+
+def write_simulation(R, res, t_offset: float = 0.0):
+    sig = res.displacements()
+    t = res.t + t_offset
+    log_signals(R, t, sig, "model")
+    log_orbits(R, t, sig, res["theta"], "model")
+    log_envelope(R, t, sig, res["theta"], "model")
+    log_operating(R, t, res)
+
+
+def save_compare(meas, models: dict, rep: dict, path, url=None):
+    """Measured against model: signals with residual, orbits, envelopes, spectra."""
+    R = Recording("compare", path, url)
+    try:
+        _write_compare(R, meas, models["model"].displacements())
+        R.close(blueprint())
+    except BaseException:
+        R.abort()
+        raise
+
+
+def _raw_measured(meas) -> np.ndarray:
+    """The measured channels as in the file (probe offsets put back)."""
+    off = meas.meta.get("probe_offsets_m", {})
+    return np.vstack([meas[c] + off.get(c, 0.0) for c in CHANNELS])
+
+
+def _write_compare(R, meas, model):
+    t, th = meas.t + meas.meta.get("t0", 0.0), meas["theta"]
+    m = meas.displacements()
+    resid = (m - m.mean(1, keepdims=True)) - (model - model.mean(1, keepdims=True))
+    f_rot, f_slip = _frequencies(meas)
+    log_signals(R, t, _raw_measured(meas), "measured")
+    log_signals(R, t, model, "model")
+    log_signals(R, t, resid, "residual")
+    for kind, s in (("measured", m), ("model", model)):
+        log_orbits(R, t, s, th, kind)
+        log_envelope(R, t, s, th, kind)
+    for kind, s in (("measured", m), ("model", model), ("residual", resid)):
+        log_spectrum(R, s, meas.fs, f_rot, f_slip, kind, peaks=kind != "model")
+    log_operating(R, t, meas)
+
+
+def save_diagnosis(meas, rep: dict, path, url=None):
+    """Measured against each model variant (baseline, then each candidate), with
+    /error/nrmse by variant: scrubbing the ``variant`` timeline shows the error falling."""
+    from twin.diagnose import variant_signals
+
+    rr = _rr()[0]
+    R = Recording("diagnose", path, url)
+    try:
+        variants = variant_signals(meas, rep)
+        t = meas.t + meas.meta.get("t0", 0.0)
+        best_name = rep["verdict"][0] if rep["verdict"] else "baseline"
+        best = dict(variants)[best_name]
+        _write_compare(R, meas, best)
+        for k, (name, sig) in enumerate(variants):
+            col = VARIANT_COLOURS[k % len(VARIANT_COLOURS)]
+            for i, c in enumerate(CHANNELS):
+                R.scalars(f"/signals/{c}/variants/{name}", t, sig[i] * UM, col, f"{c} model: {name} (um)")
+        nr = [rep["nrmse"]] + [next(c["nrmse"] for c in rep["candidates"] if c["effect"] == n)
+                               for n, _ in variants[1:]]
+        R.rec.log("/error/nrmse", rr.SeriesLines(colors=[(214, 39, 40)], names=["NRMSE"]), static=True)
+        R.rec.send_columns("/error/nrmse", indexes=[rr.TimeColumn("variant", sequence=np.arange(len(nr)))],
+                           columns=rr.Scalars.columns(scalars=np.array(nr)))
+        R.static("/error/variants", rr.TextDocument(
+            "\n".join(f"{k}: {n}  NRMSE {v:.4f}" for k, ((n, _), v) in enumerate(zip(variants, nr)))))
+        R.close(blueprint(with_error=True))
+    except BaseException:
+        R.abort()
+        raise
+
+
+def view(path) -> int:
+    """Open a saved recording in the Rerun viewer (spawns ``rerun``)."""
+    import shutil
+    import subprocess
+
+    exe = shutil.which("rerun")
+    if exe is None:
+        raise FileNotFoundError("the Rerun viewer ('rerun') is not installed; pip install rerun-sdk")
+    return subprocess.call([exe, str(path)])
