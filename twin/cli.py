@@ -74,11 +74,18 @@ def cmd_simulate(args) -> int:
         raise UsageError("--rpm, --duration and --fs must be above zero")
     opts = Options(fs=args.fs, controller=args.controller, controller_hz=args.controller_hz, dt=args.dt)
     stopped = None
+    streamer = None
+    if args.connect:
+        from twin import recording
+        streamer = recording.Streamer(args.connect)
     try:
         res = simulate(machine, names, rpm=args.rpm, duration=args.duration, rpm_end=args.rpm_end,
-                       settle=args.settle, options=opts)
+                       settle=args.settle, options=opts, on_block=streamer)
     except SimulationError as e:
         stopped, res = e, e.result
+    finally:
+        if streamer is not None:
+            streamer.close()
     res = add_sensor_errors(res, args.noise_um, args.offset_um, args.seed)
     desc = describe_run(args, machine, names)
     if res is not None and len(res) and args.out:
@@ -171,6 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--dt", type=float, default=1e-4, help="largest integration step, s")
     s.add_argument("--out", metavar="FILE", help="measurement file to write (.csv or .csv.gz)")
     s.add_argument("--rrd", metavar="PATH", help="also save a Rerun recording")
+    s.add_argument("--connect", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
+                   help="stream to a running Rerun viewer while simulating (default: the local viewer)")
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("modes", help="linear model: rotor modes and damped critical speeds")

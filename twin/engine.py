@@ -285,11 +285,14 @@ class Simulation:
             k += cnt
         return "rotor.angle"
 
-    def run(self, profile: SpeedProfile, t_record: float = 0.0, start: str = "steady") -> Result:
+    def run(self, profile: SpeedProfile, t_record: float = 0.0, start: str = "steady",
+            on_block=None, block_s: float = 0.25) -> Result:
         """Integrate from the profile's start to its end; record from t_record on.
 
         ``start``: "steady" begins in the harmonic steady state of the start speed (a
-        machine that has been running), "levitated" at the centred rotor."""
+        machine that has been running), "levitated" at the centred rotor.
+        ``on_block(result_so_far, i0, i1)`` is called with each new block of samples
+        (every ``block_s`` s of record), for live streaming."""
         if start not in ("steady", "levitated"):
             raise ValueError(f"start must be 'steady' or 'levitated', not {start!r}")
         m, d = self.model, self.data
@@ -312,6 +315,7 @@ class Simulation:
         bar = _Progress(self.opt.progress, n_total)
         contact_on = False
         step = 0
+        sent, block_n = 0, max(1, int(round(block_s * self.opt.fs)))
         mujoco.set_mjcb_control(cb)
         try:
             while step < n_total:
@@ -319,6 +323,9 @@ class Simulation:
                     self._digital_tick(s, profile, ctrl_steps * dt)
                 if step >= n_skip and (step - n_skip) % self.steps_per_sample == 0 and rec.i < n_samples:
                     rec.sample(s, profile)
+                    if on_block is not None and (rec.i - sent >= block_n or rec.i == n_samples):
+                        on_block(rec.result(), sent, rec.i)
+                        sent = rec.i
                 nstep = min(base - step % base, n_total - step)
                 mujoco.mj_step(m, d, nstep)
                 step += nstep
@@ -473,7 +480,7 @@ class _Progress:
 
 
 def simulate(machine, effects=(), rpm=2000.0, duration=1.0, rpm_end=None, settle=3.0,
-             options: Options | None = None) -> Result:
+             options: Options | None = None, on_block=None) -> Result:
     """Run the spindle at constant ``rpm`` (or a ramp to ``rpm_end``) and record ``duration`` s
     after ``settle`` s of settling. Record time starts at 0 with the rotor angle at 0."""
     sim = Simulation(machine, effects, options)
@@ -481,6 +488,6 @@ def simulate(machine, effects=(), rpm=2000.0, duration=1.0, rpm_end=None, settle
         prof = SpeedProfile.constant(machine, rpm, duration, settle)
     else:
         prof = SpeedProfile.ramp(machine, rpm, rpm_end, duration, settle)
-    res = sim.run(prof, t_record=0.0)
+    res = sim.run(prof, t_record=0.0, on_block=on_block)
     res.meta.update({"rpm": rpm, "rpm_end": rpm_end, "duration": duration, "settle": settle})
     return res

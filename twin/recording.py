@@ -213,6 +213,28 @@ def write_simulation(R, res, t_offset: float = 0.0):
     log_operating(R, t, res)
 
 
+class Streamer:
+    """Streams a running simulation to a viewer block by block: signals, envelope,
+    orbits and operating point of each new block as it is computed."""
+
+    def __init__(self, url: str):
+        self.R = Recording("simulate", url=url)
+        self.R.rec.send_blueprint(blueprint(kinds=("model",)))
+
+    def __call__(self, res, i0: int, i1: int):
+        # whole revolutions only: start the block at the first pulse at or after i0
+        part = res.slice(res.t[i0], res.t[i1 - 1] + 0.5 / res.fs)
+        write_simulation(self.R, part)
+        self.R.rec.flush()
+
+    def close(self):
+        self.R.rec.flush()
+        self.R.rec.disconnect()
+
+
+DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
 def save_compare(meas, models: dict, rep: dict, path, url=None):
     """Measured against model: signals with residual, orbits, envelopes, spectra."""
     R = Recording("compare", path, url)

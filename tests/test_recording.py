@@ -1,0 +1,155 @@
+"""Rerun recordings, read back with Rerun's own reader."""
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from twin import measurement
+from twin.analysis import CHANNELS
+from twin.cli import main
+
+rr_chunk = pytest.importorskip("rerun.chunk")
+
+
+def rows(path, entity):
+    r = rr_chunk.RrdReader(str(path))
+    return sum(c.num_rows for c in r.stream() if c.entity_path == entity and not c.is_static)
+
+
+def values(path, entity):
+    r = rr_chunk.RrdReader(str(path))
+    out = []
+    for c in r.stream():
+        if c.entity_path == entity and not c.is_static:
+            rb = c.to_record_batch()
+            col = [n for n in rb.schema.names if n.endswith("scalars")][0]
+            t = [n for n in rb.schema.names if n == "time"][0]
+            v = rb.column(col).to_pylist()
+            import pyarrow as pa
+            tn = rb.column(t).cast(pa.int64()).to_pylist()     # duration, ns
+            out += list(zip(tn, [x[0] for x in v]))
+    out.sort()
+    return np.array([v for _, v in out])
+
+
+@pytest.fixture(scope="module")
+def record(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rrd")
+    p = d / "m.csv.gz"
+    assert main(["simulate", "--rpm", "2304", "--duration", "1.0", "--settle", "0.5", "--effects", "ump",
+                 "--set", "ump.scale=1.3", "--noise-um", "0.3", "--offset-um", "5", "--seed", "4",
+                 "--out", str(p), "--rrd", str(d / "sim.rrd")]) == 0
+    return d, p
+
+
+def test_simulation_recording(record):
+    d, _ = record
+    path = d / "sim.rrd"
+    paths = set(rr_chunk.RrdReader(str(path)).store().schema().entity_paths())
+    for c in CHANNELS:
+        assert f"/signals/{c}/model" in paths and f"/envelope/{c}/model" in paths
+        assert f"/signals/{c}/measured" not in paths        # a simulation alone has only /model
+    assert {"/orbit/plane1/model", "/orbit/plane2/model", "/orbit/plane1/model_1x",
+            "/orbit/plane1/model_keyphasor", "/operating/speed_rpm", "/operating/slip_hz"} <= paths
+    assert rows(path, "/signals/x1/model") == 5000
+    assert rr_chunk.RrdReader(str(path)).blueprints()
+
+
+def test_compare_recording_holds_the_file_values(record):
+    d, p = record
+    out = d / "cmp.rrd"
+    assert main(["compare", str(p), "--rrd", str(out)]) == 0
+    paths = set(rr_chunk.RrdReader(str(out)).store().schema().entity_paths())
+    for c in CHANNELS:
+        for k in ("measured", "model", "residual"):
+            assert f"/signals/{c}/{k}" in paths
+    for pl in (1, 2):
+        for k in ("measured", "model", "residual", "peaks"):
+            assert f"/spectrum/plane{pl}/{k}" in paths
+        assert f"/orbit/plane{pl}/measured" in paths and f"/orbit/plane{pl}/model" in paths
+    assert rows(out, "/signals/x1/measured") == 5000
+    raw = np.loadtxt(__import__("gzip").open(p, "rt"), delimiter=",", skiprows=1, usecols=1)
+    np.testing.assert_allclose(values(out, "/signals/x1/measured"), raw * 1e6, rtol=1e-9, atol=1e-9)
+    n_rev = rows(out, "/orbit/plane1/measured")
+    assert 15 <= n_rev <= 20          # 38.4 rev/s for 1 s, two revolutions per strip
+    assert rr_chunk.RrdReader(str(out)).blueprints()
+
+
+def test_diagnose_recording_has_each_variant_and_the_error(record):
+    d, p = record
+    out = d / "diag.rrd"
+    assert main(["diagnose", str(p), "--rrd", str(out)]) == 0
+    paths = set(rr_chunk.RrdReader(str(out)).store().schema().entity_paths())
+    for v in ("baseline", "ump", "anisotropy", "runout", "ump_eddy"):
+        assert f"/signals/x1/variants/{v}" in paths
+    assert rows(out, "/error/nrmse") == 5
+    nr = values_seq(out, "/error/nrmse")
+    assert nr[0] > 3 * min(nr)         # the error falls as the effect is added
+
+
+def values_seq(path, entity):
+    r = rr_chunk.RrdReader(str(path))
+    for c in r.stream():
+        if c.entity_path == entity and not c.is_static:
+            rb = c.to_record_batch()
+            col = [n for n in rb.schema.names if n.endswith("scalars")][0]
+            return [x[0] for x in rb.column(col).to_pylist()]
+
+
+def test_a_failed_recording_leaves_no_file(record, monkeypatch):
+    from twin import recording
+    d, p = record
+    out = d / "broken.rrd"
+
+    def boom(*a, **k):
+        raise RuntimeError("killed half way")
+    monkeypatch.setattr(recording, "log_spectrum", boom)
+    with pytest.raises(RuntimeError):
+        recording.save_compare(measurement.read(p), {"model": measurement.read(p)}, {}, out)
+    assert not out.exists()
+    assert not list(d.glob(".broken.rrd.*"))
+
+
+def test_rerun_is_not_imported_without_a_recording(tmp_path):
+    code = ("import sys; from twin.cli import main; "
+            f"main(['simulate', '--rpm', '2000', '--duration', '0.05', '--settle', '0', '--out', r'{tmp_path / 'a.csv'}']); "
+            "main(['compare', r'" + str(tmp_path / "a.csv") + "']); "
+            "print('RERUN' if 'rerun' in sys.modules else 'NO-RERUN')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip().endswith("NO-RERUN"), out.stdout + out.stderr
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_live_streaming_to_a_headless_server_on_loopback(tmp_path):
+    port = _free_port()
+    saved = tmp_path / "arrived.rrd"
+    server = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-grpc", "--port", str(port),
+                               "--bind", "127.0.0.1", "--save", str(saved)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 30
+        while time.time() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.2)
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        assert main(["simulate", "--rpm", "2304", "--duration", "0.6", "--settle", "0.2", "--effects", "ump",
+                     "--connect", url]) == 0
+        time.sleep(1.5)
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    r = rr_chunk.RrdReader(str(saved))
+    chunks = [c for c in r.stream() if c.entity_path == "/signals/x1/model" and not c.is_static]
+    assert sum(c.num_rows for c in chunks) == 3000
+    assert len(chunks) >= 2           # it came block by block, not at the end
