@@ -153,3 +153,25 @@ def test_live_streaming_to_a_headless_server_on_loopback(tmp_path):
     chunks = [c for c in r.stream() if c.entity_path == "/signals/x1/model" and not c.is_static]
     assert sum(c.num_rows for c in chunks) == 3000
     assert len(chunks) >= 2           # it came block by block, not at the end
+
+
+def _lavapipe():
+    import glob
+    return bool(glob.glob("/usr/share/vulkan/icd.d/lvp_icd*.json"))
+
+
+@pytest.mark.viewer
+@pytest.mark.skipif(not _lavapipe() and not os.environ.get("CI"),
+                    reason="no Vulkan software renderer (apt-get install mesa-vulkan-drivers); CI installs it")
+def test_the_real_viewer_shows_the_recording(record, tmp_path):
+    from twin import recording
+    d, p = record
+    rrd = d / "view.rrd"
+    assert main(["compare", str(p), "--rrd", str(rrd)]) == 0
+    png = tmp_path / "viewer.png"
+    recording.screenshot(rrd, png, port=_free_port())
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 50_000
+    import struct
+    w, h = struct.unpack(">II", data[16:24])
+    assert (w, h) == (1920, 1080)

@@ -10,10 +10,11 @@ Entity paths (stable: scripts and tests read them), displacements in um:
   /orbit/plane{1,2}/{measured,model}[_1x]            one line strip per revolution window
   /orbit/plane{1,2}/{measured,model}_keyphasor       the keyphasor dot on each orbit
   /envelope/{ch}/{measured,model}                    once-per-revolution peak-to-peak
-  /spectrum/plane{1,2}/{measured,model,residual}     full spectrum of x + j y (Hz, um)
+  /spectrum/plane{1,2}/{measured,model,residual}     full spectrum of x + j y (Hz, dB re 1 um)
   /spectrum/plane{1,2}/peaks                         labelled peaks (1X, f + f_slip, ...)
   /operating/speed_rpm, /operating/slip_hz
   /error/nrmse                                       diagnose: NRMSE by variant (timeline ``variant``)
+  /error/nrmse_by_variant                            the same as a bar chart
 """
 from __future__ import annotations
 
@@ -153,14 +154,15 @@ def log_spectrum(R: Recording, sig: np.ndarray, fs: float, f_rot: float, f_slip:
         m = np.abs(f) <= span
         f, A = f[m], A[m] * UM
         step = max(1, len(f) // 20000)
+        db = 20 * np.log10(np.maximum(A, 1e-4))          # dB re 1 um; screen y points down
         R.static(f"/spectrum/plane{p}/{kind}",
-                 rr.LineStrips2D([np.column_stack([f[::step], -A[::step]])], colors=[COLOURS.get(kind)],
-                                 radii=[0.05]))
+                 rr.LineStrips2D([np.column_stack([f[::step], -db[::step]])], colors=[COLOURS.get(kind)],
+                                 radii=[0.1]))
         if peaks:
             lines = analysis.spectral_lines(f, A, n=6, min_sep_hz=0.05)
             labels = [analysis.label_frequency(fr, f_rot, f_slip, 0.05) or f"{fr:.2f} Hz" for fr, _ in lines]
             R.static(f"/spectrum/plane{p}/peaks",
-                     rr.Points2D([(fr, -amp) for fr, amp in lines], labels=[f"{l} {amp:.2f} um" for l, (_, amp)
+                     rr.Points2D([(fr, -20 * np.log10(max(amp, 1e-4))) for fr, amp in lines], labels=[f"{l} {amp:.2f} um" for l, (_, amp)
                                                                              in zip(labels, lines)],
                                  colors=[COLOURS.get(kind)], radii=[0.3], show_labels=True))
 
@@ -172,18 +174,28 @@ def log_operating(R: Recording, t, res):
 
 def blueprint(kinds=("measured", "model", "residual"), with_error=False):
     _, rrb = _rr()
-    signals = rrb.Vertical(*[rrb.TimeSeriesView(name=f"{c} (um)", origin=f"/signals/{c}") for c in CHANNELS])
+    main = rrb.Vertical(*[rrb.TimeSeriesView(name=f"{c} (um)", origin=f"/signals/{c}",
+                                             contents=[f"/signals/{c}/{k}" for k in kinds])
+                          for c in CHANNELS], name="measured, model, residual")
+    if with_error:
+        variants = rrb.Vertical(*[rrb.TimeSeriesView(name=f"{c}: model variants (um)", origin=f"/signals/{c}",
+                                                     contents=[f"/signals/{c}/measured", f"/signals/{c}/variants/**"])
+                                  for c in CHANNELS], name="model variants")
+        signals = rrb.Tabs(main, variants)
+    else:
+        signals = main
     orbits = rrb.Horizontal(rrb.Spatial2DView(name="orbit plane 1 (um)", origin="/orbit/plane1"),
                             rrb.Spatial2DView(name="orbit plane 2 (um)", origin="/orbit/plane2"))
     right = [orbits,
              rrb.TimeSeriesView(name="envelope pk-pk (um)", origin="/envelope"),
-             rrb.Horizontal(rrb.Spatial2DView(name="full spectrum plane 1 (Hz, um)", origin="/spectrum/plane1"),
-                            rrb.Spatial2DView(name="full spectrum plane 2 (Hz, um)", origin="/spectrum/plane2")),
+             rrb.Horizontal(rrb.Spatial2DView(name="full spectrum plane 1 (Hz, dB re 1 um)", origin="/spectrum/plane1"),
+                            rrb.Spatial2DView(name="full spectrum plane 2 (Hz, dB re 1 um)", origin="/spectrum/plane2")),
              rrb.Horizontal(rrb.TimeSeriesView(name="speed (rpm)", origin="/operating/speed_rpm"),
                             rrb.TimeSeriesView(name="slip (Hz)", origin="/operating/slip_hz"))]
     if with_error:
-        right.append(rrb.TimeSeriesView(name="NRMSE by model variant", origin="/error"))
-    return rrb.Blueprint(rrb.Horizontal(signals, rrb.Vertical(*right), column_shares=[2, 3]),
+        right.append(rrb.BarChartView(name="NRMSE by model variant (baseline first)", origin="/error/nrmse_by_variant"))
+    return rrb.Blueprint(rrb.Horizontal(signals, rrb.Vertical(*right, row_shares=[3, 2, 3, 2] + ([2] if with_error else [])),
+                                        column_shares=[2, 3]),
                          collapse_panels=True)
 
 
@@ -264,7 +276,7 @@ def _write_compare(R, meas, model):
         log_orbits(R, t, s, th, kind)
         log_envelope(R, t, s, th, kind)
     for kind, s in (("measured", m), ("model", model), ("residual", resid)):
-        log_spectrum(R, s, meas.fs, f_rot, f_slip, kind, peaks=kind != "model")
+        log_spectrum(R, s, meas.fs, f_rot, f_slip, kind, peaks=kind == "measured")
     log_operating(R, t, meas)
 
 
@@ -290,12 +302,30 @@ def save_diagnosis(meas, rep: dict, path, url=None):
         R.rec.log("/error/nrmse", rr.SeriesLines(colors=[(214, 39, 40)], names=["NRMSE"]), static=True)
         R.rec.send_columns("/error/nrmse", indexes=[rr.TimeColumn("variant", sequence=np.arange(len(nr)))],
                            columns=rr.Scalars.columns(scalars=np.array(nr)))
+        R.static("/error/nrmse_by_variant", rr.BarChart(np.array(nr)))
         R.static("/error/variants", rr.TextDocument(
             "\n".join(f"{k}: {n}  NRMSE {v:.4f}" for k, ((n, _), v) in enumerate(zip(variants, nr)))))
         R.close(blueprint(with_error=True))
     except BaseException:
         R.abort()
         raise
+
+
+def screenshot(rrd_path, png_path, port: int = 9877, settle_s: float = 3.0) -> None:
+    """Open a saved recording in a headless Rerun viewer and save a screenshot (PNG).
+
+    Needs a Vulkan adapter; on a machine without a GPU, Mesa's software renderer
+    lavapipe (Debian: mesa-vulkan-drivers) serves."""
+    import time
+    from rerun.experimental import ViewerClient
+
+    v = ViewerClient.spawn(headless=True, port=port, hide_welcome_screen=True)
+    try:
+        v.open([str(Path(rrd_path).resolve())])
+        time.sleep(settle_s)
+        v.save_screenshot(str(Path(png_path).resolve()))
+    finally:
+        v.quit()
 
 
 def view(path) -> int:
