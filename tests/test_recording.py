@@ -20,20 +20,17 @@ def rows(path, entity):
     return sum(c.num_rows for c in r.stream() if c.entity_path == entity and not c.is_static)
 
 
-def values(path, entity):
-    r = rr_chunk.RrdReader(str(path))
+def values(path, entity, index="time"):
+    """The scalars logged on ``entity``, ordered by their ``index`` timeline."""
+    import pyarrow as pa
     out = []
-    for c in r.stream():
+    for c in rr_chunk.RrdReader(str(path)).stream():
         if c.entity_path == entity and not c.is_static:
             rb = c.to_record_batch()
-            col = [n for n in rb.schema.names if n.endswith("scalars")][0]
-            t = [n for n in rb.schema.names if n == "time"][0]
-            v = rb.column(col).to_pylist()
-            import pyarrow as pa
-            tn = rb.column(t).cast(pa.int64()).to_pylist()     # duration, ns
-            out += list(zip(tn, [x[0] for x in v]))
-    out.sort()
-    return np.array([v for _, v in out])
+            col = next(n for n in rb.schema.names if n.endswith("scalars"))
+            idx = rb.column(index).cast(pa.int64()).to_pylist()
+            out += zip(idx, (x[0] for x in rb.column(col).to_pylist()))
+    return np.array([v for _, v in sorted(out)])
 
 
 @pytest.fixture(scope="module")
@@ -87,17 +84,8 @@ def test_diagnose_recording_has_each_variant_and_the_error(record):
     for v in ("baseline", "ump", "anisotropy", "runout", "ump_eddy"):
         assert f"/signals/x1/variants/{v}" in paths
     assert rows(out, "/error/nrmse") == 5
-    nr = values_seq(out, "/error/nrmse")
+    nr = values(out, "/error/nrmse", index="variant")
     assert nr[0] > 3 * min(nr)         # the error falls as the effect is added
-
-
-def values_seq(path, entity):
-    r = rr_chunk.RrdReader(str(path))
-    for c in r.stream():
-        if c.entity_path == entity and not c.is_static:
-            rb = c.to_record_batch()
-            col = [n for n in rb.schema.names if n.endswith("scalars")][0]
-            return [x[0] for x in rb.column(col).to_pylist()]
 
 
 def test_a_failed_recording_leaves_no_file(record, monkeypatch):

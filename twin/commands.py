@@ -148,17 +148,17 @@ def cmd_demo(args) -> int:
 def cmd_view(args) -> int:
     """Open a saved recording in the Rerun viewer.
 
-    The viewer checks for updates and sends anonymous usage analytics by default. To
-    turn both off: ``rerun analytics disable`` once (or RERUN_ANALYTICS=0 in the
-    environment), and ``RERUN_CHECK_FOR_UPDATES=0`` (twin view sets both for its viewer)."""
-    import os
+    Privacy: the Rerun viewer sends anonymous usage analytics and checks for updates by
+    default. Turn analytics off once with `rerun analytics disable` (`rerun analytics
+    config` shows the setting). Turn the update check off in the viewer's settings
+    (menu > Settings: "Check for updates on startup"); Rerun 0.41 keeps it as a saved
+    preference and has no command-line or environment switch for it. Recordings that
+    twin writes never touch the network."""
     from twin.cli import UsageError
     from twin import recording
 
     if not Path(args.path).exists():
         raise UsageError(f"{args.path}: no such recording")
-    os.environ.setdefault("RERUN_ANALYTICS", "0")
-    os.environ.setdefault("RERUN_CHECK_FOR_UPDATES", "0")
     try:
         return recording.view(args.path)
     except FileNotFoundError as e:
