@@ -58,7 +58,8 @@ def assert_found(rep, effect):
 
 
 def test_hidden_ump_is_found_and_fitted(made):
-    p = made("ump", ["--rpm", "2304", "--duration", "8", "--effects", "ump",
+    # one beat period at least: 1/f_slip = 14.7 s at 2304 rpm
+    p = made("ump", ["--rpm", "2304", "--duration", "15", "--effects", "ump",
                      "--set", "ump.scale=1.3", "--set", "ump.field_angle=2.1"])
     rep = run(p)
     assert_found(rep, "ump")
@@ -97,13 +98,14 @@ def test_hidden_runout_is_found_and_fitted(made):
 
 
 def test_hidden_ump_eddy_is_found_and_fitted(made):
-    # low speed (small slip) and a long rotor time constant: x = 2 pi f_slip tau ~ 1
-    p = made("eddy", ["--rpm", "1800", "--duration", "10", "--effects", "ump,ump_eddy",
-                      "--set", "ump.scale=1.3", "--set", "ump.field_angle=2.0", "--set", "ump_eddy.tau=4.0"])
+    # low speed (small slip, below the slip table) and a long rotor time constant:
+    # x = 2 pi f_slip tau = 1.2; the record holds one beat period (16.1 s)
+    p = made("eddy", ["--rpm", "2200", "--duration", "16.5", "--effects", "ump,ump_eddy",
+                      "--set", "ump.scale=1.3", "--set", "ump.field_angle=2.0", "--set", "ump_eddy.tau=3.0"])
     rep = run(p)
     assert_found(rep, "ump_eddy")
     f = params(rep, "ump_eddy")
-    assert f["tau"] == pytest.approx(4.0, rel=0.1)
+    assert f["tau"] == pytest.approx(3.0, rel=0.1)
     assert f["ump.scale"] == pytest.approx(1.3, rel=0.1)
     assert angle_close(f["ump.field_angle"], 2.0, period=math.pi)
 
@@ -112,6 +114,11 @@ def test_null_case_has_an_empty_verdict(made):
     p = made("null", ["--rpm", "2500", "--duration", "3"])
     rep = run(p)
     assert rep["verdict"] == []
+    # too short for the pull (one beat period, 1/f_slip = 12.2 s): said, not silently skipped
+    from twin.slip import slip_hz
+    sk = {s["effect"]: s for s in rep["skipped"]}
+    f_slip = slip_hz(Machine.reference(), 2500)
+    assert set(sk) == {"ump", "ump_eddy"} and sk["ump"]["needs_s"] == pytest.approx(1 / f_slip, rel=0.01)
     assert rep["nrmse"] < 2 * rep["noise_floor_nrmse"]
     assert not any(c["significant"] for c in rep["candidates"])
 
@@ -140,7 +147,7 @@ def test_external_example_is_the_motor_pull():
 
 
 def test_two_effects_apply_then_diagnose_again(made, tmp_path, capsys):
-    p = made("two", ["--rpm", "2304", "--duration", "8", "--effects", "ump,anisotropy",
+    p = made("two", ["--rpm", "2304", "--duration", "15", "--effects", "ump,anisotropy",
                      "--set", "ump.scale=1.3", "--set", "ump.field_angle=0.4",
                      "--set", "anisotropy.delta1=0.06", "--set", "anisotropy.delta2=0.04"])
     fitted, out1, out2 = tmp_path / "fitted.toml", tmp_path / "d1.json", tmp_path / "d2.json"

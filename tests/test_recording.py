@@ -37,7 +37,8 @@ def values(path, entity, index="time"):
 def record(tmp_path_factory):
     d = tmp_path_factory.mktemp("rrd")
     p = d / "m.csv.gz"
-    assert main(["simulate", "--rpm", "2304", "--duration", "1.0", "--settle", "0.5", "--effects", "ump",
+    # 15 s: one beat period, so that diagnose fits the pull
+    assert main(["simulate", "--rpm", "2304", "--duration", "15.0", "--settle", "0.5", "--effects", "ump",
                  "--set", "ump.scale=1.3", "--noise-um", "0.3", "--offset-um", "5", "--seed", "4",
                  "--out", str(p), "--rrd", str(d / "sim.rrd")]) == 0
     return d, p
@@ -52,7 +53,7 @@ def test_simulation_recording(record):
         assert f"/signals/{c}/measured" not in paths        # a simulation alone has only /model
     assert {"/orbit/plane1/model", "/orbit/plane2/model", "/orbit/plane1/model_1x",
             "/orbit/plane1/model_keyphasor", "/operating/speed_rpm", "/operating/slip_hz"} <= paths
-    assert rows(path, "/signals/x1/model") == 5000
+    assert rows(path, "/signals/x1/model") == 75000
     assert rr_chunk.RrdReader(str(path)).blueprints()
 
 
@@ -68,11 +69,11 @@ def test_compare_recording_holds_the_file_values(record):
         for k in ("measured", "model", "residual", "peaks"):
             assert f"/spectrum/plane{pl}/{k}" in paths
         assert f"/orbit/plane{pl}/measured" in paths and f"/orbit/plane{pl}/model" in paths
-    assert rows(out, "/signals/x1/measured") == 5000
+    assert rows(out, "/signals/x1/measured") == 75000
     raw = np.loadtxt(__import__("gzip").open(p, "rt"), delimiter=",", skiprows=1, usecols=1)
     np.testing.assert_allclose(values(out, "/signals/x1/measured"), raw * 1e6, rtol=1e-9, atol=1e-9)
     n_rev = rows(out, "/orbit/plane1/measured")
-    assert 15 <= n_rev <= 20          # 38.4 rev/s for 1 s, two revolutions per strip
+    assert 285 <= n_rev <= 290        # 38.4 rev/s for 15 s, two revolutions per strip
     assert rr_chunk.RrdReader(str(out)).blueprints()
 
 

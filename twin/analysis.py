@@ -18,16 +18,30 @@ def _demean(a: np.ndarray) -> np.ndarray:
     return a - a.mean(axis=-1, keepdims=True)
 
 
-def nrmse(measured: np.ndarray, model: np.ndarray) -> float:
-    """Overall NRMSE of (4, N) arrays (PHYSICS.md error measure)."""
-    m, y = _demean(np.asarray(measured, float)), _demean(np.asarray(model, float))
-    return float(np.sqrt(np.sum((m - y) ** 2) / np.sum(m ** 2)))
+def _demean_kept(a: np.ndarray, mask) -> np.ndarray:
+    """De-meaned over the kept samples; masked samples (mask False) set to zero."""
+    a = np.asarray(a, float)
+    if mask is None:
+        return _demean(a)
+    w = np.asarray(mask, float)
+    return (a - (a * w).sum(axis=-1, keepdims=True) / w.sum()) * w
 
 
-def nrmse_channels(measured: np.ndarray, model: np.ndarray) -> list[float]:
+def residual(measured, model, mask=None) -> np.ndarray:
+    """(measured - model), each channel de-meaned (over the kept samples)."""
+    return _demean_kept(measured, mask) - _demean_kept(model, mask)
+
+
+def nrmse(measured: np.ndarray, model: np.ndarray, mask=None) -> float:
+    """Overall NRMSE of (4, N) arrays (PHYSICS.md error measure), over the kept samples."""
+    m = _demean_kept(measured, mask)
+    return float(np.sqrt(np.sum(residual(measured, model, mask) ** 2) / np.sum(m ** 2)))
+
+
+def nrmse_channels(measured: np.ndarray, model: np.ndarray, mask=None) -> list[float]:
     """Per-channel NRMSE, each normalised by its own measured mean square."""
-    m, y = _demean(np.asarray(measured, float)), _demean(np.asarray(model, float))
-    return [float(np.sqrt(np.sum((a - b) ** 2) / np.sum(a ** 2))) for a, b in zip(m, y)]
+    m, r = _demean_kept(measured, mask), residual(measured, model, mask)
+    return [float(np.sqrt(np.sum(b ** 2) / np.sum(a ** 2))) for a, b in zip(m, r)]
 
 
 def noise_floor(signals: np.ndarray, fs: float) -> np.ndarray:

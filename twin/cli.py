@@ -69,6 +69,9 @@ def cmd_simulate(args) -> int:
     from twin import measurement
     from twin.engine import Options, SimulationError, simulate
 
+    from twin.commands import _refuse_overwrite
+    _refuse_overwrite(args.out, args.machine)
+    _refuse_overwrite(args.rrd, args.machine, args.out)
     machine, names = machine_from_args(args, _effect_list(args.effects))
     if args.duration <= 0 or args.fs <= 0 or args.rpm <= 0:
         raise UsageError("--rpm, --duration and --fs must be above zero")
@@ -193,13 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from twin.diagnose import RecordTooShort
     from twin.measurement import MeasurementError
 
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (UsageError, MachineError, MeasurementError) as e:
+    except (UsageError, MachineError, MeasurementError, RecordTooShort) as e:
         print(f"twin {args.command}: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -75,8 +75,8 @@ def cmd_diagnose(args) -> int:
     t0 = time.monotonic()
     tty = sys.stderr.isatty()
     rep = diagnose(meas, machine, names, progress=(lambda s: print(f"  {s}", file=sys.stderr)) if tty else None)
-    rep["wall_time_s"] = time.monotonic() - t0
     print(format_report(rep))
+    print(f"({time.monotonic() - t0:.1f} s)")
     if args.json:
         write_json(args.json, rep)
     if args.apply:

@@ -12,9 +12,10 @@ from twin.result import Result
 def noise_floor(meas) -> tuple[np.ndarray, float]:
     """(noise RMS per channel m, NRMSE that a perfect model would leave)."""
     sig = analysis.noise_floor(meas.displacements(), meas.fs)
-    m = meas.displacements()
-    mm = np.sum((m - m.mean(1, keepdims=True)) ** 2)
-    return sig, float(np.sqrt(len(meas) * np.sum(sig ** 2) / mm))
+    mask = meas.meta.get("mask")
+    m = analysis.residual(meas.displacements(), np.zeros((4, len(meas))), mask)
+    n = len(meas) if mask is None else int(np.sum(mask))
+    return sig, float(np.sqrt(n * np.sum(sig ** 2) / np.sum(m ** 2)))
 
 
 def frequencies(meas) -> tuple[float, float]:
@@ -68,7 +69,8 @@ def compare(meas, machine, names, engine: str = "auto") -> dict:
     align = ev.align(machine, names) if hasattr(ev, "align") else None
     model = ev.signals(machine, names)
     mdat = meas.displacements()
-    resid = (mdat - mdat.mean(1, keepdims=True)) - (model - model.mean(1, keepdims=True))
+    mask = meas.meta.get("mask")
+    resid = analysis.residual(mdat, model, mask)
     sig, nf = noise_floor(meas)
     th = meas["theta"]
     f_rot, f_slip = frequencies(meas)
@@ -78,8 +80,9 @@ def compare(meas, machine, names, engine: str = "auto") -> dict:
         "engine": ev.kind,
         "speed_rpm": float(np.mean(meas["speed_rpm"])), "steady": ev.kind == "harmonic",
         "f_rot_hz": f_rot, "f_slip_hz": f_slip,
-        "nrmse": analysis.nrmse(mdat, model),
-        "nrmse_channels": dict(zip(CHANNELS, analysis.nrmse_channels(mdat, model))),
+        "nrmse": analysis.nrmse(mdat, model, mask),
+        "nrmse_channels": dict(zip(CHANNELS, analysis.nrmse_channels(mdat, model, mask))),
+        "masked_samples": int(meas.meta.get("masked_samples", 0)),
         "noise_floor_nrmse": nf,
         "noise_rms_m": dict(zip(CHANNELS, map(float, sig))),
         "one_x": {}, "beat": {}, "angle_alignment": align,
@@ -100,7 +103,8 @@ def format_report(rep: dict) -> str:
     L = [f"measurement  {rep['measurement']}",
          f"model        {' + '.join(rep['model_effects'])} ({rep['engine']})",
          f"operating    {rep['speed_rpm']:.1f} rpm, f = {rep['f_rot_hz']:.3f} Hz, f_slip = {rep['f_slip_hz']:.4f} Hz",
-         f"NRMSE        {rep['nrmse']:.4f}   (noise floor {rep['noise_floor_nrmse']:.4f})",
+         f"NRMSE        {rep['nrmse']:.4f}   (noise floor {rep['noise_floor_nrmse']:.4f})"
+         + (f"   {rep['masked_samples']} samples masked" if rep.get("masked_samples") else ""),
          "             " + "  ".join(f"{c} {v:.4f}" for c, v in rep["nrmse_channels"].items()),
          "",
          "1X (pk-pk um, lag deg)   measured          model",

@@ -22,7 +22,7 @@ from scipy.stats import chi2
 from twin import analysis
 from twin.analysis import CHANNELS
 from twin.compare import frequencies, noise_floor
-from twin.effects import REGISTRY, lookup
+from twin.effects import REGISTRY, Effect, lookup
 from twin.evaluate import HarmonicEvaluator, TimeDomainEvaluator, evaluator_for, has_harmonic_form, is_steady
 
 P_FALSE = 1e-6
@@ -65,7 +65,7 @@ class Problem:
         self.meas, self.machine = meas, machine
         self.base = [n for n in model_names if n not in ("amb", "unbalance", "touchdown")]
         self.sig, self.nf = noise_floor(meas)
-        self.N = len(meas)
+        self.N = len(meas) if meas.meta.get("mask") is None else int(np.sum(meas.meta["mask"]))
         self.noise_sse = float(self.N * np.sum(self.sig ** 2))
         self.sig2 = self.noise_sse / (4 * self.N)
         self.steady = is_steady(meas)
@@ -273,8 +273,7 @@ def evidence(pb: Problem, base_extra: dict, cand: dict) -> str:
 
 def unexplained_lines(pb: Problem, model_sig: np.ndarray, n: int = 8) -> list[dict]:
     """Residual lines above the noise that the final model leaves, per channel."""
-    m = pb.meas.displacements()
-    r = (m - m.mean(1, keepdims=True)) - (model_sig - model_sig.mean(1, keepdims=True))
+    r = analysis.residual(pb.meas.displacements(), model_sig, pb.meas.meta.get("mask"))
     fs = pb.meas.fs
     N = r.shape[1]
     w = np.hanning(N)
@@ -311,6 +310,32 @@ def candidates_for(model_names) -> list[str]:
             and any(p.fit for p in cls.params.values())]
 
 
+class RecordTooShort(ValueError):
+    """A record that cannot hold the effects to be fitted; says how long it must be."""
+
+
+def _long_enough(meas, cands):
+    """Split candidates into those the record can hold and those it cannot (with why)."""
+    f_rot, f_slip = frequencies(meas)
+    T = meas.duration
+    keep, skipped = [], []
+    for c in cands:
+        need = lookup(c).min_record_s(f_rot, f_slip)
+        if T >= need:
+            keep.append(c)
+        else:
+            skipped.append({"effect": c, "needs_s": need,
+                            "why": f"the record ({T:.1f} s) is shorter than {c} needs ({need:.1f} s"
+                                   + (f", one beat period 1/f_slip at f_slip = {f_slip:.4f} Hz)"
+                                      if lookup(c).min_record_s is not Effect.min_record_s else ")")})
+    if cands and not keep:
+        need = min(sk["needs_s"] for sk in skipped)
+        each = ", ".join(f"{sk['effect']} {sk['needs_s']:.1f} s" for sk in skipped)
+        raise RecordTooShort(f"{meas.meta.get('source', 'record')}: the record lasts {T:.2f} s, too short to fit "
+                             f"any effect; it needs at least {need:.2f} s ({each})")
+    return keep, skipped
+
+
 def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=None) -> dict:
     model_names = list(machine.effects) if model_names is None else list(model_names)
     model_names = [n for n in model_names if n not in ("amb", "unbalance")]
@@ -320,8 +345,9 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
     base_fit = fit_candidate(pb, None, {})
     sse_base = base_fit["sse"]
     sse_given = _given_sse(pb)
-    mm = pb.harm.mm if pb.harm is not None else float(np.sum((lambda m: (m - m.mean(1, keepdims=True)) ** 2)(meas.displacements())))
-    cands = candidates_for(model_names)
+    mm = pb.harm.mm if pb.harm is not None else float(np.sum(analysis.residual(
+        meas.displacements(), np.zeros((4, len(meas))), meas.meta.get("mask")) ** 2))
+    cands, skipped = _long_enough(meas, candidates_for(model_names))
     best_shift = base_fit["shift"]
     chosen: dict[str, dict] = {}
     verdict, first_round, sse_now, applied, notes = [], [], sse_base, None, []
@@ -375,6 +401,7 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
     report = {
         "measurement": meas.meta.get("source"),
         "model_effects": ["amb", "unbalance", *model_names],
+        "masked_samples": int(meas.meta.get("masked_samples", 0)),
         "nrmse": math.sqrt(max(sse_given, 0) / mm),
         "noise_floor_nrmse": pb.nf,
         "candidates": [_public(r) for r in first_round],
@@ -387,6 +414,7 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         "angle_alignment": pb.alignment,
         "applied": applied,
         "notes": notes,
+        "skipped": skipped,
     }
     report["_problem"] = pb
     report["_results"] = first_round
@@ -473,6 +501,8 @@ def format_report(rep: dict) -> str:
         L.append("verdict       nothing significant is missing: the model explains the record down to the noise"
                  if rep["nrmse"] < 2 * rep["noise_floor_nrmse"] else
                  "verdict       no catalogue effect explains the residual")
+    for sk in rep.get("skipped", []):
+        L.append(f"not fitted    {sk['effect']}: {sk['why']}")
     if rep["unexplained"]:
         L.append("unexplained   " + "; ".join(
             f"{u['frequency_hz']:.3f} Hz {u['amplitude_m'] * 1e6:.2f} um ({','.join(u['channels'])})"

@@ -73,8 +73,11 @@ class HarmonicEvaluator:
         self.nodes = [(s * k, m) for k in (1, 2, 3) for s in (1, -1) for m in range(-M, M + 1)]
         self.index = {n: i for i, n in enumerate(self.nodes)}
         self.order = np.array([k + 2 * m for k, m in self.nodes], float)   # d nu / d omega
+        self.mask = meas.meta.get("mask")        # samples kept (False: a masked dropout)
+        w = np.ones(len(meas)) if self.mask is None else self.mask.astype(float)
+        self.w = w
         mt = meas.displacements()
-        mt = mt - mt.mean(axis=1, keepdims=True)
+        mt = (mt - (mt * w).sum(axis=1, keepdims=True) / w.sum()) * w
         self.mt = mt
         self.m2 = np.sum(mt ** 2, axis=1)
         self.mm = float(self.m2.sum())
@@ -83,6 +86,7 @@ class HarmonicEvaluator:
         self.h = float(np.median(np.diff(t)))
         self.shift = (0.0, 0.0)
         self._bounds = None
+        self._G_masked = None
         self._project(self.omega, expansions=True)
 
     def _nu(self, omega):
@@ -136,6 +140,8 @@ class HarmonicEvaluator:
         gap = coverage_gap(idx, self.theta0_kp, w, m.t[0], h)
         stat = 4 * 0.2887 / math.sqrt(max(len(idx), 1))
         self._bounds = (w * h * (0.5 * gap + stat), w * h / T * (2 * gap + 4 * math.sqrt(12) * stat))
+        if self.mask is not None:     # masked record: the line basis stays put, only the angle moves
+            self._bounds = (self._bounds[0], 0.0)
         return self._bounds
 
     def set_shift(self, x) -> None:
@@ -171,7 +177,20 @@ class HarmonicEvaluator:
         return self.alignment()
 
     def _gram(self, t):
-        """G = E~^H E~ of the de-meaned line basis, in closed form (geometric series)."""
+        """G = E~^H E~ of the de-meaned line basis: in closed form (geometric series), or,
+        with masked samples, summed over the kept ones (once: the basis then stays put)."""
+        if self.mask is not None:
+            if self._G_masked is None:
+                w = self.w
+                G = np.zeros((len(self.nu), len(self.nu)), complex)
+                mu = np.zeros(len(self.nu), complex)
+                for a in range(0, len(t), 20000):
+                    E = np.exp(1j * np.outer(t[a:a + 20000], self.nu)) * w[a:a + 20000, None]
+                    G += E.conj().T @ E
+                    mu += E.sum(axis=0)
+                n = w.sum()
+                self._G_masked = G - np.outer(mu.conj(), mu) / n
+            return self._G_masked
         N, h, t0 = len(t), self.h, float(t[0])
 
         def S(d):
@@ -222,8 +241,9 @@ class TimeDomainEvaluator:
     def __init__(self, meas, settle: float = 0.5, window: float | None = None):
         self.meas = meas if window is None else meas.slice(meas.t[0], meas.t[0] + window)
         self.settle = settle
+        from twin.analysis import residual
         mt = self.meas.displacements()
-        self.mm = float(np.sum((mt - mt.mean(axis=1, keepdims=True)) ** 2))
+        self.mm = float(np.sum(residual(mt, np.zeros_like(mt), self.meas.meta.get("mask")) ** 2))
 
     def profile(self):
         """The measured rotor angle as the drive's reference: knots every 5 ms (or per
@@ -252,12 +272,11 @@ class TimeDomainEvaluator:
         return out
 
     def nrmse(self, machine, names) -> float:
-        return nrmse(self.meas.displacements(), self.signals(machine, names))
+        return nrmse(self.meas.displacements(), self.signals(machine, names), self.meas.meta.get("mask"))
 
     def sse(self, machine, names) -> np.ndarray:
-        y = self.signals(machine, names)
-        m = self.meas.displacements()
-        d = (m - m.mean(1, keepdims=True)) - (y - y.mean(1, keepdims=True))
+        from twin.analysis import residual
+        d = residual(self.meas.displacements(), self.signals(machine, names), self.meas.meta.get("mask"))
         return np.sum(d ** 2, axis=1)
 
     def supports(self, names) -> bool:

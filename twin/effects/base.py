@@ -77,6 +77,11 @@ class Effect(ABC):
         self.p.update(values or {})
         self.others = others or {}
 
+    @classmethod
+    def min_record_s(cls, f_rot_hz: float, f_slip_hz: float) -> float:
+        """Shortest record, s, that can hold this effect's signature (default: ten revolutions)."""
+        return 10.0 / f_rot_hz
+
     # laws (override those that apply) ---------------------------------------
     def force(self, s: State) -> tuple:
         """Forces at rotor stations: a tuple of (zeta m, F_x N, F_y N, F_z N), one per plane."""

@@ -23,6 +23,11 @@ class UMP(Effect):
     }
     fit_grid = {"scale": (0.6, 1.5), "field_angle": tuple(k * math.pi / 4 for k in range(4))}
 
+    @classmethod
+    def min_record_s(cls, f_rot_hz, f_slip_hz):
+        """One beat period, 1/f_slip: the pull beats against the unbalance at f_slip."""
+        return 1.0 / f_slip_hz if f_slip_hz > 0 else float("inf")
+
     def __init__(self, machine, values=None, others=None):
         super().__init__(machine, values, others)
         self.z_m = machine["geometry"]["motor_z"]

@@ -19,6 +19,11 @@ class UMPEddy(Effect):
     params = {"tau": Param(0.1, "s", "rotor-cage time constant tau_r", lo=0.0, hi=100.0, step=0.5)}
     fit_grid = {"tau": (0.3, 1.0, 3.0, 10.0)}
 
+    @classmethod
+    def min_record_s(cls, f_rot_hz, f_slip_hz):
+        """One beat period, 1/f_slip: the pull beats against the unbalance at f_slip."""
+        return 1.0 / f_slip_hz if f_slip_hz > 0 else float("inf")
+
     def factor(self, slip_hz: float) -> complex:
         """1/(1 + j x), x = 2 pi f_slip tau."""
         return 1.0 / complex(1.0, 2 * math.pi * slip_hz * self.p["tau"])
