@@ -29,18 +29,21 @@ def raw(machine):
 
 
 @pytest.mark.parametrize("section,key,value,words", [
-    ("rotor", "mass", -6.13, "rotor.mass = -6.13"),
-    ("amb", "gap", 0.0, "amb.gap = 0.0"),
-    ("motor", "flux_ratio", 1.5, "motor.flux_ratio = 1.5"),
-    ("geometry", "backup_clearance", 1e-3, "geometry.backup_clearance"),
+    ("rotor", "mass", -6.13, "rotor.mass = -6.13: out of range, allowed (0, inf)"),
+    ("amb", "gap", 0.0, "amb.gap = 0.0: out of range, allowed (0, inf)"),
+    ("motor", "flux_ratio", 1.5, "motor.flux_ratio = 1.5: out of range, allowed (0, 1]"),
+    ("motor", "flux_ratio", 0.0, "motor.flux_ratio = 0.0: out of range, allowed (0, 1]"),
+    ("geometry", "backup_clearance", 1e-3, "geometry.backup_clearance = 0.001: must be below amb.gap"),
+    ("motor", "pole_pairs", 1.5, "expected an integer"),
     ("rotor", "mass", "heavy", "expected a number"),
     ("rotor", "colour", 3, "unknown key rotor.colour"),
 ])
 def test_bad_values_are_refused_with_key_and_value(machine, section, key, value, words):
     d = raw(machine)
     d[section][key] = value
-    with pytest.raises(MachineError, match=words.replace(".", r"\.").replace("(", r"\(")):
+    with pytest.raises(MachineError) as e:
         Machine(d)
+    assert words in str(e.value)
 
 
 def test_unknown_effect_lists_the_valid_names(machine):

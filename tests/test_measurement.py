@@ -87,13 +87,21 @@ def test_reads_the_external_example(machine):
     (lambda s: _field(s, 9, 0, "0.0"), "row 9, column 't'"),
     (lambda s: _field(s, 4, 3, "25.0"), "larger than the bearing gap"),
     (lambda s: _field(s, 4, 5, "0"), "row 4, column 'speed_rpm'"),
+    (lambda s: _field(s, 6, 2, "inf"), "row 6, column 'y1': inf is not a finite number"),
+    (lambda s: _field(s, 20, 0, "0.003620"), "row 20, column 't': sampling step"),
 ])
-def test_bad_files_are_refused_naming_row_and_column(tmp_path, machine, mangle, words):
+def test_bad_files_are_refused_naming_row_and_column(tmp_path, machine, mangle, words, capsys):
     p, _ = synthetic(tmp_path, T=0.01)
     p.write_text(mangle(p.read_text()))
     with pytest.raises(MeasurementError) as e:
         measurement.read(p, machine)
     assert words in str(e.value) and str(p) in str(e.value)
+    # the command line: exit status 2 and that one line, no traceback
+    from twin.cli import main
+    capsys.readouterr()
+    assert main(["compare", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1 and "Traceback" not in err
 
 
 def _field(text, row, col, value):

@@ -482,7 +482,8 @@ def applied_machine(report: dict, machine):
 def format_report(rep: dict) -> str:
     L = [f"measurement   {rep['measurement']}",
          f"model         {' + '.join(rep['model_effects'])}",
-         f"NRMSE         {rep['nrmse']:.4f}   noise floor {rep['noise_floor_nrmse']:.4f}",
+         f"NRMSE         {rep['nrmse']:.4f}   noise floor {rep['noise_floor_nrmse']:.4f}"
+         + (f"   {rep['masked_samples']} samples masked" if rep.get("masked_samples") else ""),
          "",
          f"{'candidate':<12} {'NRMSE':>8}  {'signif.':<7}  parameters",
          ]

@@ -329,9 +329,9 @@ class Simulation:
                 nstep = min(base - step % base, n_total - step)
                 mujoco.mj_step(m, d, nstep)
                 step += nstep
+                self._check(d, rec)   # MuJoCo resets silently on instability: look every chunk
                 if step % 2000 < nstep:
                     bar.update(step)
-                    self._check(d, rec)
                 contact_on = self._watch_touchdown(d, rec, contact_on)
         except SimulationError as e:
             e.result = rec.result()
@@ -392,11 +392,14 @@ class Simulation:
                 m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         return want
 
+    _WARNINGS = tuple((w, int(getattr(mujoco.mjtWarning, w))) for w in
+                      ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL"))
+
     def _check(self, d, rec):
-        bad = [w for w in ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
-               if d.warning[int(getattr(mujoco.mjtWarning, w))].number > 0]
+        bad = [w for w, i in self._WARNINGS if d.warning[i].number > 0]
         q = d.qpos[self.qadr:self.qadr + 3]
-        if bad or not np.all(np.isfinite(q)) or np.max(np.abs(q)) > 10 * self.machine["amb"]["gap"]:
+        lim = 10 * self.machine["amb"]["gap"]
+        if bad or not (abs(q[0]) < lim and abs(q[1]) < lim and abs(q[2]) < lim):
             raise SimulationError(
                 f"the simulation diverged at t = {d.time:.4f} s "
                 f"({', '.join(w.name for w in bad) or 'rotor left the bearing gap'}); the record up to then is kept")
