@@ -206,7 +206,11 @@ def _linear_solve(pb, ev, names, params, linear, pairs):
         H = np.array([[np.real(np.sum(np.conj(Di) * (ev.G @ Dj))) for Dj in cols] for Di in cols])
         g = np.array([np.real(np.sum(np.conj(Di) * R)) for Di in cols])
     else:
-        y0 = ev.signals(at(zero), names)
+        from twin.engine import SimulationError
+        try:
+            y0 = ev.signals(at(zero), names)
+        except SimulationError:
+            return zero, float(np.sum(ev.sse(at(zero), names)))
         cols = []
         for i in range(len(linear)):
             for u in (unit, 1j * unit):

@@ -24,7 +24,8 @@ from twin.effects import ALWAYS_ON, State, build_effects
 from twin.profile import SpeedProfile
 from twin.result import Result, keyphasor_from_angle
 
-SPIN_BANDWIDTH = 200.0   # rad/s, of the reference speed follower of the drive
+SPIN_BANDWIDTH = 200.0   # rad/s, of the reference angle follower (drive="follow")
+SPEED_BANDWIDTH = 10.0   # rad/s, of the speed-controlled drive (drive="speed")
 
 
 class SimulationError(RuntimeError):
@@ -44,6 +45,9 @@ class Options:
     gravity: bool = True
     record_forces: bool = True
     progress: bool | None = None     # None: a bar when stderr is a terminal
+    drive: str = "follow"            # "follow": the rotor angle follows the profile;
+                                     # "speed": a speed-controlled drive applies torque
+    drive_torque_max: float = 0.5    # N m, torque limit of the speed-controlled drive
 
 
 class Simulation:
@@ -96,6 +100,10 @@ class Simulation:
         self.force_effects = [e for e in self.effects.values() if e.kind == "force"]
         self.reading_effects = [e for e in self.effects.values() if e.kind == "reading"]
         self.digital = self.opt.controller == "digital"
+        if self.opt.drive not in ("follow", "speed"):
+            raise ValueError(f"drive must be 'follow' or 'speed', not {self.opt.drive!r}")
+        self._drive_bw = SPIN_BANDWIDTH if self.opt.drive == "follow" else SPEED_BANDWIDTH
+        self._tau_max = None if self.opt.drive == "follow" else self.opt.drive_torque_max
         fr = self.effects["touchdown"].p["friction"]
         for g in range(m.ngeom):   # MuJoCo takes the larger friction of a pair: set both sides
             if m.geom_contype[g] or m.geom_conaffinity[g]:
@@ -170,10 +178,13 @@ class Simulation:
                 Tz += rx * fy - ry * fx
             if per_effect is not None:
                 per_effect.append(e.force(s))
-        # the drive: a stiff speed follower about the spin axis
+        # the drive about the spin axis: a stiff angle follower, or a speed-controlled
+        # drive (PI on speed, torque-limited), whose speed comes out of J_p omega' = tau
         J_p = self.machine["rotor"]["J_polar"]
-        bw = SPIN_BANDWIDTH
+        bw = self._drive_bw
         tau = J_p * (s.alpha + 2 * bw * (w_ref - s.omega) + bw * bw * (th_ref - s.theta))
+        if self._tau_max is not None:
+            tau = max(-self._tau_max, min(self._tau_max, tau))
         return Fx, Fy, Fz, Tx + tau * ax, Ty + tau * ay, Tz + tau * r22
 
     def _derivs(self, s: State):

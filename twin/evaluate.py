@@ -275,8 +275,15 @@ class TimeDomainEvaluator:
         return nrmse(self.meas.displacements(), self.signals(machine, names), self.meas.meta.get("mask"))
 
     def sse(self, machine, names) -> np.ndarray:
+        """Squared error per channel; a trial that cannot run (it diverges or touches
+        down) counts as a very bad fit (NRMSE 10), not as an error."""
         from twin.analysis import residual
-        d = residual(self.meas.displacements(), self.signals(machine, names), self.meas.meta.get("mask"))
+        from twin.engine import SimulationError
+        try:
+            y = self.signals(machine, names)
+        except SimulationError:
+            return np.full(4, 100.0 * self.mm / 4)
+        d = residual(self.meas.displacements(), y, self.meas.meta.get("mask"))
         return np.sum(d ** 2, axis=1)
 
     def supports(self, names) -> bool:

@@ -328,6 +328,35 @@ def screenshot(rrd_path, png_path, port: int = 9877, settle_s: float = 3.0) -> N
         v.quit()
 
 
+def save_bode(rep: dict, path):
+    """Bode plots: /bode/{ch}/amplitude_pkpk_um and /bode/{ch}/phase_lag_deg on the
+    timeline ``speed_rpm`` (whole rpm), and /bode/{ch}/polar (the 1X phasor's path, um)."""
+    rr, rrb = _rr()
+    R = Recording("bode", path)
+    try:
+        b = rep["bode"]
+        sp = np.round(np.asarray(b["speed_rpm"])).astype(np.int64)
+        for i, c in enumerate(CHANNELS):
+            col = VARIANT_COLOURS[i % len(VARIANT_COLOURS)]
+            for key, ent, scale in (("amplitude_pkpk_m", "amplitude_pkpk_um", UM), ("phase_lag_deg", "phase_lag_deg", 1.0)):
+                R.rec.log(f"/bode/{c}/{ent}", rr.SeriesLines(colors=[col], names=[f"{c} {ent}"]), static=True)
+                R.rec.send_columns(f"/bode/{c}/{ent}", indexes=[rr.TimeColumn("speed_rpm", sequence=sp)],
+                                   columns=rr.Scalars.columns(scalars=np.asarray(b[c][key]) * scale))
+            R.static(f"/bode/{c}/polar", rr.LineStrips2D([np.column_stack([b[c]["re_m"], np.negative(b[c]["im_m"])])
+                                                          * UM], colors=[col], radii=[0.1]))
+        bp = rrb.Blueprint(rrb.Horizontal(
+            rrb.Vertical(rrb.TimeSeriesView(name="1X amplitude pk-pk (um)", origin="/bode",
+                                            contents=[f"/bode/{c}/amplitude_pkpk_um" for c in CHANNELS]),
+                         rrb.TimeSeriesView(name="1X phase lag (deg)", origin="/bode",
+                                            contents=[f"/bode/{c}/phase_lag_deg" for c in CHANNELS])),
+            rrb.Spatial2DView(name="polar (um)", origin="/bode", contents=[f"/bode/{c}/polar" for c in CHANNELS])),
+            collapse_panels=True)
+        R.close(bp)
+    except BaseException:
+        R.abort()
+        raise
+
+
 def view(path) -> int:
     """Open a saved recording in the Rerun viewer (spawns ``rerun``)."""
     import shutil
