@@ -12,6 +12,13 @@ from twin.machine import Machine
 _CFG = tempfile.mkdtemp(prefix="twin-test-config-")
 os.environ["XDG_CONFIG_HOME"] = _CFG
 os.environ["XDG_DATA_HOME"] = _CFG
+# The viewer's update check (a look-up of the latest release) has no switch in Rerun 0.41
+# but its saved settings: in the tests every HTTP(S) request goes to a dead loopback port
+# instead, so it never leaves the machine; loopback (our own Rerun servers) is exempt.
+for _k in ("HTTPS_PROXY", "https_proxy", "HTTP_PROXY", "http_proxy", "ALL_PROXY", "all_proxy"):
+    os.environ[_k] = "http://127.0.0.1:9"
+for _k in ("NO_PROXY", "no_proxy"):
+    os.environ[_k] = "127.0.0.1,localhost,0.0.0.0,::1"
 
 
 def pytest_configure(config):

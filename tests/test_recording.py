@@ -144,6 +144,12 @@ def test_live_streaming_to_a_headless_server_on_loopback(tmp_path):
     assert len(chunks) >= 2           # it came block by block, not at the end
 
 
+def test_tests_run_rerun_with_analytics_off():
+    out = subprocess.run([sys.executable, "-m", "rerun", "analytics", "config"], capture_output=True, text=True,
+                         timeout=60)
+    assert '"analytics_enabled":false' in out.stdout.replace(" ", "")
+
+
 def _lavapipe():
     import glob
     return bool(glob.glob("/usr/share/vulkan/icd.d/lvp_icd*.json"))

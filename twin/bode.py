@@ -39,6 +39,11 @@ def track(meas, revs: int = 4) -> dict:
 
 def critical_speeds(speed, amp, lag, smooth: int = 5) -> list[float]:
     """Amplitude peaks with a phase swing, rpm (parabolic refinement of the peak)."""
+    return [c["rpm"] for c in critical_peaks(speed, amp, lag, smooth)]
+
+
+def critical_peaks(speed, amp, lag, smooth: int = 5) -> list[dict]:
+    """Amplitude peaks with their phase swing: [{"rpm", "amplitude_pkpk_m", "phase_swing_deg"}]."""
     if len(amp) < 2 * smooth + 3:
         return []
     ker = np.ones(smooth) / smooth
@@ -59,17 +64,19 @@ def critical_speeds(speed, amp, lag, smooth: int = 5) -> list[float]:
         y0, y1, y2 = a[i - 1], a[i], a[i + 1]
         den = y0 - 2 * y1 + y2
         d = 0.5 * (y0 - y2) / den if den != 0 else 0.0
-        out.append(float(speed[i] + d * (speed[i + 1] - speed[i - 1]) / 2))
+        out.append({"rpm": float(speed[i] + d * (speed[i + 1] - speed[i - 1]) / 2),
+                    "amplitude_pkpk_m": float(a[i]), "phase_swing_deg": float(lag[hi[0]] - lag[lo[-1]])})
     return out
 
 
 def bode(meas, revs: int = 4) -> dict:
     """The Bode report of ``twin bode``."""
     tr = track(meas, revs)
-    crit = {c: critical_speeds(tr["speed_rpm"], tr[c]["amplitude_pkpk_m"], tr[c]["phase_lag_deg"])
-            for c in CHANNELS}
+    peaks = {c: critical_peaks(tr["speed_rpm"], tr[c]["amplitude_pkpk_m"], tr[c]["phase_lag_deg"])
+             for c in CHANNELS}
     return {"measurement": meas.meta.get("source"), "revolutions_per_point": revs,
-            "critical_speeds_rpm": crit,
+            "critical_speeds_rpm": {c: [p["rpm"] for p in v] for c, v in peaks.items()},
+            "critical_peaks": peaks,
             "bode": {"speed_rpm": tr["speed_rpm"].tolist(),
                      **{c: {k: v.tolist() for k, v in tr[c].items()} for c in CHANNELS}}}
 
@@ -79,8 +86,9 @@ def format_report(rep: dict) -> str:
     L = [f"measurement  {rep['measurement']}",
          f"1X tracked   {len(sp)} points, {min(sp):.0f} - {max(sp):.0f} rpm, {rep['revolutions_per_point']} rev each",
          "critical speeds (amplitude peak with phase swing), rpm:"]
-    for c, v in rep["critical_speeds_rpm"].items():
-        L.append(f"  {c:<3} " + (", ".join(f"{x:.0f}" for x in v) if v else "none"))
+    for c, v in rep["critical_peaks"].items():
+        L.append(f"  {c:<3} " + (", ".join(f"{p['rpm']:.0f} ({p['amplitude_pkpk_m'] * 1e6:.1f} um pk-pk, "
+                                           f"phase swing {p['phase_swing_deg']:.0f} deg)" for p in v) if v else "none"))
     return "\n".join(L)
 
 
