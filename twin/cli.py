@@ -66,8 +66,7 @@ def machine_from_args(args, effects: list[str] | None = None) -> tuple[Machine, 
 
 # commands ----------------------------------------------------------------------------
 def cmd_simulate(args) -> int:
-    from twin import measurement
-    from twin.engine import Options, SimulationError, simulate
+    from twin.engine import Options
 
     from twin.commands import _refuse_overwrite
     _refuse_overwrite(args.out, args.machine)
@@ -76,26 +75,37 @@ def cmd_simulate(args) -> int:
     if args.duration <= 0 or args.fs <= 0 or args.rpm <= 0:
         raise UsageError("--rpm, --duration and --fs must be above zero")
     opts = Options(fs=args.fs, controller=args.controller, controller_hz=args.controller_hz, dt=args.dt)
+    desc = describe_run(args, machine, names)
+    return run_to_outputs(args, machine, names, "simulate", rpm=args.rpm, rpm_end=args.rpm_end,
+                          duration=args.duration, options=opts, sidecar=desc)
+
+
+def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, options, sidecar) -> int:
+    """Run a simulation (streaming it with --connect), add the probe errors, and write the
+    measurement file (--out) and recording (--rrd). A run that had to stop keeps and
+    writes what it computed, and exits with status 3."""
+    from twin import measurement
+    from twin.engine import SimulationError, simulate
+
     stopped = None
     streamer = None
-    if args.connect:
+    if getattr(args, "connect", None):
         from twin import recording
         streamer = recording.Streamer(args.connect)
     try:
-        res = simulate(machine, names, rpm=args.rpm, duration=args.duration, rpm_end=args.rpm_end,
-                       settle=args.settle, options=opts, on_block=streamer)
+        res = simulate(machine, names, rpm=rpm, duration=duration, rpm_end=rpm_end,
+                       settle=args.settle, options=options, on_block=streamer)
     except SimulationError as e:
         stopped, res = e, e.result
     finally:
         if streamer is not None:
             streamer.close()
     res = add_sensor_errors(res, args.noise_um, args.offset_um, args.seed)
-    desc = describe_run(args, machine, names)
     if res is not None and len(res) and args.out:
         if stopped is not None:
-            desc["stopped"] = str(stopped)
-        measurement.write(res, args.out, sidecar=desc)
-        print(f"wrote {args.out}: {len(res)} samples, {res.duration:.3f} s at {args.fs:g} Hz")
+            sidecar["stopped"] = str(stopped)
+        measurement.write(res, args.out, sidecar=sidecar)
+        print(f"wrote {args.out}: {len(res)} samples, {res.duration:.3f} s at {options.fs:g} Hz")
     for ev in res.events if res is not None else []:
         print(f"event: {ev['event']} at t = {ev['time_s']:.4f} s, bearing {ev['bearing']}, "
               f"{ev['angle_deg']:.0f} deg, radius {ev['radius_m'] * 1e6:.0f} um")
@@ -104,7 +114,7 @@ def cmd_simulate(args) -> int:
         recording.save_simulation(res, args.rrd, machine)
         print(f"wrote {args.rrd}")
     if stopped is not None:
-        print(f"twin simulate: stopped: {stopped}", file=sys.stderr)
+        print(f"twin {command}: stopped: {stopped}", file=sys.stderr)
         return 3
     return 0
 
@@ -155,6 +165,18 @@ def cmd_modes(args) -> int:
     return 0
 
 
+def run_output_opts(sp, settle: float):
+    """Options of the commands that run the twin and write what it measured."""
+    sp.add_argument("--settle", type=float, default=settle, help=f"settling time before recording, s (default {settle:g})")
+    sp.add_argument("--noise-um", type=float, default=0.0, help="probe noise, um RMS")
+    sp.add_argument("--offset-um", type=float, default=0.0, help="probe offsets, up to +- this many um")
+    sp.add_argument("--seed", type=int, default=0, help="seed of the noise and offsets")
+    sp.add_argument("--out", metavar="FILE", help="measurement file to write (.csv or .csv.gz)")
+    sp.add_argument("--rrd", metavar="PATH", help="also save a Rerun recording")
+    sp.add_argument("--connect", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
+                    help="stream to a running Rerun viewer while running (default: the local viewer)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="twin", description="Digital twin of an AMB spindle with an induction motor.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -172,17 +194,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rpm-end", type=float, help="end speed of a linear ramp, rpm")
     s.add_argument("--duration", type=float, default=4.0, help="recorded time, s (default 4)")
     s.add_argument("--fs", type=float, default=5000.0, help="sampling rate, Hz (default 5000)")
-    s.add_argument("--settle", type=float, default=3.0, help="settling time before recording, s (default 3)")
-    s.add_argument("--noise-um", type=float, default=0.0, help="probe noise, um RMS")
-    s.add_argument("--offset-um", type=float, default=0.0, help="probe offsets, up to +- this many um")
-    s.add_argument("--seed", type=int, default=0, help="seed of the noise and offsets")
     s.add_argument("--controller", choices=("continuous", "digital"), default="continuous")
     s.add_argument("--controller-hz", type=float, default=20000.0, help="digital controller rate, Hz (>= 10000)")
     s.add_argument("--dt", type=float, default=1e-4, help="largest integration step, s")
-    s.add_argument("--out", metavar="FILE", help="measurement file to write (.csv or .csv.gz)")
-    s.add_argument("--rrd", metavar="PATH", help="also save a Rerun recording")
-    s.add_argument("--connect", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
-                   help="stream to a running Rerun viewer while simulating (default: the local viewer)")
+    run_output_opts(s, settle=3.0)
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("modes", help="linear model: rotor modes and damped critical speeds")

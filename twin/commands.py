@@ -167,9 +167,8 @@ def cmd_view(args) -> int:
 
 def cmd_spin(args) -> int:
     """A spin-up or spin-down through a speed-controlled drive (torque, speed from the dynamics)."""
-    from twin import measurement
-    from twin.cli import UsageError, _effect_list, add_sensor_errors, machine_from_args
-    from twin.engine import Options, SimulationError, simulate
+    from twin.cli import UsageError, _effect_list, machine_from_args, run_to_outputs
+    from twin.engine import Options
 
     for out in (args.out, args.rrd):
         _refuse_overwrite(out, args.machine)
@@ -178,36 +177,14 @@ def cmd_spin(args) -> int:
     machine, names = machine_from_args(args, _effect_list(args.effects))
     duration = abs(args.to_rpm - args.from_rpm) / args.rate
     opts = Options(fs=args.fs, drive="speed")
-    streamer = None
-    if args.connect:
-        from twin import recording
-        streamer = recording.Streamer(args.connect)
-    stopped = None
-    try:
-        res = simulate(machine, names, rpm=args.from_rpm, rpm_end=args.to_rpm, duration=duration,
-                       settle=args.settle, options=opts, on_block=streamer)
-    except SimulationError as e:
-        stopped, res = e, e.result
-    finally:
-        if streamer is not None:
-            streamer.close()
-    res = add_sensor_errors(res, args.noise_um, args.offset_um, args.seed)
     kind = "spin-down" if args.to_rpm < args.from_rpm else "spin-up"
-    if args.out and res is not None and len(res):
-        measurement.write(res, args.out, sidecar={
-            "description": f"twin spin: {kind} {args.from_rpm:g} -> {args.to_rpm:g} rpm at {args.rate:g} rpm/s, "
-                           f"speed-controlled drive", "effects": {n: machine.effects.get(n, {}) for n in names},
-            "speed_rpm": args.from_rpm, "speed_rpm_end": args.to_rpm, "rate_rpm_s": args.rate,
-            "sampling_hz": args.fs, "noise_um_rms": args.noise_um, "seed": args.seed})
-        print(f"wrote {args.out}: {kind}, {len(res)} samples, {res.duration:.2f} s")
-    if args.rrd and res is not None and len(res):
-        from twin import recording
-        recording.save_simulation(res, args.rrd, machine)
-        print(f"wrote {args.rrd}")
-    if stopped is not None:
-        print(f"twin spin: stopped: {stopped}", file=sys.stderr)
-        return 3
-    return 0
+    sidecar = {"description": f"twin spin: {kind} {args.from_rpm:g} -> {args.to_rpm:g} rpm at {args.rate:g} rpm/s, "
+                              "speed-controlled drive",
+               "effects": {n: machine.effects.get(n, {}) for n in names}, "speed_rpm": args.from_rpm,
+               "speed_rpm_end": args.to_rpm, "rate_rpm_s": args.rate, "sampling_hz": args.fs,
+               "noise_um_rms": args.noise_um, "seed": args.seed}
+    return run_to_outputs(args, machine, names, "spin", rpm=args.from_rpm, rpm_end=args.to_rpm,
+                          duration=duration, options=opts, sidecar=sidecar)
 
 
 def cmd_bode(args) -> int:
@@ -254,14 +231,8 @@ def add_subcommands(sub, machine_opts):
     s.add_argument("--to", dest="to_rpm", type=float, required=True, metavar="RPM", help="end speed, rpm")
     s.add_argument("--rate", type=float, required=True, metavar="RPM_PER_S", help="ramp rate, rpm/s")
     s.add_argument("--fs", type=float, default=5000.0, help="sampling rate, Hz")
-    s.add_argument("--settle", type=float, default=1.0, help="time at the start speed before recording, s")
-    s.add_argument("--noise-um", type=float, default=0.0)
-    s.add_argument("--offset-um", type=float, default=0.0)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", metavar="FILE", help="measurement file to write")
-    s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording")
-    s.add_argument("--connect", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
-                   help="stream to a running Rerun viewer while spinning")
+    from twin.cli import run_output_opts
+    run_output_opts(s, settle=1.0)
     s.set_defaults(func=cmd_spin)
 
     s = sub.add_parser("bode", help="keyphasor-referenced 1X against speed, and the critical speeds")
