@@ -359,7 +359,7 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
     for rnd in range(max_effects):
         results = []
         for c in cands:
-            if c in verdict:
+            if c in verdict or c in chosen:     # already in the model (chosen, or needed by a chosen one)
                 continue
             say(f"fitting {c}" + (f" on top of {', '.join(verdict)}" if verdict else ""))
             r = fit_candidate(pb, c, chosen)
@@ -389,6 +389,17 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         chosen = {**chosen, **best["all"]}
         best_shift = best["shift"]
         sse_now = pb.sse(chosen) if best["engine"] == "mujoco" and pb.harm is not None else best["sse"]
+        if best["engine"] == "harmonic":
+            # polish: refit everything chosen jointly from here, before judging the next effect
+            pol = fit_candidate(pb, None, chosen)
+            if pol["sse"] < best["sse"]:
+                chosen = {**chosen, **pol["all"]}
+                best_shift, sse_now = pol["shift"], pol["sse"]
+                best.update(sse=pol["sse"], shift=pol["shift"], all={**best["all"], **pol["all"]},
+                            fitted={e: pol["all"][e] for e in best["fitted"]},
+                            nrmse=math.sqrt(max(pol["sse"], 0) / mm))
+                if rnd == 0:
+                    applied = best["all"]
         if best["engine"] == "mujoco":
             notes.append(f"{best['effect']} has no harmonic form: no further effects were searched on top "
                          "of it (each would need MuJoCo runs)")
