@@ -19,7 +19,7 @@ FLANK = 0.08         # flanks at +-8 % of the peak's speed, and it is the larges
 def track(meas, revs: int = 4) -> dict:
     """1X against speed: {"speed_rpm", and per channel "amplitude_pkpk_m", "phase_lag_deg",
     "re_m", "im_m"}, sorted by speed."""
-    th, t = meas["theta"], meas.t
+    th = meas["theta"]
     k = np.floor((th - th[0]) / (2 * np.pi) / revs).astype(int)
     edges = np.concatenate([[0], np.nonzero(np.diff(k))[0] + 1, [len(th)]])
     starts, stops = edges[:-2], edges[1:-1]          # whole windows only

@@ -128,17 +128,13 @@ def cmd_demo(args) -> int:
     fitted = applied_machine(rep, ref)
     if fitted is not None:
         (out / "demo_fitted.toml").write_text(fitted.to_toml())
-        rep1, model1 = compare(meas, fitted, list(fitted.effects))
+        rep1, _ = compare(meas, fitted, list(fitted.effects))
         print(f"4/4 with {rep['verdict'][0]} added: NRMSE {rep0['nrmse']:.4f} -> {rep1['nrmse']:.4f} "
               f"(noise floor {rep1['noise_floor_nrmse']:.4f}); fitted machine in {out / 'demo_fitted.toml'}")
     else:
-        model1 = None
         print("4/4 nothing significant found")
-    try:
-        from twin import recording
-    except ImportError:
-        recording = None
-    if recording is not None and recording.available():
+    from twin import recording   # imports Rerun only when it records
+    if recording.available():
         path = out / "demo.rrd"
         recording.save_diagnosis(meas, rep, path)
         print(f"    recording: {path} (open it with: twin view {path})")

@@ -23,7 +23,7 @@ from twin import analysis
 from twin.analysis import CHANNELS
 from twin.compare import frequencies, noise_floor
 from twin.effects import REGISTRY, Effect, lookup
-from twin.evaluate import HarmonicEvaluator, TimeDomainEvaluator, evaluator_for, has_harmonic_form, is_steady
+from twin.evaluate import HarmonicEvaluator, TimeDomainEvaluator, has_harmonic_form, is_steady
 
 P_FALSE = 1e-6
 MATERIAL = 0.25
@@ -345,7 +345,6 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
     model_names = [n for n in model_names if n not in ("amb", "unbalance")]
     pb = Problem(meas, machine, model_names)
     say = progress or (lambda s: None)
-    names0 = pb.names_with({})
     base_fit = fit_candidate(pb, None, {})
     sse_base = base_fit["sse"]
     sse_given = _given_sse(pb)
@@ -372,14 +371,11 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
                 base_sse, judge_pb, r_mm = td_base[key], _scaled(pb), pb._td.mm
             judge(judge_pb, base_sse, r)
             r["nrmse"] = math.sqrt(max(r["sse"], 0) / r_mm)
-            r["base_nrmse"] = math.sqrt(max(base_sse, 0) / r_mm)
             r["evidence"] = evidence(pb, chosen, r)
             results.append(r)
         results.sort(key=lambda r: r["score"])
         if rnd == 0:
             first_round = results
-            best0 = next((r for r in results if r["significant"]), None)
-            applied = best0["all"] if best0 else None
             cands = [r["effect"] for r in results if r["significant"]]
         sig = [r for r in results if r["significant"]]
         if not sig:
@@ -398,8 +394,8 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
                 best.update(sse=pol["sse"], shift=pol["shift"], all={**best["all"], **pol["all"]},
                             fitted={e: pol["all"][e] for e in best["fitted"]},
                             nrmse=math.sqrt(max(pol["sse"], 0) / mm))
-                if rnd == 0:
-                    applied = best["all"]
+        if rnd == 0:
+            applied = best["all"]   # what --apply writes: the best effect and the model's refits
         if best["engine"] == "mujoco":
             notes.append(f"{best['effect']} has no harmonic form: no further effects were searched on top "
                          "of it (each would need MuJoCo runs)")
@@ -409,9 +405,9 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
     if isinstance(ev, HarmonicEvaluator) and best_shift is not None:
         ev.set_shift(best_shift)
         pb.alignment = ev.alignment()
+    if ev is pb._td and pb.harm is not None:   # the time-domain fit saw a stretch: run the whole record
+        ev = TimeDomainEvaluator(meas)
     model_sig = ev.signals(pb.machine_with(chosen), final_names)
-    if ev is pb._td and pb.harm is not None:
-        model_sig = pb.harm.signals(pb.machine_with(chosen), final_names)
     unexplained = unexplained_lines(pb, model_sig)
     report = {
         "measurement": meas.meta.get("source"),
@@ -531,4 +527,5 @@ def _fmt(v: float) -> str:
 
 
 def _tiny_runout(k, v, c):
-    return c["effect"] == "runout" and (k.startswith("psi") or abs(v) < 1e-8) and not k.startswith("a")
+    """Runout phases stay out of the terminal table (the JSON keeps them)."""
+    return c["effect"] == "runout" and k.startswith("psi")

@@ -104,6 +104,7 @@ class Simulation:
             raise ValueError(f"drive must be 'follow' or 'speed', not {self.opt.drive!r}")
         self._drive_bw = SPIN_BANDWIDTH if self.opt.drive == "follow" else SPEED_BANDWIDTH
         self._tau_max = None if self.opt.drive == "follow" else self.opt.drive_torque_max
+        self._J_p = machine["rotor"]["J_polar"]   # kg m^2, read in every RK4 stage
         fr = self.effects["touchdown"].p["friction"]
         for g in range(m.ngeom):   # MuJoCo takes the larger friction of a pair: set both sides
             if m.geom_contype[g] or m.geom_conaffinity[g]:
@@ -163,7 +164,7 @@ class Simulation:
         s.reading = rd
         return th_ref, w_ref, r22
 
-    def _wrench(self, s: State, th_ref, w_ref, r22, per_effect=None):
+    def _wrench(self, s: State, th_ref, w_ref, r22):
         """Net force and torque about the centre of gravity, world frame, N and N m."""
         ax, ay = s.r02, s.r12
         Fx = Fy = Fz = Tx = Ty = Tz = 0.0
@@ -176,13 +177,10 @@ class Simulation:
                 Tx += ry * fz - rz * fy
                 Ty += rz * fx - rx * fz
                 Tz += rx * fy - ry * fx
-            if per_effect is not None:
-                per_effect.append(e.force(s))
         # the drive about the spin axis: a stiff angle follower, or a speed-controlled
         # drive (PI on speed, torque-limited), whose speed comes out of J_p omega' = tau
-        J_p = self.machine["rotor"]["J_polar"]
         bw = self._drive_bw
-        tau = J_p * (s.alpha + 2 * bw * (w_ref - s.omega) + bw * bw * (th_ref - s.theta))
+        tau = self._J_p * (s.alpha + 2 * bw * (w_ref - s.omega) + bw * bw * (th_ref - s.theta))
         if self._tau_max is not None:
             tau = max(-self._tau_max, min(self._tau_max, tau))
         return Fx, Fy, Fz, Tx + tau * ax, Ty + tau * ay, Tz + tau * r22
@@ -413,7 +411,7 @@ class Simulation:
         if bad or not (abs(q[0]) < lim and abs(q[1]) < lim and abs(q[2]) < lim):
             raise SimulationError(
                 f"the simulation diverged at t = {d.time:.4f} s "
-                f"({', '.join(w.name for w in bad) or 'rotor left the bearing gap'}); the record up to then is kept")
+                f"({', '.join(bad) or 'rotor left the bearing gap'}); the record up to then is kept")
 
 
 class _Recorder:

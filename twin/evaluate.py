@@ -231,10 +231,6 @@ class HarmonicEvaluator:
     def signals(self, machine, names) -> np.ndarray:
         return self.steady_state(machine, names).readings(self.meas.t)
 
-    def supports(self, names) -> bool:
-        return has_harmonic_form(names)
-
-
 class TimeDomainEvaluator:
     kind = "mujoco"
 
@@ -285,10 +281,6 @@ class TimeDomainEvaluator:
             return np.full(4, 100.0 * self.mm / 4)
         d = residual(self.meas.displacements(), y, self.meas.meta.get("mask"))
         return np.sum(d ** 2, axis=1)
-
-    def supports(self, names) -> bool:
-        return True
-
 
 def evaluator_for(meas, names=(), engine: str = "auto"):
     """The fastest evaluator that is right for this record and these effects."""

@@ -6,7 +6,6 @@ and the effects all read it. Units are SI unless a key's suffix says otherwise
 """
 from __future__ import annotations
 
-import copy
 import math
 import tomllib
 from dataclasses import dataclass

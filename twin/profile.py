@@ -62,15 +62,6 @@ class SpeedProfile:
         return (TH[i] + w * tau + 0.5 * a * tau * tau, w + a * tau, a,
                 PH[i] + math.pi * (f * tau + 0.5 * df * tau * tau), f + df * tau)
 
-    def sample(self, t):
-        """Vectorised (theta, omega, slip) at the times t."""
-        t = np.asarray(t, float)
-        i = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 1)
-        tau = t - self.t[i]
-        w, a = self.omega[i], self.alpha[i]
-        return (self.theta[i] + w * tau + 0.5 * a * tau * tau, w + a * tau,
-                self.slip[i] + self.dslip[i] * tau)
-
     @property
     def t_start(self) -> float:
         return float(self.t[0])
