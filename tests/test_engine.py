@@ -151,3 +151,24 @@ def test_ump_beats_at_the_slip_frequency(machine):
     lines = analysis.spectral_lines(f, A, n=4)
     assert any(abs(fr - (f_rot + f_slip)) < 0.02 for fr, _ in lines), lines
     assert any(abs(fr - f_rot) < 0.02 for fr, _ in lines), lines
+
+
+def test_a_diverging_run_stops_with_the_time_and_keeps_the_record(machine):
+    # a step 20 times MuJoCo-RK4's limit for the derivative filter: the run blows up
+    sim = Simulation(machine, [], QUIET)
+    sim.model.opt.timestep = 2e-3
+    sim.steps_per_sample = 1
+    with pytest.raises(SimulationError) as e:
+        sim.run(SpeedProfile.constant(machine, 2000.0, 2.0), start="levitated")
+    msg = str(e.value)
+    assert "t = " in msg and ("diverged" in msg or "touchdown" in msg)
+    assert e.value.result is not None
+
+
+def test_mujocos_instability_warning_is_reported_by_name(machine):
+    # MuJoCo resets silently on instability and counts a warning: the engine must say so
+    import mujoco
+    sim = Simulation(machine, [], QUIET)
+    sim.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number = 1
+    with pytest.raises(SimulationError, match=r"diverged at t = [0-9.]+ s \(mjWARN_BADQACC\)"):
+        sim._check(sim.data, None)
