@@ -1,5 +1,6 @@
 <mujoco model="amb_spindle">
   <compiler angle="radian" autolimits="true"/>
+  <size nuserdata="32"/>
   <option timestep="0.0001" integrator="RK4" gravity="0 -9.81 0">
     <flag contact="disable"/>
   </option>

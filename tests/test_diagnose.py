@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from twin.effects.base import station
+
 from twin import measurement
 from twin.cli import main
 from twin.diagnose import diagnose
@@ -177,6 +179,12 @@ def test_apply_refuses_to_overwrite_an_input(made):
     assert main(["diagnose", str(p), "--apply", str(p)]) == 2
 
 
+def cross_stiffness(x, p, f, dx):
+    """A user's law: p = (zeta m, k_xy N/m), F = k_xy (y, -x) at zeta."""
+    dx_b, dy_b = station(x, p[0])
+    f[0, 0], f[0, 1], f[0, 2] = p[0], p[1] * dy_b, -p[1] * dx_b
+
+
 @pytest.mark.slow
 def test_a_users_own_effect_joins_the_diagnosis(tmp_path):
     from twin.effects import Effect, Param, register, unregister
@@ -187,12 +195,11 @@ def test_a_users_own_effect_joins_the_diagnosis(tmp_path):
         name = "cross_stiffness_test"
         signature = "a cross-coupled stiffness at bearing 1"
         params = {"k_xy": Param(0.0, "N/m", "cross-coupled stiffness", lo=-1e5, hi=1e5, step=4e3)}
+        planes = ("bearing1",)
+        law = staticmethod(cross_stiffness)
 
-        def force(self, s):
-            z = self.machine["geometry"]["bearing1_z"]
-            x, y = s.at(z)
-            k = self.p["k_xy"]
-            return ((z, k * y, -k * x, 0.0),)
+        def law_params(self, at):
+            return [self.machine["geometry"]["bearing1_z"], self.p["k_xy"]]
 
     try:
         p = tmp_path / "own.csv.gz"

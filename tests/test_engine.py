@@ -61,15 +61,21 @@ def test_digital_controller_converges_to_the_continuous_law(machine):
         Simulation(machine, [], Options(controller="digital", controller_hz=5000))
 
 
+def steady_couple(x, p, f, dx):
+    """p = (zeta m, F N): -F along y at +zeta, +F at -zeta."""
+    f[0, 0], f[0, 2] = p[0], -p[1]
+    f[1, 0], f[1, 2] = -p[0], p[1]
+
+
 class SteadyTorque(Effect):
     """A couple about x: forces -+F along y at stations +-zeta (test-only effect)."""
     name = "steady_torque_test"
+    planes = ("plus", "minus")
+    law = staticmethod(steady_couple)
     tau = 0.05   # N m
 
-    def force(self, s):
-        z = 0.2
-        F = self.tau / (2 * z)
-        return ((z, 0.0, -F, 0.0), (-z, 0.0, F, 0.0))
+    def law_params(self, at):
+        return [0.2, self.tau / (2 * 0.2)]
 
 
 def test_precession_rate_under_steady_transverse_torque(machine):

@@ -1,10 +1,11 @@
 """The time-domain engine: the spindle in MuJoCo, with the effects' forces applied.
 
-Every RK4 stage calls the control callback, which reads the stage's state (qpos, qvel,
-activations), asks each effect for its forces, readings and state derivatives, and
-writes the body wrench (``xfrc_applied``) and the state derivatives (``ctrl`` of the
-integrator actuators, so act' = ctrl is integrated inside the stages too). Nothing in
-the callback advances state itself, so four calls per step do no harm.
+Every RK4 stage calls the control callback. It reads the stage's state (qpos, qvel,
+activations), runs each effect's law, and writes the body wrench (``xfrc_applied``)
+and the state rates (``ctrl`` of the integrator actuators, so act' = ctrl is integrated
+inside the stages too). The laws are composed and compiled into one native callback
+(twin.kernel), which also records each sample at the start of its step, so Python runs
+only between chunks of steps: for the divergence and touchdown checks and streaming.
 
 Kinematics come from qpos directly (not ``site_xpos``, which after ``mj_step`` still
 describes the start of the step).
@@ -19,8 +20,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from twin import kernel as K
 from twin import mjcf
-from twin.effects import ALWAYS_ON, State, build_effects
+from twin.effects import ALWAYS_ON, build_effects
+from twin.effects.base import N_COMMON
 from twin.profile import SpeedProfile
 from twin.result import Result, keyphasor_from_angle
 
@@ -105,6 +108,7 @@ class Simulation:
         self._drive_bw = SPIN_BANDWIDTH if self.opt.drive == "follow" else SPEED_BANDWIDTH
         self._tau_max = None if self.opt.drive == "follow" else self.opt.drive_torque_max
         self._J_p = machine["rotor"]["J_polar"]   # kg m^2, read in every RK4 stage
+        self._kernel = None
         fr = self.effects["touchdown"].p["friction"]
         for g in range(m.ngeom):   # MuJoCo takes the larger friction of a pair: set both sides
             if m.geom_contype[g] or m.geom_conaffinity[g]:
@@ -140,75 +144,44 @@ class Simulation:
         self.journal_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"journal{j}") for j in (1, 2)]
         self.clearance = self.machine["geometry"]["backup_clearance"]
 
-    # the law of one instant ----------------------------------------------------------
-    def _state(self, s: State, t: float, qpos, qvel, act, profile_at):
-        q = self.qadr
-        s.t = t
-        s.x, s.y, s.z = qpos[q], qpos[q + 1], qpos[q + 2]
-        w, a, b, c = qpos[q + 3], qpos[q + 4], qpos[q + 5], qpos[q + 6]
-        s.r02, s.r12, r22 = 2 * (a * c + w * b), 2 * (b * c - w * a), 1 - 2 * (a * a + b * b)
-        s.theta = act[self.n_states - 1]
-        s.omega = qvel[self.vadr + 5]
-        th_ref, w_ref, s.alpha, s.slip_angle, s.slip_hz = profile_at(t)
-        k = 0
-        for n, cnt in self.state_layout:
-            s.states[n] = act[k:k + cnt]
-            k += cnt
-        x1, y1 = s.at(self.z_sensor[0])
-        x2, y2 = s.at(self.z_sensor[1])
-        rd = [x1, y1, x2, y2, s.z]
-        for e in self.reading_effects:
-            dr = e.reading(s)
-            for i in range(4):
-                rd[i] += dr[i]
-        s.reading = rd
-        return th_ref, w_ref, r22
+    # the compiled laws ---------------------------------------------------------------
+    @property
+    def kernel(self) -> K.Kernel:
+        """The composed laws of this run's effects (built at first use)."""
+        if self._kernel is None:
+            at, off = {}, N_COMMON
+            for n, cnt in self.state_layout:
+                at[n] = off
+                off += cnt
+            laws = []
+            for phase, group in ((0, self.reading_effects), (1, self.force_effects)):
+                for e in group:
+                    if e.law is None:
+                        raise TypeError(f"effect {e.name!r} has no law: set law = staticmethod(function), "
+                                        f"see twin.effects.base.Effect.law")
+                    laws.append((e.name, e.law, phase, e.law_params(at), len(e.planes) if phase else 0))
+            kern = K.Kernel(laws, off)
+            P, I = kern.P, kern.I
+            P[K.P_ZS1], P[K.P_ZS2] = self.z_sensor
+            P[K.P_ZB1], P[K.P_ZB2] = self.z_backup
+            P[K.P_CLEAR], P[K.P_JP], P[K.P_BW] = self.clearance, self._J_p, self._drive_bw
+            P[K.P_TAUMAX] = math.inf if self._tau_max is None else self._tau_max
+            I[K.I_QADR], I[K.I_VADR], I[K.I_ACT0], I[K.I_CTRL0] = self.qadr, self.vadr, self.act0, self.ctrl0
+            I[K.I_BODY], I[K.I_NSTATES] = self.body, self.n_states
+            if self.digital:
+                amb = self.effects["amb"]
+                I[K.I_DIGITAL], I[K.I_AMB], I[K.I_TICK] = 1, at["amb"], self.steps_per_tick
+                P[K.P_TICK] = self.steps_per_tick * self.model.opt.timestep
+                P[K.P_KT], P[K.P_TAUD] = amb.K_t, amb.tau_d
+            I[K.I_SAMPLE] = self.steps_per_sample
+            self._kernel = kern
+        return self._kernel
 
-    def _wrench(self, s: State, th_ref, w_ref, r22):
-        """Net force and torque about the centre of gravity, world frame, N and N m."""
-        ax, ay = s.r02, s.r12
-        Fx = Fy = Fz = Tx = Ty = Tz = 0.0
-        for e in self.force_effects:
-            for zeta, fx, fy, fz in e.force(s):
-                rx, ry, rz = zeta * ax, zeta * ay, zeta * r22
-                Fx += fx
-                Fy += fy
-                Fz += fz
-                Tx += ry * fz - rz * fy
-                Ty += rz * fx - rx * fz
-                Tz += rx * fy - ry * fx
-        # the drive about the spin axis: a stiff angle follower, or a speed-controlled
-        # drive (PI on speed, torque-limited), whose speed comes out of J_p omega' = tau
-        bw = self._drive_bw
-        tau = self._J_p * (s.alpha + 2 * bw * (w_ref - s.omega) + bw * bw * (th_ref - s.theta))
-        if self._tau_max is not None:
-            tau = max(-self._tau_max, min(self._tau_max, tau))
-        return Fx, Fy, Fz, Tx + tau * ax, Ty + tau * ay, Tz + tau * r22
-
-    def _derivs(self, s: State):
-        out = []
-        for n, cnt in self.state_layout:
-            if self.digital and n == "amb":
-                out += [0.0] * cnt
-            else:
-                out += self.effects[n].derivatives(s)
-        out.append(s.omega)
-        return out
-
-    # running -------------------------------------------------------------------------
-    def _callback_factory(self, profile: SpeedProfile):
-        s = State()
-        body, ctrl0, n = self.body, self.ctrl0, self.n_states
-        profile_at = profile.at
-        held = self._held
-
-        def cb(m, d):
-            th_ref, w_ref, r22 = self._state(s, d.time, d.qpos, d.qvel, d.act[self.act0:self.act0 + n], profile_at)
-            if held is not None and held[0] is not None:
-                s.reading, s.states["amb"] = held[0], held[1]
-            d.xfrc_applied[body] = self._wrench(s, th_ref, w_ref, r22)
-            d.ctrl[ctrl0:ctrl0 + n] = self._derivs(s)
-        return cb, s
+    @staticmethod
+    def _load_profile(kern: K.Kernel, profile: SpeedProfile):
+        kern.prof = np.array(profile._lists, float)   # rows t, omega, alpha, theta, slip, dslip, phi
+        kern.P[K.P_T0] = profile.t_start
+        kern.P[K.P_H] = profile._uniform_h or 0.0
 
     def initial_state(self, profile: SpeedProfile, steady: bool = True):
         """Levitated equilibrium under gravity, plus (``steady``) the harmonic steady state
@@ -258,17 +231,24 @@ class Simulation:
         """Controller states that carry gravity at the centred rotor (integrators preloaded)."""
         m = self.model
         g = np.array(m.opt.gravity) * self.machine["rotor"]["mass"]
-        s = State()
-        zero = lambda t: (0.0, 0.0, 0.0, 0.0, profile.at(t)[4])
+        kern = self.kernel
+        at_rest = SpeedProfile(np.array([0.0, 1.0]), [0.0, 0.0], [profile.at(profile.t_start)[4]] * 2)
+        self._load_profile(kern, at_rest)
         n_ctrl = self.n_states - 1
         int_idx = [i for i in range(n_ctrl) if self._state_name(i) in self._preloadable]
+        qpos, qvel = np.zeros(m.nq), np.zeros(m.nv)
+        qpos[self.qadr + 3] = 1.0
+        ctrl, xfrc = np.zeros(m.nu), np.zeros(6 * m.nbody)
 
-        def wrench(act):
-            qpos = np.array([0, 0, 0, 1, 0, 0, 0], float)
-            self._state(s, 0.0, qpos, np.zeros(6), np.append(act, 0.0), zero)
-            s.reading = [0.0] * 5
-            F = self._wrench(s, 0.0, 0.0, 1.0)
-            return np.array([F[0], F[1], F[2], F[3], F[4]])
+        def wrench(states):
+            act = np.zeros(m.na)
+            act[self.act0:self.act0 + n_ctrl] = states
+            kern.I[K.I_NOREAD] = 1   # gravity only: no runout or other reading law at the rest angle
+            try:
+                kern.evaluate(0.0, qpos, qvel, act, ctrl, xfrc)
+            finally:
+                kern.I[K.I_NOREAD] = 0
+            return xfrc[6 * self.body:6 * self.body + 5].copy()
 
         base = np.zeros(n_ctrl)
         w0 = wrench(base)
@@ -311,89 +291,71 @@ class Simulation:
         d.qpos[self.qadr:self.qadr + 7] = qpos
         d.qvel[self.vadr:self.vadr + 6] = qvel
         d.act[self.act0:self.act0 + self.n_states] = act
-        self._held = [None, None] if self.digital else None
-        cb, s = self._callback_factory(profile)
         dt = m.opt.timestep
         n_total = int(round((profile.t_end - profile.t_start) / dt))
         n_skip = int(round((t_record - profile.t_start) / dt))
         n_samples = max(0, (n_total - n_skip) // self.steps_per_sample)
-        rec = _Recorder(self, n_samples)
-        rec.t_record = t_record
-        ctrl_steps = self.steps_per_tick if self.digital else None
-        base = math.gcd(self.steps_per_sample, ctrl_steps) if self.digital else self.steps_per_sample
+        rec = _Recorder(self, n_samples, t_record)
+        kern = self.kernel
+        self._load_profile(kern, profile)
+        kern.rec, kern.held[:], kern.ev[:] = rec.buffer, 0.0, 0.0
+        I = kern.I
+        I[K.I_SKIP], I[K.I_NREC], I[K.I_NROWS] = n_skip, n_samples, rec.n_rows
+        I[K.I_CALL] = I[K.I_IREC] = I[K.I_HELD] = 0
+        kern.P[K.P_WORST] = 0.0
         bar = _Progress(self.opt.progress, n_total)
+        chunk = 20 if self.studies_touchdown else 100   # steps between Python's checks
         contact_on = False
         step = 0
         sent, block_n = 0, max(1, int(round(block_s * self.opt.fs)))
-        mujoco.set_mjcb_control(cb)
+        mujoco.set_mjcb_control(kern.install(m, d))
+        I[K.I_RUN] = 1
         try:
             while step < n_total:
-                if self.digital and step % ctrl_steps == 0:
-                    self._digital_tick(s, profile, ctrl_steps * dt)
-                if step >= n_skip and (step - n_skip) % self.steps_per_sample == 0 and rec.i < n_samples:
-                    rec.sample(s, profile)
-                    if on_block is not None and (rec.i - sent >= block_n or rec.i == n_samples):
-                        on_block(rec.result(), sent, rec.i)
-                        sent = rec.i
-                nstep = min(base - step % base, n_total - step)
+                nstep = min(chunk, n_total - step)
                 mujoco.mj_step(m, d, nstep)
                 step += nstep
+                rec.i = int(I[K.I_IREC])
                 self._check(d, rec)   # MuJoCo resets silently on instability: look every chunk
+                if I[K.I_CALL] != K.STAGES_PER_STEP * step:
+                    raise RuntimeError(f"the control callback ran {I[K.I_CALL]} times in {step} steps; "
+                                       f"the kernel expects {K.STAGES_PER_STEP} per step (RK4)")
+                contact_on = self._watch_touchdown(rec, contact_on)
+                if on_block is not None and (rec.i - sent >= block_n or (rec.i == n_samples and sent < rec.i)):
+                    on_block(rec.result(), sent, rec.i)
+                    sent = rec.i
                 if step % 2000 < nstep:
                     bar.update(step)
-                contact_on = self._watch_touchdown(d, rec, contact_on)
         except SimulationError as e:
             e.result = rec.result()
             raise
         finally:
+            I[K.I_RUN] = 0
             mujoco.set_mjcb_control(None)
             bar.close()
         self._check(d, rec)
         return rec.result()
 
-    def _digital_tick(self, s, profile, T):
-        """One tick of the discrete PID (Tustin: trapezoidal integral and filter), then a
-        zero-order hold: the controller's view (new sample, new states) is held until the
-        next tick, so its current is too."""
-        d = self.data
-        n = self.n_states
-        amb = self.effects["amb"]
-        self._state(s, d.time, d.qpos, d.qvel, d.act[self.act0:self.act0 + n], profile.at)
-        new = list(s.reading)
-        if self._held[0] is None:
-            st = list(d.act[self.act0:self.act0 + 10])
-        else:
-            st, prev = self._held[1], self._held[0]
-            h = T / (2 * amb.tau_d)
-            for a in range(5):
-                e0, e1 = amb.K_t * prev[a], amb.K_t * new[a]
-                st[2 * a] += 0.5 * T * (e0 + e1)
-                st[2 * a + 1] = (st[2 * a + 1] * (1 - h) + h * (e0 + e1)) / (1 + h)
-        self._held[0], self._held[1] = new, st
-
-    def _watch_touchdown(self, d, rec, contact_on):
-        m = self.model
-        q = self.qadr
-        x, y = d.qpos[q], d.qpos[q + 1]
-        w, a, b, c = d.qpos[q + 3:q + 7]
-        r02, r12 = 2 * (a * c + w * b), 2 * (b * c - w * a)
-        worst = 0.0
-        for j, z in enumerate(self.z_backup):
-            X, Y = x + z * r02, y + z * r12
-            rad = math.hypot(X, Y)
-            worst = max(worst, rad)
-            if rad >= self.clearance * (1 - 1e-3) and not rec.touched[j]:
+    def _watch_touchdown(self, rec, contact_on):
+        """Touchdown events from the kernel's watch; contact on while the rotor is near the rings."""
+        m, kern = self.model, self.kernel
+        for j in range(2):
+            if kern.ev[j, 0] and not rec.touched[j]:
                 rec.touched[j] = True
-                ev = {"event": "touchdown", "time_s": float(d.time), "bearing": j + 1,
-                      "x_m": float(X), "y_m": float(Y), "radius_m": float(rad),
-                      "angle_deg": float(math.degrees(math.atan2(Y, X)))}
-                rec.events.append(ev)
+                t, X, Y = kern.ev[j, 1:4]
+                rad = math.hypot(X, Y)
+                ang = math.degrees(math.atan2(Y, X))
+                rec.events.append({"event": "touchdown", "time_s": float(t), "bearing": j + 1,
+                                   "x_m": float(X), "y_m": float(Y), "radius_m": float(rad),
+                                   "angle_deg": float(ang)})
                 if not self.studies_touchdown:
+                    rec.i = min(rec.i, int(np.searchsorted(rec.t[:rec.i], t, side="right")))
                     raise SimulationError(
-                        f"touchdown at t = {d.time:.4f} s on backup bearing {j + 1} at "
-                        f"{math.degrees(math.atan2(Y, X)):.0f} deg (radius {rad * 1e6:.0f} um, clearance "
-                        f"{self.clearance * 1e6:.0f} um); add the effect 'touchdown' to study it")
-        want = self.studies_touchdown and worst > 0.5 * self.clearance
+                        f"touchdown at t = {t:.4f} s on backup bearing {j + 1} at {ang:.0f} deg (radius "
+                        f"{rad * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um); add the effect "
+                        f"'touchdown' to study it")
+        want = self.studies_touchdown and kern.P[K.P_WORST] > 0.5 * self.clearance
+        kern.P[K.P_WORST] = 0.0
         if want != contact_on:
             if want:
                 m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -415,57 +377,35 @@ class Simulation:
 
 
 class _Recorder:
-    """Preallocated channels, filled at each sample instant from the same laws the callback uses."""
+    """The record's channels: one buffer the kernel fills at each sample instant."""
 
-    def __init__(self, sim: Simulation, n: int):
+    def __init__(self, sim: Simulation, n: int, t_record: float):
         self.sim, self.n, self.i = sim, n, 0
-        self.t = np.zeros(n)
-        self.ch = {k: np.zeros(n) for k in ("x1", "y1", "x2", "y2", "speed_rpm", "slip_hz", "theta")}
-        self.force_names = []
+        self.t = t_record + np.arange(n) / sim.opt.fs
+        self.force_columns = {}
+        rows = 0
         if sim.opt.record_forces:
             for e in sim.force_effects:
                 for p in e.planes:
                     for a in ("x", "y") if p != "axial" else ("z",):
-                        self.force_names.append(f"force.{e.name}.{p}.{a}")
-            for k in self.force_names:
-                self.ch[k] = np.zeros(n)
+                        self.force_columns[f"force.{e.name}.{p}.{a}"] = len(K.REC_FIXED) + 3 * rows + "xyz".index(a)
+                    rows += 1
+        self.n_rows = rows
+        self.buffer = np.zeros((len(K.REC_FIXED) + 3 * rows, n))
         self.events: list[dict] = []
         self.touched = [False, False]
 
-    def sample(self, s: State, profile):
-        sim, d, i = self.sim, self.sim.data, self.i
-        n = sim.n_states
-        th_ref, w_ref, r22 = sim._state(s, d.time, d.qpos, d.qvel, d.act[sim.act0:sim.act0 + n], profile.at)
-        ch = self.ch
-        self.t[i] = self.t_record + i / sim.opt.fs
-        ch["x1"][i], ch["y1"][i], ch["x2"][i], ch["y2"][i] = s.reading[:4]
-        ch["speed_rpm"][i] = s.omega * 30 / math.pi
-        ch["slip_hz"][i] = s.slip_hz
-        ch["theta"][i] = s.theta
-        if self.force_names:
-            if sim._held is not None and sim._held[0] is not None:
-                s.reading, s.states["amb"] = sim._held[0], sim._held[1]
-            k = 0
-            for e in sim.force_effects:
-                for (_, fx, fy, fz), p in zip(e.force(s), e.planes):
-                    if p == "axial":
-                        ch[self.force_names[k]][i] = fz
-                        k += 1
-                    else:
-                        ch[self.force_names[k]][i], ch[self.force_names[k + 1]][i] = fx, fy
-                        k += 2
-        self.i += 1
-
     def result(self) -> Result:
         n = self.i
-        ch = {k: v[:n] for k, v in self.ch.items()}
+        ch = {k: self.buffer[r, :n] for r, k in enumerate(K.REC_FIXED)}
+        ch.update({k: self.buffer[r, :n] for k, r in self.force_columns.items()})
         ch["keyphasor"] = keyphasor_from_angle(ch["theta"])
         sim = self.sim
         meta = {"machine": sim.machine.source,
                 "effects": {k: dict(v.p) for k, v in sim.effects.items()
                             if k != "touchdown" or sim.studies_touchdown},
                 "fs": sim.opt.fs, "dt": sim.model.opt.timestep, "controller": sim.opt.controller,
-                "start": sim.start_note,
+                "start": sim.start_note, "compiled": sim.kernel.compiled,
                 "complete": n == self.n}
         return Result(self.t[:n], ch, meta, list(self.events))
 

@@ -22,6 +22,7 @@ RING_HALF_WIDTH_AXIAL = 5e-3     # m
 CONTACT_SOLREF = "0.0005 1"      # s, damping ratio: a stiff steel-on-steel touchdown
 GRAVITY = (0.0, -9.81, 0.0)      # m/s^2, horizontal spindle, y up
 TIMESTEP = 1e-4                  # s, the default; the engine may change it
+N_USERDATA = 32                  # userdata words: where the compiled callback finds its blocks
 
 
 def state_actuators(effect_states: list[str]) -> list[str]:
@@ -43,6 +44,7 @@ def generate(machine, state_names: list[str]) -> str:
     lines = [
         '<mujoco model="amb_spindle">',
         '  <compiler angle="radian" autolimits="true"/>',
+        f'  <size nuserdata="{N_USERDATA}"/>',
         f'  <option timestep="{_f(TIMESTEP)}" integrator="RK4" gravity="{" ".join(_f(x) for x in GRAVITY)}">',
         '    <flag contact="disable"/>',
         '  </option>',

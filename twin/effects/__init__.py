@@ -3,9 +3,9 @@
 To add an effect: write a module with an ``Effect`` subclass decorated with
 ``@register`` and import it here (or anywhere before the model is built).
 """
-from twin.effects.base import (ALWAYS_ON, REGISTRY, Effect, Param, State, build_effects,
+from twin.effects.base import (ALWAYS_ON, REGISTRY, Effect, Param, build_effects,
                                check_effect_params, lookup, register, unregister)
 from twin.effects import amb, anisotropy, runout, touchdown, ump, ump_eddy, unbalance  # noqa: F401  (registration)
 
-__all__ = ["ALWAYS_ON", "REGISTRY", "Effect", "Param", "State", "build_effects",
+__all__ = ["ALWAYS_ON", "REGISTRY", "Effect", "Param", "build_effects",
            "check_effect_params", "lookup", "register", "unregister"]

@@ -7,7 +7,7 @@ with dw/dt = (e - w)/tau_d, so that e_f' = (e - w)/tau_d.
 Axes: x1, y1, x2, y2 (radial, bearings 1 and 2) and z (the axial bearing, an assumed
 PID with the same gains at the centre of gravity).
 """
-from twin.effects.base import Effect, register
+from twin.effects.base import READ, Z, Effect, helper, register, station
 
 AXES = ("x1", "y1", "x2", "y2", "z")
 
@@ -19,9 +19,27 @@ def pid_constants(machine) -> tuple[float, float, float, float, float]:
             c["prediction_time"], c["derivative_time_constant"])
 
 
+@helper
 def pid_bracket(e: float, integral: float, w: float, inv_ti: float, t_d: float, tau_d: float) -> float:
     """e + I/T_i + T_d (e - w)/tau_d, V: the PID's input to the gain K_a K_c."""
     return e + integral * inv_ti + t_d * (e - w) / tau_d
+
+
+def amb_law(x, p, f, dx):
+    """p = (z_b1, z_b2 m, k_s N/m, k_i N/A, K_t V/m, K_a K_c A/V, 1/T_i 1/s, T_d s, tau_d s, offset)."""
+    z1, z2, k_s, k_i, K_t, K, inv_ti, t_d, tau_d = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+    o = int(p[9])
+    for a in range(5):
+        e = K_t * x[READ + a]
+        integral, w = x[o + 2 * a], x[o + 2 * a + 1]
+        dx[o + 2 * a], dx[o + 2 * a + 1] = e, (e - w) / tau_d
+        i_c = -K * pid_bracket(e, integral, w, inv_ti, t_d, tau_d)   # control current, A
+        if a == 4:   # axial, at the centre of gravity
+            f[2, 3] = k_s * x[Z] + k_i * i_c
+        else:        # radial: rows 0, 1 = bearings 1, 2; columns 1, 2 = x, y
+            zb = z1 if a < 2 else z2
+            f[a // 2, 0] = zb
+            f[a // 2, 1 + a % 2] = k_s * station(x, zb)[a % 2] + k_i * i_c
 
 
 @register
@@ -31,6 +49,7 @@ class AMB(Effect):
     planes = ("bearing1", "bearing2", "axial")
     state_names = tuple(f"{k}_{a}" for a in AXES for k in ("int", "filt"))
     preload_states = tuple(f"int_{a}" for a in AXES)
+    law = staticmethod(amb_law)
 
     def __init__(self, machine, values=None, others=None):
         super().__init__(machine, values, others)
@@ -39,28 +58,8 @@ class AMB(Effect):
         self.k_s, self.k_i = machine.k_s, machine.k_i
         self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d = pid_constants(machine)
 
-    def currents(self, s):
-        """Control currents i_c of the five axes, A."""
-        st, r = s.states["amb"], s.reading
-        K_t, K, inv_ti, t_d, tau_d = self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d
-        return [-K * pid_bracket(K_t * r[a], st[2 * a], st[2 * a + 1], inv_ti, t_d, tau_d) for a in range(5)]
-
-    def force(self, s):
-        i = self.currents(s)
-        k_s, k_i = self.k_s, self.k_i
-        x1, y1 = s.at(self.z_b[0])
-        x2, y2 = s.at(self.z_b[1])
-        return ((self.z_b[0], k_s * x1 + k_i * i[0], k_s * y1 + k_i * i[1], 0.0),
-                (self.z_b[1], k_s * x2 + k_i * i[2], k_s * y2 + k_i * i[3], 0.0),
-                (0.0, 0.0, 0.0, k_s * s.z + k_i * i[4]))
-
-    def derivatives(self, s):
-        st, r, K_t, tau_d = s.states["amb"], s.reading, self.K_t, self.tau_d
-        out = []
-        for a in range(5):
-            e = K_t * r[a]
-            out += (e, (e - st[2 * a + 1]) / tau_d)
-        return out
+    def law_params(self, at):
+        return [*self.z_b, self.k_s, self.k_i, self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d, at["amb"]]
 
     def linearize(self, lm):
         lm.set_amb(self.z_b, self.k_s, self.k_i, self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d)

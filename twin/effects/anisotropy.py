@@ -5,7 +5,18 @@ As a force law this is the difference from the nominal AMB force:
 dF = k_i * (-K_a K_c) * (-/+ delta_j) * PID bracket of that axis.
 """
 from twin.effects.amb import pid_bracket
-from twin.effects.base import Effect, Param, register
+from twin.effects.base import READ, Effect, Param, register
+
+
+def anisotropy_law(x, p, f, dx):
+    """p = (z_b1, z_b2 m, k_i N/A, K_a K_c A/V, K_t V/m, 1/T_i 1/s, T_d s, tau_d s, amb offset,
+    gain factor - 1 of x1, y1, x2, y2)."""
+    k_i, K, K_t, inv_ti, t_d, tau_d = p[2], p[3], p[4], p[5], p[6], p[7]
+    o = int(p[8])
+    f[0, 0], f[1, 0] = p[0], p[1]
+    for a in range(4):
+        br = pid_bracket(K_t * x[READ + a], x[o + 2 * a], x[o + 2 * a + 1], inv_ti, t_d, tau_d)
+        f[a // 2, 1 + a % 2] = -k_i * K * p[9 + a] * br
 
 
 @register
@@ -20,21 +31,17 @@ class Anisotropy(Effect):
         "delta1": Param(0.0, "1", "relative gain split of bearing 1 (x softer for delta > 0)", lo=-0.9, hi=0.9, step=0.03),
         "delta2": Param(0.0, "1", "relative gain split of bearing 2", lo=-0.9, hi=0.9, step=0.03),
     }
+    law = staticmethod(anisotropy_law)
 
     def gain_factors(self) -> tuple[float, float, float, float]:
         """Controller gain factors of the axes x1, y1, x2, y2."""
         d1, d2 = self.p["delta1"], self.p["delta2"]
         return (1 - d1, 1 + d1, 1 - d2, 1 + d2)
 
-    def force(self, s):
+    def law_params(self, at):
         amb = self.others["amb"]
-        st, r = s.states["amb"], s.reading
-        f = self.gain_factors()
-        dF = []
-        for a in range(4):
-            br = pid_bracket(amb.K_t * r[a], st[2 * a], st[2 * a + 1], amb.inv_ti, amb.t_d, amb.tau_d)
-            dF.append(-amb.k_i * amb.K_ac * (f[a] - 1.0) * br)
-        return ((amb.z_b[0], dF[0], dF[1], 0.0), (amb.z_b[1], dF[2], dF[3], 0.0))
+        return [*amb.z_b, amb.k_i, amb.K_ac, amb.K_t, amb.inv_ti, amb.t_d, amb.tau_d, at["amb"],
+                *(g - 1.0 for g in self.gain_factors())]
 
     def linearize(self, lm):
         lm.scale_gains(self.gain_factors())

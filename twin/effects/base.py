@@ -31,29 +31,31 @@ class Param:
     step: float = 0.1         # typical size of a fit step (initial simplex)
 
 
-class State:
-    """Rotor state at one instant, as the engine hands it to the effects.
+# The state vector x that every law reads (indices; SI units):
+# t s; x, y, z centre of gravity m; r02, r12, r22 the spin axis (r02, r12 = slopes dX/dz,
+# dY/dz for small tilt); theta rotor angle from the keyphasor mark rad; omega spin speed
+# rad/s; alpha d(omega)/dt rad/s^2; slip_angle pi * int slip_hz dt rad; slip_hz field minus
+# shaft frequency Hz; reading x1, y1, x2, y2, z the probe readings m (reading laws add to
+# them); then the internal states of the effects, each at its offset ``at[name]``.
+T, X, Y, Z, R02, R12, R22, THETA, OMEGA, ALPHA, SLIP_ANGLE, SLIP_HZ = range(12)
+READ = 12
+N_COMMON = READ + 5
 
-    x, y, z: centre of gravity, m. r02, r12: x and y components of the spin axis
-    (the slopes dX/dz, dY/dz for small tilt). theta: rotor angle from the keyphasor
-    mark, rad. omega: spin speed, rad/s. alpha: d(omega)/dt, rad/s^2. slip_hz: field
-    minus shaft frequency, Hz. slip_angle: pi * integral of slip_hz dt, rad.
-    reading: probe readings (x1, y1, x2, y2, z), m, reading effects included.
-    states: internal states of each effect by name.
-    """
 
-    __slots__ = ("t", "x", "y", "z", "r02", "r12", "theta", "omega", "alpha",
-                 "slip_hz", "slip_angle", "reading", "states")
+def helper(fn):
+    """Mark a function that laws call: compiled with numba where numba is installed (the
+    engine compiles the laws themselves, see twin.kernel)."""
+    try:
+        import numba
+    except ImportError:
+        return fn
+    return numba.njit(cache=True, error_model="numpy")(fn)
 
-    def __init__(self):
-        self.t = self.x = self.y = self.z = self.r02 = self.r12 = 0.0
-        self.theta = self.omega = self.alpha = self.slip_hz = self.slip_angle = 0.0
-        self.reading = [0.0] * 5
-        self.states: dict[str, list[float]] = {}
 
-    def at(self, zeta: float) -> tuple[float, float]:
-        """Radial displacement (X, Y) of the rotor axis at axial station zeta, m."""
-        return self.x + zeta * self.r02, self.y + zeta * self.r12
+@helper
+def station(x, zeta):
+    """Radial displacement (X, Y) of the rotor axis at axial station zeta, m."""
+    return x[X] + zeta * x[R02], x[Y] + zeta * x[R12]
 
 
 class Effect(ABC):
@@ -82,18 +84,18 @@ class Effect(ABC):
         """Shortest record, s, that can hold this effect's signature (default: ten revolutions)."""
         return 10.0 / f_rot_hz
 
-    # laws (override those that apply) ---------------------------------------
-    def force(self, s: State) -> tuple:
-        """Forces at rotor stations: a tuple of (zeta m, F_x N, F_y N, F_z N), one per plane."""
-        return ()
+    # the law ----------------------------------------------------------------
+    #: ``law(x, p, f, dx)``, a plain function in the subset of Python that numba compiles
+    #: (scalars, loops, math, numpy arrays). x: the state vector (see the layout above).
+    #: p: this effect's numbers, from ``law_params``. A force law fills f, one row
+    #: (zeta m, F_x N, F_y N, F_z N) per plane of ``planes``, world frame; a reading law
+    #: adds to x[READ:READ + 4]; an effect with states writes their rates to dx at its
+    #: offset. Set it with ``law = staticmethod(function)``.
+    law: ClassVar = None
 
-    def reading(self, s: State) -> tuple:
-        """Additions to the probe readings (x1, y1, x2, y2), m."""
-        return (0.0, 0.0, 0.0, 0.0)
-
-    def derivatives(self, s: State) -> tuple:
-        """Time derivatives of the internal states, in the order of ``state_names``."""
-        return ()
+    def law_params(self, at: dict[str, int]) -> list[float]:
+        """The numbers ``law`` reads as p; ``at[name]`` is where effect ``name``'s states start in x."""
+        return []
 
     # linear / harmonic description (see twin.linear) ---------------------------
     def linearize(self, lm) -> None:

@@ -5,7 +5,18 @@ reading, so the AMB controller acts on it too; it is not a force.
 """
 import math
 
-from twin.effects.base import Effect, Param, register
+from twin.effects.base import READ, THETA, Effect, Param, register
+
+
+def runout_law(x, p, f, dx):
+    """p = (a m, psi rad) per plane j and order k, j-major: adds rho_j to the readings."""
+    for j in range(2):
+        for r in range(2):    # x probe at theta, y probe at theta - pi/2
+            phi = x[THETA] - r * math.pi / 2
+            rho = 0.0
+            for k in range(3):
+                rho += p[6 * j + 2 * k] * math.cos((k + 1) * phi + p[6 * j + 2 * k + 1])
+            x[READ + 2 * j + r] += rho
 
 PLANES, ORDERS = (1, 2), (1, 2, 3)
 
@@ -24,13 +35,10 @@ class Runout(Effect):
            for j in PLANES for k in ORDERS},
     }
 
-    def rho(self, j: int, phi: float) -> float:
-        p = self.p
-        return sum(p[f"a{j}{k}"] * math.cos(k * phi + p[f"psi{j}{k}"]) for k in ORDERS)
+    law = staticmethod(runout_law)
 
-    def reading(self, s):
-        th, q = s.theta, s.theta - math.pi / 2
-        return (self.rho(1, th), self.rho(1, q), self.rho(2, th), self.rho(2, q))
+    def law_params(self, at):
+        return [self.p[f"{c}{j}{k}"] for j in PLANES for k in ORDERS for c in ("a", "psi")]
 
     def harmonic_readings(self):
         """[(k, [R_x1, R_y1, R_x2, R_y2])]: reading = Re(R e^{j k theta_r}), m."""

@@ -6,7 +6,22 @@ F = k (u . d) u at the motor plane, k = scale * k_m, d the rotor axis displaceme
 """
 import math
 
-from twin.effects.base import Effect, Param, register
+from twin.effects.base import SLIP_ANGLE, THETA, Effect, Param, helper, register, station
+
+
+@helper
+def pull_along_axis(x, k, z_m, field_angle):
+    """(cos theta_s, sin theta_s, k (u . d)): the pull's axis and its force along it, N."""
+    th = field_angle + x[THETA] + x[SLIP_ANGLE]
+    c, sn = math.cos(th), math.sin(th)
+    dx_m, dy_m = station(x, z_m)
+    return c, sn, k * (c * dx_m + sn * dy_m)
+
+
+def ump_law(x, p, f, dx):
+    """p = (k N/m, z_m m, field_angle rad): F = k (u . d) u (paper eq15)."""
+    c, sn, fu = pull_along_axis(x, p[0], p[1], p[2])
+    f[0, 0], f[0, 1], f[0, 2] = p[1], fu * c, fu * sn
 
 
 @register
@@ -22,6 +37,7 @@ class UMP(Effect):
                              step=0.4),
     }
     fit_grid = {"scale": (0.6, 1.5), "field_angle": tuple(k * math.pi / 4 for k in range(4))}
+    law = staticmethod(ump_law)
 
     @classmethod
     def min_record_s(cls, f_rot_hz, f_slip_hz):
@@ -33,16 +49,8 @@ class UMP(Effect):
         self.z_m = machine["geometry"]["motor_z"]
         self.k = self.p["scale"] * machine.k_m
 
-    def axis_angle(self, s) -> float:
-        """theta_s, rad."""
-        return self.p["field_angle"] + s.theta + s.slip_angle
-
-    def force(self, s):
-        th = self.axis_angle(s)
-        c, sn = math.cos(th), math.sin(th)
-        x, y = s.at(self.z_m)
-        f = self.k * (c * x + sn * y)
-        return ((self.z_m, f * c, f * sn, 0.0),)
+    def law_params(self, at):
+        return [self.k, self.z_m, self.p["field_angle"]]
 
     def pull(self, slip_hz: float) -> complex:
         """Complex pull stiffness, N/m: k for the plain pull (ump_eddy changes it)."""

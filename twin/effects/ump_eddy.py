@@ -3,10 +3,18 @@
 The magnitude falls as 1/sqrt(1 + x^2) and the force turns back from u by atan(x).
 As a force law this is the correction to ``ump``: (1/(1 + j x) - 1) k (u . d) u.
 """
-import cmath
 import math
 
-from twin.effects.base import Effect, Param, register
+from twin.effects.base import SLIP_HZ, Effect, Param, register
+from twin.effects.ump import pull_along_axis
+
+
+def ump_eddy_law(x, p, f, dx):
+    """p = (k N/m, z_m m, field_angle rad, tau_r s): (1/(1 + j xi) - 1) k (u . d) u."""
+    c, sn, fu = pull_along_axis(x, p[0], p[1], p[2])
+    xi = 2 * math.pi * x[SLIP_HZ] * p[3]
+    gr, gi = -xi * xi / (1 + xi * xi), -xi / (1 + xi * xi)    # 1/(1 + j xi) - 1
+    f[0, 0], f[0, 1], f[0, 2] = p[1], fu * (gr * c - gi * sn), fu * (gr * sn + gi * c)
 
 
 @register
@@ -28,13 +36,11 @@ class UMPEddy(Effect):
         """1/(1 + j x), x = 2 pi f_slip tau."""
         return 1.0 / complex(1.0, 2 * math.pi * slip_hz * self.p["tau"])
 
-    def force(self, s):
+    law = staticmethod(ump_eddy_law)
+
+    def law_params(self, at):
         ump = self.others["ump"]
-        th = ump.axis_angle(s)
-        u = cmath.exp(1j * th)
-        x, y = s.at(ump.z_m)
-        f = ump.k * (u.real * x + u.imag * y) * (self.factor(s.slip_hz) - 1.0) * u
-        return ((ump.z_m, f.real, f.imag, 0.0),)
+        return [ump.k, ump.z_m, ump.p["field_angle"], self.p["tau"]]
 
     def linearize(self, lm):
         lm.ump_factor = self.factor

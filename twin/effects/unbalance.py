@@ -5,7 +5,17 @@ given in the rotor-fixed frame whose angle is zero at the keyphasor mark.
 """
 import math
 
-from twin.effects.base import Effect, Param, register
+from twin.effects.base import ALPHA, OMEGA, THETA, Effect, Param, register
+
+
+def unbalance_law(x, p, f, dx):
+    """p = (zeta m, Re U, Im U kg m) per plane."""
+    c, sn = math.cos(x[THETA]), math.sin(x[THETA])
+    w2, al = x[OMEGA] * x[OMEGA], x[ALPHA]
+    for j in range(2):
+        ur, ui = p[3 * j + 1], p[3 * j + 2]
+        a, b = ur * c - ui * sn, ur * sn + ui * c     # Re, Im of U e^{j theta}
+        f[j, 0], f[j, 1], f[j, 2] = p[3 * j], w2 * a + al * b, w2 * b - al * a
 
 
 @register
@@ -22,15 +32,10 @@ class Unbalance(Effect):
         self.z = (u["plane1_z"], u["plane2_z"])
         self.U = (machine.unbalance_kgm(1) * sc, machine.unbalance_kgm(2) * sc)
 
-    def force(self, s):
-        c, sn = math.cos(s.theta), math.sin(s.theta)
-        w2, al = s.omega * s.omega, s.alpha
-        out = []
-        for z, U in zip(self.z, self.U):
-            a = U.real * c - U.imag * sn     # Re(U e^{j theta})
-            b = U.real * sn + U.imag * c     # Im(U e^{j theta})
-            out.append((z, w2 * a + al * b, w2 * b - al * a, 0.0))
-        return tuple(out)
+    law = staticmethod(unbalance_law)
+
+    def law_params(self, at):
+        return [v for z, U in zip(self.z, self.U) for v in (z, U.real, U.imag)]
 
     def harmonic_forces(self):
         """Complex-coordinate forces per unit omega^2 at +1X: [(zeta m, U kg m)]."""
