@@ -48,9 +48,9 @@ def main():
     print(f"{'step':>10} {'1X error':>10} {'wall':>8} {'bare mj_step':>13}")
     rows = [run(machine, dt) for dt in (1e-4, 5e-5, 2.5e-5)]
     for dt, err, wall, bare in rows:
-        print(f"{dt:10.2e} {100 * err:9.4f}% {wall:7.3f}s {bare:12.3f}s")
+        print(f"{dt:10.2e} {100 * err:9.1e}% {wall:7.3f}s {bare:12.3f}s")
     dt, err, wall, bare = rows[0]
-    print(f"largest step: dt = {dt:g} s, 1X error {100 * err:.4f}% (goal < 1%), {wall:.3f} s of wall time")
+    print(f"largest step: dt = {dt:g} s, 1X error {100 * err:.1e}% (goal < 1%), {wall:.3f} s of wall time")
     print(f"twin / bare mj_step of the same 3 s = {wall / bare:.2f}")
     print(f"wall time / goal ({GOAL_S:g} s) = {wall / GOAL_S:.2f}   (goal <= 1, error < 1%)")
 

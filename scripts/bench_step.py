@@ -25,16 +25,22 @@ EFFECTS = ["ump", "anisotropy", "touchdown"]
 
 
 def bare(sim, n, contact):
-    """Seconds per step of plain mj_step, the rotor centred and spinning, no callback."""
+    """Seconds per step of plain mj_step, no callback: the rotor centred and spinning, and
+    gravity off so that, unsupported, it stays centred as the levitated one does."""
     m, d = sim.model, sim.data
     mujoco.set_mjcb_control(None)
     _contact(m, contact)
+    g = m.opt.gravity.copy()
+    m.opt.gravity[:] = 0.0
     mujoco.mj_resetData(m, d)
     d.qpos[sim.qadr + 3] = 1.0
     d.qvel[sim.vadr + 5] = 2000 * np.pi / 30
-    t0 = time.perf_counter()
-    mujoco.mj_step(m, d, n)
-    return (time.perf_counter() - t0) / n
+    try:
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, n)
+        return (time.perf_counter() - t0) / n
+    finally:
+        m.opt.gravity[:] = g
 
 
 def twin_run(sim, prof, n):

@@ -7,11 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin.effects.base import station
-
 from twin import measurement
 from twin.cli import main
 from twin.diagnose import diagnose
+from twin.effects.base import station
 from twin.machine import Machine
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "example_ump_2200rpm.csv.gz"

@@ -11,7 +11,7 @@ SHIPPED = Path(__file__).resolve().parents[1] / "mjcf" / "spindle.xml"
 
 
 def test_shipped_mjcf_is_the_generated_one(machine):
-    assert SHIPPED.read_text() == Simulation(machine).xml, "run scripts/make_mjcf.py"
+    assert SHIPPED.read_text() == Simulation(machine, ["touchdown"]).xml, "run scripts/make_mjcf.py"
 
 
 def test_compiled_model_carries_the_machine(machine):

@@ -62,8 +62,15 @@ def one_x(x: np.ndarray, theta: np.ndarray) -> complex:
     return complex(2 * np.mean(x[:n] * np.exp(-1j * theta[:n])))
 
 
+def revolutions(theta: np.ndarray, per: int = 1) -> np.ndarray:
+    """Index of the revolution (or group of ``per``) each sample falls in. A sample that
+    closes a revolution to rounding (a revolution of a whole number of samples) opens the
+    next one, so it is not counted twice."""
+    return np.floor((theta - theta[0]) / (2 * np.pi * per) + 1e-9)
+
+
 def _whole_revs(theta: np.ndarray) -> int:
-    rev = np.floor((theta - theta[0]) / (2 * np.pi))
+    rev = revolutions(theta)
     full = int(rev[-1])
     if full < 1:
         return len(theta)
@@ -77,7 +84,7 @@ def amplitude_phase(X: complex) -> tuple[float, float]:
 
 def one_x_track(t, x, theta, revs_per_window: int = 1):
     """Complex 1X per window of whole revolutions: (t_mid s, X m), for envelopes and beats."""
-    k = np.floor((theta - theta[0]) / (2 * np.pi) / revs_per_window).astype(int)
+    k = revolutions(theta, revs_per_window).astype(int)
     edges = np.nonzero(np.diff(k))[0] + 1
     starts, stops = edges[:-1], edges[1:]
     z = x * np.exp(-1j * theta)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -29,6 +30,7 @@ from twin.result import Result, keyphasor_from_angle
 
 SPIN_BANDWIDTH = 200.0   # rad/s, of the reference angle follower (drive="follow")
 SPEED_BANDWIDTH = 10.0   # rad/s, of the speed-controlled drive (drive="speed")
+_RUN_LOCK = threading.RLock()   # MuJoCo's control callback is global: one run at a time per process
 
 
 class SimulationError(RuntimeError):
@@ -80,7 +82,7 @@ class Simulation:
                 self.state_layout.append((n, len(e.state_names)))
                 names_states += [f"{n}.{s}" for s in e.state_names]
         names_states.append("rotor.angle")
-        self.xml = mjcf.generate(machine, names_states)
+        self.xml = mjcf.generate(machine, names_states, backup_rings=self.studies_touchdown)
         m = self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(m)
         self._lookup(names_states)
@@ -308,6 +310,7 @@ class Simulation:
         contact_on = False
         step = 0
         sent, block_n = 0, max(1, int(round(block_s * self.opt.fs)))
+        _RUN_LOCK.acquire()
         mujoco.set_mjcb_control(kern.install(m, d))
         I[K.I_RUN] = 1
         try:
@@ -332,6 +335,7 @@ class Simulation:
         finally:
             I[K.I_RUN] = 0
             mujoco.set_mjcb_control(None)
+            _RUN_LOCK.release()
             bar.close()
         self._check(d, rec)
         return rec.result()

@@ -204,11 +204,22 @@ def temporary_beside(path) -> tuple[int, str]:
 
 def atomic_write_bytes(path, data: bytes) -> None:
     """Write to a temporary name beside ``path`` and rename into place."""
+    atomic_write(path, [data])
+
+
+def atomic_write(path, chunks, gzip_level: int | None = None) -> None:
+    """Write the byte chunks (gzip-compressed if ``gzip_level``) to a temporary name beside
+    ``path`` and rename into place: readers see the old file or the whole new one."""
     path = Path(path)
     fd, tmp = temporary_beside(path)
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
+            out = gzip.GzipFile(filename="", mode="wb", fileobj=f, compresslevel=gzip_level, mtime=0) \
+                if gzip_level else f
+            for chunk in chunks:
+                out.write(chunk)
+            if out is not f:
+                out.close()
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -220,28 +231,29 @@ def atomic_write_bytes(path, data: bytes) -> None:
         raise
 
 
+def csv_chunks(res: Result, rows: int = 20000):
+    """The measurement-format CSV of a result (t from 0), in chunks of ``rows`` lines."""
+    yield b"t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor\n"
+    t0 = res.t[0] if len(res.t) else 0.0
+    fmt = "%.6f,%.6e,%.6e,%.6e,%.6e,%.3f,%.4f,%d"
+    for i in range(0, len(res.t), rows):
+        sl = slice(i, i + rows)
+        arr = np.column_stack([res.t[sl] - t0] + [res[c][sl] for c in DISPLACEMENTS]
+                              + [res["speed_rpm"][sl], res["slip_hz"][sl]])
+        kp = res["keyphasor"][sl].astype(int).tolist()
+        yield "".join(fmt % (*row, k) + "\n" for row, k in zip(arr.tolist(), kp)).encode()
+
+
 def to_csv_bytes(res: Result) -> bytes:
     """The measurement-format CSV of a result (t from 0)."""
-    cols = [res.t - res.t[0]] + [res[c] for c in DISPLACEMENTS] + [res["speed_rpm"], res["slip_hz"]]
-    kp = res["keyphasor"].astype(int)
-    buf = io.StringIO()
-    buf.write("t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor\n")
-    arr = np.column_stack(cols)
-    fmt = "%.6f,%.6e,%.6e,%.6e,%.6e,%.3f,%.4f"
-    lines = [fmt % tuple(row) + f",{k}" for row, k in zip(arr.tolist(), kp.tolist())]
-    buf.write("\n".join(lines))
-    buf.write("\n")
-    return buf.getvalue().encode()
+    return b"".join(csv_chunks(res))
 
 
 def write(res: Result, path, sidecar: dict | None = None) -> None:
     """Write ``res`` as a measurement file (gzip when the name ends in .gz), atomically.
     ``sidecar``: a description written as JSON beside it (name.json), like the examples'."""
     path = Path(path)
-    data = to_csv_bytes(res)
-    if path.suffix == ".gz":
-        data = gzip.compress(data, compresslevel=6, mtime=0)
-    atomic_write_bytes(path, data)
+    atomic_write(path, csv_chunks(res), gzip_level=6 if path.suffix == ".gz" else None)
     if sidecar is not None:
         atomic_write_bytes(sidecar_path(path), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
 

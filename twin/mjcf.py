@@ -33,8 +33,12 @@ def _f(v: float) -> str:
     return f"{v:.9g}"
 
 
-def generate(machine, state_names: list[str]) -> str:
-    """The MJCF text for ``machine`` with one integrator actuator per internal state."""
+def generate(machine, state_names: list[str], backup_rings: bool = True) -> str:
+    """The MJCF text for ``machine`` with one integrator actuator per internal state.
+
+    ``backup_rings``: the segmented touchdown rings. Their geometry costs about a third of
+    every step even with contact off, so the engine leaves them out of runs that do not
+    study touchdown (those stop at the first contact, which needs no geometry)."""
     r, g, mo = machine["rotor"], machine["geometry"], machine["motor"]
     u = machine["unbalance"]
     R = r["radius"]
@@ -62,7 +66,7 @@ def generate(machine, state_names: list[str]) -> str:
     for name, z, rb, hl in stator_parts:
         lines.append(f'      <geom name="{name}" type="cylinder" pos="0 0 {_f(z)}" size="{_f(rb + 0.02)} {_f(hl)}" '
                      'rgba="0.3 0.35 0.5 0.25" group="2"/>')
-    for j, z in ((1, g["bearing1_z"]), (2, g["bearing2_z"])):
+    for j, z in ((1, g["bearing1_z"]), (2, g["bearing2_z"])) if backup_rings else ():
         for k in range(SEGMENTS):
             phi = 2 * math.pi * k / SEGMENTS
             rc = R_in + RING_THICKNESS / 2

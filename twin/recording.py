@@ -108,7 +108,7 @@ class Recording:
 
 # pieces ----------------------------------------------------------------------------------
 def _revolution_windows(theta, revs=ORBIT_REVS):
-    k = np.floor((theta - theta[0]) / (2 * np.pi) / revs).astype(int)
+    k = analysis.revolutions(theta, revs).astype(int)
     edges = np.concatenate([[0], np.nonzero(np.diff(k))[0] + 1, [len(theta)]])
     return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b - a > 3]
 
