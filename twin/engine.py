@@ -53,6 +53,7 @@ class Options:
     drive: str = "follow"            # "follow": the rotor angle follows the profile;
                                      # "speed": a speed-controlled drive applies torque
     drive_torque_max: float = 0.5    # N m, torque limit of the speed-controlled drive
+    compiled: bool = True            # False: the laws run as Python (slow; to debug a law)
 
 
 class Simulation:
@@ -162,7 +163,7 @@ class Simulation:
                         raise TypeError(f"effect {e.name!r} has no law: set law = staticmethod(function), "
                                         f"see twin.effects.base.Effect.law")
                     laws.append((e.name, e.law, phase, e.law_params(at), len(e.planes) if phase else 0))
-            kern = K.Kernel(laws, off)
+            kern = K.Kernel(laws, off, compiled=self.opt.compiled)
             P, I = kern.P, kern.I
             P[K.P_ZS1], P[K.P_ZS2] = self.z_sensor
             P[K.P_ZB1], P[K.P_ZB2] = self.z_backup
@@ -410,6 +411,7 @@ class _Recorder:
                             if k != "touchdown" or sim.studies_touchdown},
                 "fs": sim.opt.fs, "dt": sim.model.opt.timestep, "controller": sim.opt.controller,
                 "start": sim.start_note, "compiled": sim.kernel.compiled,
+                "interpreted_because": sim.kernel.why_interpreted,
                 "complete": n == self.n}
         return Result(self.t[:n], ch, meta, list(self.events))
 

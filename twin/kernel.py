@@ -294,7 +294,7 @@ class Kernel:
     ``compiled`` tells whether MuJoCo calls native code (numba) or a Python callback;
     ``why_interpreted`` says why not."""
 
-    def __init__(self, laws, n_x: int):
+    def __init__(self, laws, n_x: int, compiled: bool = True):
         self.n_x = n_x
         self.P = np.zeros(P_COMMON + sum(len(p) for _, _, _, p, _ in laws))
         self.I = np.zeros(N_I, np.int64)
@@ -309,9 +309,10 @@ class Kernel:
             calls.append((f"law_{k}", phase, p0, p0 + len(params), r0, r0 + rows))
             p0, r0 = p0 + len(params), r0 + rows
         self.source = compose(calls)
-        key = (self.source, tuple(fn for _, fn, *_ in laws))
+        key = (self.source, tuple(fn for _, fn, *_ in laws), compiled)
         if key not in _COMPOSED:
-            _COMPOSED[key] = _Composition(self.source, [(name, fn, rows) for name, fn, _, _, rows in laws])
+            _COMPOSED[key] = _Composition(self.source, [(name, fn, rows) for name, fn, _, _, rows in laws],
+                                          compiled)
         self._composition = _COMPOSED[key]
         self.compiled = self._composition.compiled
         self.why_interpreted = self._composition.why_interpreted
@@ -367,10 +368,11 @@ class _Composition:
     """The compiled (or interpreted) ``laws`` of one structure of laws, shared by every
     run with that structure: the numbers live in P, so a fit's trials compile nothing."""
 
-    def __init__(self, source, laws):
-        self.why_interpreted = "" if numba is not None else "numba is not installed"
+    def __init__(self, source, laws, compiled: bool = True):
+        self.why_interpreted = ("" if compiled else "asked for (Options.compiled = False)") if numba is not None \
+            else "numba is not installed"
         functions = [fn for _, fn, _ in laws]
-        if numba is not None:
+        if not self.why_interpreted:
             try:
                 functions = [_compiled_law(name, fn, rows) for name, fn, rows in laws]
             except _LawDoesNotCompile as e:

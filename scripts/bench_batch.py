@@ -1,0 +1,60 @@
+"""Benchmark: throughput of ``twin batch diagnose`` (files per minute) with 1 local
+worker, 2 local workers, and a Dask LocalCluster of 2 worker processes on loopback,
+on the same files in one run. Process start-up (and numba's first compile in each
+worker) counts, as a user would see it.
+
+    python scripts/bench_batch.py [--files 8] [--duration 4]
+"""
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from twin import batch, measurement
+from twin.cli import add_sensor_errors
+from twin.engine import Options, simulate
+from twin.machine import Machine
+
+
+def make_files(folder: Path, n: int, duration: float) -> list[str]:
+    ref = Machine.reference()
+    hidden = ref.with_effects({"anisotropy": {"delta1": 0.08, "delta2": -0.05}})
+    for k in range(n):
+        m, eff = (hidden, ["anisotropy"]) if k % 2 else (ref, [])
+        res = simulate(m, eff, rpm=2050 + 97 * k, duration=duration, settle=0.3, options=Options(progress=False))
+        measurement.write(add_sensor_errors(res, 0.3, 2.0, k), folder / f"rec_{k:02d}.csv.gz")
+    return batch.measurement_files(str(folder))
+
+
+def timed(files, out, **kw):
+    ref = Machine.reference()
+    t0 = time.perf_counter()
+    rows = batch.batch(batch.diagnose_task, [(f, ref, [], None) for f in files],
+                       batch.Table(out, batch.DIAGNOSE_COLUMNS, resume=False), **kw)
+    return time.perf_counter() - t0, rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--files", type=int, default=8)
+    ap.add_argument("--duration", type=float, default=4.0)
+    a = ap.parse_args()
+    from distributed import LocalCluster
+
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        files = make_files(d, a.files, a.duration)
+        t1, r1 = timed(files, d / "one.csv", jobs=1)
+        t2, r2 = timed(files, d / "two.csv", jobs=2)
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                          dashboard_address=None) as cluster:
+            td, rd = timed(files, d / "dask.csv", scheduler=cluster.scheduler_address)
+    same = r1 == r2 == rd
+    print(f"{len(files)} files of {a.duration:g} s at 5 kHz (half with hidden anisotropy); rows identical: {same}")
+    for label, t in (("1 local worker", t1), ("2 local workers", t2), ("Dask, 2 workers", td)):
+        print(f"{label:16s} {t:6.1f} s   {60 * len(files) / t:6.1f} files/min")
+    print(f"speed-up 2 local workers / 1 = {t1 / t2:.2f}; Dask 2 workers / 1 = {t1 / td:.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""The compiled callback against the same laws run as Python, and a law numba cannot compile."""
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from twin.effects import Effect, register, unregister
+from twin.effects.base import THETA
+from twin.engine import Options, Simulation, simulate
+from twin.profile import SpeedProfile
+
+MACHINE_EFFECTS = {"ump": {"scale": 1.3, "field_angle": 1.0}, "anisotropy": {"delta1": 0.08},
+                   "runout": {"a11": 1e-6}}
+
+
+@pytest.mark.parametrize("controller", ["continuous", "digital"])
+def test_compiled_and_interpreted_laws_give_the_same_record(machine, controller):
+    m = machine.with_effects(MACHINE_EFFECTS)
+    out = {}
+    for compiled in (True, False):
+        res = simulate(m, list(MACHINE_EFFECTS), rpm=2200, duration=0.05, settle=0.01,
+                       options=Options(progress=False, compiled=compiled, controller=controller))
+        assert res.meta["compiled"] is compiled
+        out[compiled] = res
+    for k in out[True].channels:
+        np.testing.assert_allclose(out[False][k], out[True][k], rtol=1e-9, atol=1e-15 * np.max(np.abs(out[True][k])))
+
+
+def rotating_force(x, p, f, dx):
+    """p = (zeta m, F N): a force F turning with the rotor."""
+    f[0, 0], f[0, 1], f[0, 2] = p[0], p[1] * math.cos(x[THETA]), p[1] * math.sin(x[THETA])
+
+
+class _Table:
+    """Not something numba can type."""
+    def __init__(self, v):
+        self.v = v
+
+
+TABLE = _Table(0.5)
+
+
+def rotating_force_uncompilable(x, p, f, dx):
+    f[0, 0], f[0, 1], f[0, 2] = p[0], TABLE.v * math.cos(x[THETA]), TABLE.v * math.sin(x[THETA])
+
+
+def _effect(name, law):
+    return type(name, (Effect,), {"name": name, "planes": ("plane",), "law": staticmethod(law),
+                                  "law_params": lambda self, at: [0.1, 0.5]})
+
+
+def test_a_law_numba_cannot_compile_runs_interpreted_with_a_warning(machine):
+    register(_effect("rot_test", rotating_force))
+    register(_effect("rot_py_test", rotating_force_uncompilable))
+    try:
+        prof = SpeedProfile.constant(machine, 2000.0, 0.02)
+        good = Simulation(machine, ["rot_test"], Options(progress=False)).run(prof)
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            sim = Simulation(machine, ["rot_py_test"], Options(progress=False))
+            slow = sim.run(prof)
+        assert not slow.meta["compiled"] and "rot_py_test" in slow.meta["interpreted_because"]
+        assert any("rot_py_test" in str(x.message) for x in w)
+        np.testing.assert_allclose(slow["x1"], good["x1"], rtol=1e-9, atol=1e-18)
+    finally:
+        unregister("rot_test")
+        unregister("rot_py_test")
+
+
+def test_an_effect_without_a_law_is_refused_by_name(machine):
+    register(type("lawless_test", (Effect,), {"name": "lawless_test", "planes": ("p",)}))
+    try:
+        with pytest.raises(TypeError, match="'lawless_test' has no law"):
+            Simulation(machine, ["lawless_test"], Options(progress=False)).run(SpeedProfile.constant(machine, 2000, 0.01))
+    finally:
+        unregister("lawless_test")
