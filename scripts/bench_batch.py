@@ -1,19 +1,25 @@
 """Benchmark: throughput of ``twin batch diagnose`` (files per minute) with 1 local
 worker, 2 local workers, and a Dask LocalCluster of 2 worker processes on loopback,
 on the same files in one run. Process start-up (and numba's first compile in each
-worker) counts, as a user would see it.
+worker) counts, as a user would see it. Every worker, the serial one too, has one BLAS
+thread (as the pool and Dask give their workers), so "1 worker" is one core.
 
     python scripts/bench_batch.py [--files 8] [--duration 4]
 """
-import argparse
-import tempfile
-import time
-from pathlib import Path
+import os
 
-from twin import batch, measurement
-from twin.cli import add_sensor_errors
-from twin.engine import Options, simulate
-from twin.machine import Machine
+for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_k] = "1"   # before numpy is imported
+
+import argparse  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from twin import batch, measurement  # noqa: E402
+from twin.cli import add_sensor_errors  # noqa: E402
+from twin.engine import Options, simulate  # noqa: E402
+from twin.machine import Machine  # noqa: E402
 
 
 def make_files(folder: Path, n: int, duration: float) -> list[str]:

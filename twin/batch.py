@@ -100,16 +100,28 @@ def run_tasks(fn, tasks: list[tuple], jobs: int | None = None, scheduler: str | 
     return rows
 
 
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def _on_pool(fn, tasks, jobs, done):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")   # no fork of a process holding MuJoCo and numba state
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-        futures = {pool.submit(fn, *t): i for i, t in enumerate(tasks)}
-        for f in as_completed(futures):
-            i = futures[f]
-            done(i, _result_or_error_row(f, fn, tasks[i]))
+    saved = {k: os.environ.get(k) for k in THREAD_VARS}
+    os.environ.update({k: "1" for k in THREAD_VARS})   # one thread per worker: the workers fill the cores
+    try:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+            futures = {pool.submit(fn, *t): i for i, t in enumerate(tasks)}
+            for f in as_completed(futures):
+                i = futures[f]
+                done(i, _result_or_error_row(f, fn, tasks[i]))
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _on_dask(fn, tasks, scheduler, done):
