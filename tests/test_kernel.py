@@ -75,3 +75,49 @@ def test_an_effect_without_a_law_is_refused_by_name(machine):
             Simulation(machine, ["lawless_test"], Options(progress=False)).run(SpeedProfile.constant(machine, 2000, 0.01))
     finally:
         unregister("lawless_test")
+
+
+EFFECT_MODULE = '''
+from twin.effects import Effect, register
+
+FORCE = {force}
+
+
+def push(x, p, f, dx):
+    f[0, 0], f[0, 1] = 0.1, FORCE
+
+
+@register
+class Push(Effect):
+    name = "push_test"
+    planes = ("p",)
+    law = staticmethod(push)
+'''
+
+RUN = ("import sys; sys.path.insert(0, {here!r}); import push_effect; from twin.engine import Options, simulate; "
+       "from twin.machine import Machine; "
+       "r = simulate(Machine.reference(), ['push_test'], rpm=1000, duration=0.01, settle=0.0, "
+       "options=Options(progress=False)); print(r['force.push_test.p.x'][0], r.meta['compiled'])")
+
+
+@pytest.mark.slow
+def test_compositions_are_cached_across_processes_and_an_edited_law_is_recompiled(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, TWIN_CACHE_DIR=str(tmp_path / "cache"))
+
+    def run(force):
+        (tmp_path / "push_effect.py").write_text(EFFECT_MODULE.format(force=force))
+        out = subprocess.run([sys.executable, "-c", RUN.format(here=str(tmp_path))], env=env,
+                             capture_output=True, text=True, check=True).stdout.split()
+        return float(out[0]), out[1], sorted(p.name for p in (tmp_path / "cache").glob("laws_*.py"))
+
+    f1, c1, files1 = run(1.0)
+    f2, c2, files2 = run(1.0)
+    f3, c3, files3 = run(2.0)
+    assert (f1, f2, f3) == (1.0, 1.0, 2.0) and c1 == c2 == c3 == "True"
+    assert len(files1) == 1 and files2 == files1          # the second process reused it
+    assert len(files3) == 2                                 # the edited law is a new composition
+    assert any((tmp_path / "cache" / "__pycache__").glob(files1[0][:-3] + ".callback-*.nbi"))

@@ -239,19 +239,19 @@ class Simulation:
         self._load_profile(kern, at_rest)
         n_ctrl = self.n_states - 1
         int_idx = [i for i in range(n_ctrl) if self._state_name(i) in self._preloadable]
-        qpos, qvel = np.zeros(m.nq), np.zeros(m.nv)
-        qpos[self.qadr + 3] = 1.0
-        ctrl, xfrc = np.zeros(m.nu), np.zeros(6 * m.nbody)
+        d = self.data
 
         def wrench(states):
-            act = np.zeros(m.na)
-            act[self.act0:self.act0 + n_ctrl] = states
+            d.time = 0.0
+            d.qpos[:], d.qvel[:], d.act[:] = 0.0, 0.0, 0.0
+            d.qpos[self.qadr + 3] = 1.0
+            d.act[self.act0:self.act0 + n_ctrl] = states
             kern.I[K.I_NOREAD] = 1   # gravity only: no runout or other reading law at the rest angle
             try:
-                kern.evaluate(0.0, qpos, qvel, act, ctrl, xfrc)
+                kern.evaluate(m, d)
             finally:
                 kern.I[K.I_NOREAD] = 0
-            return xfrc[6 * self.body:6 * self.body + 5].copy()
+            return d.xfrc_applied[self.body, :5].copy()
 
         base = np.zeros(n_ctrl)
         w0 = wrench(base)

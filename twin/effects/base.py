@@ -49,7 +49,7 @@ def helper(fn):
         import numba
     except ImportError:
         return fn
-    return numba.njit(cache=True, error_model="numpy")(fn)
+    return numba.njit(error_model="numpy")(fn)
 
 
 @helper
