@@ -116,3 +116,27 @@ def test_bad_sweeps_and_empty_folders_are_refused(tmp_path, capsys):
     assert "rpm must be a list" in capsys.readouterr().err
     assert main(["batch", "diagnose", str(tmp_path / "nothing*"), "--out", str(tmp_path / "r.csv")]) == 2
     assert "no measurement files" in capsys.readouterr().err
+
+
+def dies_on_bad(path, *rest):
+    """A task whose worker process dies on one file (as a crash in native code would)."""
+    import os
+    if "bad" in path:
+        os._exit(3)
+    return {"file": path, "verdict": "", "nrmse_before": "1", "nrmse_after": "1", "params": "{}", "error": ""}
+
+
+def test_a_worker_that_dies_fails_only_its_own_row():
+    tasks = [(f"f{k}.csv", None, [], None) for k in range(3)] + [("bad.csv", None, [], None)] + \
+            [(f"g{k}.csv", None, [], None) for k in range(2)]
+    rows = batch.run_tasks(dies_on_bad, tasks, jobs=2)
+    assert [r["file"] for r in rows] == [t[0] for t in tasks]
+    assert [bool(r["error"]) for r in rows] == [False, False, False, True, False, False]
+    assert "worker process died" in rows[3]["error"]
+
+
+def test_each_files_recording_is_kept(folder, tmp_path):
+    rrd = tmp_path / "rrd"
+    assert main(["batch", "diagnose", str(folder / "rec_[01].csv.gz"), "--out", str(tmp_path / "r.csv"),
+                 "--jobs", "1", "--rrd-dir", str(rrd)]) == 0
+    assert sorted(p.name for p in rrd.iterdir()) == ["rec_0.rrd", "rec_1.rrd"]

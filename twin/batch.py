@@ -104,18 +104,36 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _on_pool(fn, tasks, jobs, done):
+    """A local pool. A worker that dies (a crash, not an exception) breaks the pool: the
+    unfinished tasks then run again, each in a worker of its own, so that only the one
+    that kills its worker gets an error row."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     ctx = multiprocessing.get_context("spawn")   # no fork of a process holding MuJoCo and numba state
     saved = {k: os.environ.get(k) for k in THREAD_VARS}
     os.environ.update({k: "1" for k in THREAD_VARS})   # one thread per worker: the workers fill the cores
+    pending, isolate = list(range(len(tasks))), False
     try:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-            futures = {pool.submit(fn, *t): i for i, t in enumerate(tasks)}
-            for f in as_completed(futures):
-                i = futures[f]
-                done(i, _result_or_error_row(f, fn, tasks[i]))
+        while pending:
+            groups = [[i] for i in pending] if isolate else [pending]
+            for group in groups:
+                with ProcessPoolExecutor(max_workers=min(jobs, len(group)), mp_context=ctx) as pool:
+                    futures = {pool.submit(fn, *tasks[i]): i for i in group}
+                    for f in as_completed(futures):
+                        i = futures[f]
+                        try:
+                            row = f.result()
+                        except BrokenProcessPool:
+                            if not isolate:
+                                continue   # run again, on its own
+                            row = _error_row(fn, tasks[i], "its worker process died")
+                        except Exception as e:
+                            row = _error_row(fn, tasks[i], f"worker failed: {_one_line(e)}")
+                        done(i, row)
+                        pending.remove(i)
+            isolate = True
     finally:
         for k, v in saved.items():
             if v is None:
@@ -143,11 +161,14 @@ def _result_or_error_row(future, fn, task) -> dict:
     try:
         return future.result()
     except Exception as e:
-        cols = DIAGNOSE_COLUMNS if fn is diagnose_task else SIMULATE_COLUMNS
-        row = dict.fromkeys(cols, "")
-        row["file"] = task[0]
-        row["error"] = f"worker failed: {_one_line(e)}"
-        return row
+        return _error_row(fn, task, f"worker failed: {_one_line(e)}")
+
+
+def _error_row(fn, task, error: str) -> dict:
+    cols = SIMULATE_COLUMNS if fn is simulate_task else DIAGNOSE_COLUMNS
+    row = dict.fromkeys(cols, "")
+    row["file"], row["error"] = task[0], error
+    return row
 
 
 # the table ----------------------------------------------------------------------------
