@@ -71,35 +71,44 @@ def _contact(m, on):
     m.opt.disableflags = (m.opt.disableflags & ~bit) if on else (m.opt.disableflags | bit)
 
 
+def measure(machine, effects, seconds, repeats, contact_too):
+    sim = Simulation(machine, effects, Options(progress=False))
+    prof = SpeedProfile.constant(machine, 2000.0, seconds)
+    n = int(round(seconds / sim.model.opt.timestep))
+    t0 = time.perf_counter()
+    sim.run(SpeedProfile.constant(machine, 2000.0, 0.01))    # compile or load (first run in this process)
+    t_first = time.perf_counter() - t0
+    best = {"bare": [], "run": [], "bare contact": [], "callback contact": []}
+    for _ in range(repeats):
+        best["bare"].append(bare(sim, n, contact=False))
+        best["run"].append(twin_run(sim, prof, n))
+        if contact_too:
+            best["bare contact"].append(bare(sim, n, contact=True))
+            best["callback contact"].append(twin_callback(sim, prof, n))
+    return sim, t_first, {k: min(v) * 1e6 for k, v in best.items() if v}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated time per repeat, s")
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     machine = Machine.reference()
-    sim = Simulation(machine, EFFECTS, Options(progress=False))
-    prof = SpeedProfile.constant(machine, 2000.0, a.seconds)
-    n = int(round(a.seconds / sim.model.opt.timestep))
-    t0 = time.perf_counter()
-    sim.run(SpeedProfile.constant(machine, 2000.0, 0.01))    # compile (first run in this process)
-    t_compile = time.perf_counter() - t0
-    best = {"bare": [], "run": [], "bare contact": [], "callback contact": []}
-    for _ in range(a.repeats):
-        best["bare"].append(bare(sim, n, contact=False))
-        best["run"].append(twin_run(sim, prof, n))
-        best["bare contact"].append(bare(sim, n, contact=True))
-        best["callback contact"].append(twin_callback(sim, prof, n))
-    b = {k: min(v) * 1e6 for k, v in best.items()}
-    print(f"model: {sim.model.nbody} bodies, {sim.model.na} activations, RK4, dt = {sim.model.opt.timestep:g} s; "
-          f"effects: amb, unbalance, {', '.join(EFFECTS)}; compiled: {sim.kernel.compiled}")
-    print(f"first run in the process (compiles the laws): {t_compile:.2f} s")
-    print(f"bare mj_step, contact off:                 {b['bare']:6.2f} us/step")
-    print(f"twin Simulation.run (steady start, record): {b['run']:6.2f} us/step")
-    print(f"bare mj_step, contact on:                  {b['bare contact']:6.2f} us/step")
-    print(f"mj_step + twin callback, contact on:       {b['callback contact']:6.2f} us/step")
-    print(f"wall time per simulated second (run):      {b['run'] * 1e-6 * n / a.seconds:.3f} s")
-    print(f"contact on: twin / bare = {b['callback contact'] / b['bare contact']:.2f}")
-    print(f"twin run / bare mj_step = {b['run'] / b['bare']:.2f}   (goal <= 2.0)")
+    plain_sim, t_first, p = measure(machine, ["ump", "anisotropy"], a.seconds, a.repeats, contact_too=False)
+    sim, _, b = measure(machine, EFFECTS, a.seconds, a.repeats, contact_too=True)
+    print(f"RK4, dt = {sim.model.opt.timestep:g} s; compiled: {sim.kernel.compiled}; first run in this "
+          f"process (compiles, or loads the cached callback): {t_first:.2f} s")
+    print(f"amb, unbalance, ump, anisotropy (no backup-ring geometry, {plain_sim.model.ngeom} geoms):")
+    print(f"  bare mj_step:                              {p['bare']:6.2f} us/step")
+    print(f"  twin Simulation.run (steady start, record): {p['run']:6.2f} us/step   ratio {p['run'] / p['bare']:.2f}")
+    print(f"  wall time per simulated second:            {p['run'] * 1e-6 / sim.model.opt.timestep:.3f} s")
+    print(f"all effects on: amb, unbalance, {', '.join(EFFECTS)} ({sim.model.ngeom} geoms):")
+    print(f"  bare mj_step, contact off:                 {b['bare']:6.2f} us/step")
+    print(f"  twin Simulation.run (steady start, record): {b['run']:6.2f} us/step")
+    print(f"  bare mj_step, contact on:                  {b['bare contact']:6.2f} us/step")
+    print(f"  mj_step + twin callback, contact on:       {b['callback contact']:6.2f} us/step   "
+          f"ratio {b['callback contact'] / b['bare contact']:.2f}")
+    print(f"twin run / bare mj_step, all effects on = {b['run'] / b['bare']:.2f}   (goal <= 2.0)")
 
 
 if __name__ == "__main__":

@@ -321,17 +321,19 @@ def data_offsets(d) -> dict[str, int] | None:
         probe.time = 1234.56789012345
         want = {f: getattr(probe, f).ctypes.data for f in _FIELDS}
         found: dict[str, int] = {}
-        n = 512
-        while len(found) < len(want) + 1 and n <= 1 << 17:
-            w = _words(probe, n)
+        # read in small steps and stop at the last field found: mjData is one large
+        # (mmap'ed) block, and a read past its end would fault
+        step, n = 64, 0
+        while len(found) < len(want) + 1 and n < 1 << 17:
+            n += step
+            w = _words(probe, n)[n - step:]
             for f, adr in want.items():
                 hit = np.nonzero(w == adr)[0]
                 if f not in found and len(hit):
-                    found[f] = int(hit[0])
+                    found[f] = n - step + int(hit[0])
             hit = np.nonzero(w.view(np.float64) == probe.time)[0]
             if "time" not in found and len(hit):
-                found["time"] = int(hit[0])
-            n *= 2
+                found["time"] = n - step + int(hit[0])
         _OFFSETS = found if len(found) == len(want) + 1 else {}
     if not _OFFSETS:
         return None
@@ -395,6 +397,7 @@ class Kernel:
                 self._write_userdata(m, d)
                 return self._composition.callback.ctypes
             warnings.warn("twin: unexpected mjData layout; the laws run interpreted (slow)")
+            self.compiled, self.why_interpreted = False, "unexpected mjData layout"
         arrays = (self.x, self.F, self.DX, self.P, self.I, self.prof, self.held, self.rec, self.ev)
         stage_fn = self.stage
 
