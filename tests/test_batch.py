@@ -140,3 +140,12 @@ def test_each_files_recording_is_kept(folder, tmp_path):
     assert main(["batch", "diagnose", str(folder / "rec_[01].csv.gz"), "--out", str(tmp_path / "r.csv"),
                  "--jobs", "1", "--rrd-dir", str(rrd)]) == 0
     assert sorted(p.name for p in rrd.iterdir()) == ["rec_0.rrd", "rec_1.rrd"]
+
+
+def test_an_unreachable_scheduler_is_refused_in_one_line(folder, tmp_path, capsys):
+    dask = pytest.importorskip("dask")
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        rc = main(["batch", "diagnose", str(folder), "--out", str(tmp_path / "r.csv"),
+                   "--scheduler", "tcp://127.0.0.1:9"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err

@@ -147,7 +147,11 @@ def _on_dask(fn, tasks, scheduler, done):
         from distributed import Client, as_completed
     except ImportError:
         raise BatchError("--scheduler needs Dask: pip install 'twin[dask]'") from None
-    with Client(scheduler) as client:
+    try:
+        client = Client(scheduler)
+    except (OSError, TimeoutError) as e:
+        raise BatchError(f"cannot reach the Dask scheduler at {scheduler} ({_one_line(e)})") from None
+    with client:
         futures = [client.submit(fn, *t, pure=False, key=f"twin-{fn.__name__}-{i}-{os.getpid()}")
                    for i, t in enumerate(tasks)]
         index = {f.key: i for i, f in enumerate(futures)}
