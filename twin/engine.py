@@ -311,33 +311,32 @@ class Simulation:
         contact_on = False
         step = 0
         sent, block_n = 0, max(1, int(round(block_s * self.opt.fs)))
-        _RUN_LOCK.acquire()
-        mujoco.set_mjcb_control(kern.install(m, d))
-        I[K.I_RUN] = 1
-        try:
-            while step < n_total:
-                nstep = min(chunk, n_total - step)
-                mujoco.mj_step(m, d, nstep)
-                step += nstep
-                rec.i = int(I[K.I_IREC])
-                self._check(d, rec)   # MuJoCo resets silently on instability: look every chunk
-                if I[K.I_CALL] != K.STAGES_PER_STEP * step:
-                    raise RuntimeError(f"the control callback ran {I[K.I_CALL]} times in {step} steps; "
-                                       f"the kernel expects {K.STAGES_PER_STEP} per step (RK4)")
-                contact_on = self._watch_touchdown(rec, contact_on)
-                if on_block is not None and (rec.i - sent >= block_n or (rec.i == n_samples and sent < rec.i)):
-                    on_block(rec.result(), sent, rec.i)
-                    sent = rec.i
-                if step % 2000 < nstep:
-                    bar.update(step)
-        except SimulationError as e:
-            e.result = rec.result()
-            raise
-        finally:
-            I[K.I_RUN] = 0
-            mujoco.set_mjcb_control(None)
-            _RUN_LOCK.release()
-            bar.close()
+        with _RUN_LOCK:   # the control callback is global: one run at a time in a process
+            mujoco.set_mjcb_control(kern.install(m, d))
+            I[K.I_RUN] = 1
+            try:
+                while step < n_total:
+                    nstep = min(chunk, n_total - step)
+                    mujoco.mj_step(m, d, nstep)
+                    step += nstep
+                    rec.i = int(I[K.I_IREC])
+                    self._check(d, rec)   # MuJoCo resets silently on instability: look every chunk
+                    if I[K.I_CALL] != K.STAGES_PER_STEP * step:
+                        raise RuntimeError(f"the control callback ran {I[K.I_CALL]} times in {step} steps; "
+                                           f"the kernel expects {K.STAGES_PER_STEP} per step (RK4)")
+                    contact_on = self._watch_touchdown(rec, contact_on)
+                    if on_block is not None and (rec.i - sent >= block_n or (rec.i == n_samples and sent < rec.i)):
+                        on_block(rec.result(), sent, rec.i)
+                        sent = rec.i
+                    if step % 2000 < nstep:
+                        bar.update(step)
+            except SimulationError as e:
+                e.result = rec.result()
+                raise
+            finally:
+                I[K.I_RUN] = 0
+                mujoco.set_mjcb_control(None)
+                bar.close()
         self._check(d, rec)
         return rec.result()
 

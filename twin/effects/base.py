@@ -1,11 +1,12 @@
 """The effect plug-in interface and its registry.
 
-An effect is one physical law of the catalogue (PHYSICS.md). It is *pure*: given the
-time and the rotor state it returns forces at axial stations of the rotor (``kind =
-"force"``) or additions to the probe readings (``kind = "reading"``). The engine, not
-the effect, writes MuJoCo's applied forces. An effect with internal states (the AMB
-controller) also returns their time derivatives, which MuJoCo integrates inside each
-RK4 stage.
+An effect is one physical law of the catalogue (PHYSICS.md). It is *pure*: its ``law``
+maps the time and the rotor state (the vector x, laid out below) to forces at axial
+stations of the rotor (``kind = "force"``) or to additions to the probe readings
+(``kind = "reading"``). The engine, not the effect, writes MuJoCo's applied forces: it
+composes the laws of a run and compiles them into MuJoCo's control callback
+(twin.kernel). An effect with internal states (the AMB controller) also writes their
+time derivatives, which MuJoCo integrates inside each RK4 stage.
 """
 from __future__ import annotations
 
