@@ -244,7 +244,7 @@ def measurement_files(spec: str) -> list[str]:
         found = [str(f) for f in sorted(p.iterdir())
                  if f.name.endswith((".csv", ".csv.gz")) and f.name != SWEEP_INDEX]
     else:
-        found = sorted(glob.glob(spec))
+        found = sorted(str(Path(f)) for f in glob.glob(spec))   # one spelling per file, for --resume
     if not found:
         raise BatchError(f"{spec}: no measurement files (*.csv, *.csv.gz)")
     return found
