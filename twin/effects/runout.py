@@ -27,6 +27,7 @@ class Runout(Effect):
     kind = "reading"
     harmonic = True
     signature = "probe-track runout, locked to the keyphasor"
+    law = staticmethod(runout_law)
     complex_pairs = tuple((f"a{j}{k}", f"psi{j}{k}") for j in PLANES for k in ORDERS)
     params = {
         **{f"a{j}{k}": Param(0.0, "m", f"runout amplitude, plane {j}, order {k}", lo=0.0, hi=1e-3, step=1e-6)
@@ -35,7 +36,6 @@ class Runout(Effect):
            for j in PLANES for k in ORDERS},
     }
 
-    law = staticmethod(runout_law)
 
     def law_params(self, at):
         return [self.p[f"{c}{j}{k}"] for j in PLANES for k in ORDERS for c in ("a", "psi")]

@@ -26,6 +26,7 @@ class UMPEddy(Effect):
     planes = ("motor",)
     params = {"tau": Param(0.1, "s", "rotor-cage time constant tau_r", lo=0.0, hi=100.0, step=0.5)}
     fit_grid = {"tau": (0.3, 1.0, 3.0, 10.0)}
+    law = staticmethod(ump_eddy_law)
 
     @classmethod
     def min_record_s(cls, f_rot_hz, f_slip_hz):
@@ -36,7 +37,6 @@ class UMPEddy(Effect):
         """1/(1 + j x), x = 2 pi f_slip tau."""
         return 1.0 / complex(1.0, 2 * math.pi * slip_hz * self.p["tau"])
 
-    law = staticmethod(ump_eddy_law)
 
     def law_params(self, at):
         ump = self.others["ump"]

@@ -24,6 +24,7 @@ class Unbalance(Effect):
     harmonic = True
     planes = ("plane1", "plane2")
     params = {"scale": Param(1.0, "1", "multiplies the machine's unbalance", fit=False, lo=0.0)}
+    law = staticmethod(unbalance_law)
 
     def __init__(self, machine, values=None, others=None):
         super().__init__(machine, values, others)
@@ -32,7 +33,6 @@ class Unbalance(Effect):
         self.z = (u["plane1_z"], u["plane2_z"])
         self.U = (machine.unbalance_kgm(1) * sc, machine.unbalance_kgm(2) * sc)
 
-    law = staticmethod(unbalance_law)
 
     def law_params(self, at):
         return [v for z, U in zip(self.z, self.U) for v in (z, U.real, U.imag)]
