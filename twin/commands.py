@@ -216,11 +216,10 @@ def cmd_batch_diagnose(args) -> int:
         skipped = sum(f in table.done for f in files)
         print(f"{len(files)} files" + (f", {skipped} already done" if skipped else "")
               + f"; {_where(args)}", file=sys.stderr)
-        rows = batch.batch(batch.diagnose_task, [(f, machine, names, args.rrd_dir) for f in files], table,
-                           jobs=args.jobs, scheduler=args.scheduler, on_row=_say_row)
+        rows, failed = _run_batch(args, batch.diagnose_task, [(f, machine, names, args.rrd_dir) for f in files],
+                                  table)
     except batch.BatchError as e:
         raise UsageError(str(e)) from None
-    failed = sum(bool(r["error"]) for r in rows)
     print(f"wrote {args.out}: {len(rows)} rows, {failed} failed")
     return 0
 
@@ -236,13 +235,19 @@ def cmd_batch_simulate(args) -> int:
         table = batch.Table(out / batch.SWEEP_INDEX, batch.SIMULATE_COLUMNS, args.resume)
         tasks = [(str(out / f"run_{k:04d}.csv.gz"), args.machine, effects, r["set"], r) for k, r in enumerate(runs)]
         print(f"{len(tasks)} runs; {_where(args)}", file=sys.stderr)
-        rows = batch.batch(batch.simulate_task, tasks, table, jobs=args.jobs, scheduler=args.scheduler,
-                           on_row=_say_row)
+        rows, failed = _run_batch(args, batch.simulate_task, tasks, table)
     except batch.BatchError as e:
         raise UsageError(str(e)) from None
-    failed = sum(bool(r["error"]) for r in rows)
     print(f"wrote {len(rows) - failed} measurement files and {table.path}; {failed} failed")
     return 0
+
+
+def _run_batch(args, task, tasks, table) -> tuple[list[dict], int]:
+    """Run the tasks where --jobs / --scheduler say, reporting each row; (rows, failed)."""
+    from twin import batch
+
+    rows = batch.batch(task, tasks, table, jobs=args.jobs, scheduler=args.scheduler, on_row=_say_row)
+    return rows, sum(bool(r["error"]) for r in rows)
 
 
 def _where(args) -> str:

@@ -110,7 +110,7 @@ class Simulation:
             raise ValueError(f"drive must be 'follow' or 'speed', not {self.opt.drive!r}")
         self._drive_bw = SPIN_BANDWIDTH if self.opt.drive == "follow" else SPEED_BANDWIDTH
         self._tau_max = None if self.opt.drive == "follow" else self.opt.drive_torque_max
-        self._J_p = machine["rotor"]["J_polar"]   # kg m^2, read in every RK4 stage
+        self._J_p = machine["rotor"]["J_polar"]   # kg m^2, for the drive torque
         self._kernel = None
         fr = self.effects["touchdown"].p["friction"]
         for g in range(m.ngeom):   # MuJoCo takes the larger friction of a pair: set both sides
@@ -182,9 +182,8 @@ class Simulation:
 
     @staticmethod
     def _load_profile(kern: K.Kernel, profile: SpeedProfile):
-        kern.prof = np.array(profile._lists, float)   # rows t, omega, alpha, theta, slip, dslip, phi
+        kern.prof, kern.P[K.P_H] = profile.table()
         kern.P[K.P_T0] = profile.t_start
-        kern.P[K.P_H] = profile._uniform_h or 0.0
 
     def initial_state(self, profile: SpeedProfile, steady: bool = True):
         """Levitated equilibrium under gravity, plus (``steady``) the harmonic steady state

@@ -34,7 +34,8 @@ import mujoco
 import numpy as np
 
 from twin.mjcf import N_USERDATA
-from twin.effects.base import N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, T, THETA, ALPHA, X, Y, Z
+from twin.effects.base import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, T, THETA, X, Y, Z,
+                               station)
 
 try:
     import numba
@@ -53,6 +54,7 @@ P_COMMON = 16
 N_I = 20
 REC_FIXED = ("x1", "y1", "x2", "y2", "speed_rpm", "slip_hz", "theta")  # then fx, fy, fz per force row
 STAGES_PER_STEP = 4    # MuJoCo's RK4 calls the control callback once per stage
+AMB_STATES = 10        # integral and filter state of the five AMB axes (twin.effects.amb)
 
 
 # the law of one stage (numba-compiled or interpreted) --------------------------------
@@ -90,8 +92,8 @@ def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, prof, held, rec, ev, l
     x[ALPHA], x[SLIP_ANGLE], x[SLIP_HZ] = alpha, slip_angle, slip
     for k in range(ns - 1):
         x[N_COMMON + k] = act[a0 + k]
-    x[READ], x[READ + 1] = x[X] + P[P_ZS1] * x[R02], x[Y] + P[P_ZS1] * x[R12]
-    x[READ + 2], x[READ + 3] = x[X] + P[P_ZS2] * x[R02], x[Y] + P[P_ZS2] * x[R12]
+    x[READ], x[READ + 1] = station(x, P[P_ZS1])
+    x[READ + 2], x[READ + 3] = station(x, P[P_ZS2])
     x[READ + 4] = x[Z]
     if I[I_NOREAD] == 0:
         laws(x, P, F, DX, 0)                # reading laws
@@ -104,7 +106,7 @@ def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, prof, held, rec, ev, l
     if I[I_DIGITAL] == 1 and I[I_HELD] == 1:   # zero-order hold: the controller's view is held
         for r in range(5):
             x[READ + r] = held[r]
-        for k in range(10):
+        for k in range(AMB_STATES):
             x[I[I_AMB] + k] = held[5 + k]
     for r in range(F.shape[0]):
         F[r, 0] = F[r, 1] = F[r, 2] = F[r, 3] = 0.0
@@ -120,7 +122,8 @@ def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, prof, held, rec, ev, l
         Tx += ry * fz - rz * fy
         Ty += rz * fx - rx * fz
         Tz += rx * fy - ry * fx
-    # the drive about the spin axis: angle follower, or torque-limited speed control
+    # the drive about the spin axis, N m: J_p (alpha_ref + 2 bw dw + bw^2 dtheta), a critically
+    # damped follower of bandwidth bw rad/s (twin.engine), torque-limited for the speed drive
     bw = P[P_BW]
     tau = P[P_JP] * (x[ALPHA] + 2 * bw * (w_ref - x[OMEGA]) + bw * bw * (th_ref - x[THETA]))
     tm = P[P_TAUMAX]
@@ -132,7 +135,7 @@ def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, prof, held, rec, ev, l
     for k in range(ns - 1):
         ctrl[c0 + k] = DX[N_COMMON + k]
     if I[I_DIGITAL] == 1:
-        for k in range(10):
+        for k in range(AMB_STATES):
             ctrl[c0 + I[I_AMB] - N_COMMON + k] = 0.0
     ctrl[c0 + ns - 1] = x[OMEGA]
     if first:
@@ -145,8 +148,7 @@ _STAGE_SOURCE = inspect.getsource(stage)   # read now, while the file is the one
 def _watch(x, P, ev):
     """Largest radius at the backup bearings, and the first instant each is reached."""
     for j in range(2):
-        z = P[P_ZB1 + j]
-        bx, by = x[X] + z * x[R02], x[Y] + z * x[R12]
+        bx, by = station(x, P[P_ZB1 + j])
         rad = math.sqrt(bx * bx + by * by)
         if rad > P[P_WORST]:
             P[P_WORST] = rad
@@ -155,11 +157,14 @@ def _watch(x, P, ev):
 
 
 def _tick(x, P, I, held):
-    """Discrete PID (Tustin: trapezoidal integral and filter) on the new sample."""
+    """One tick of the discrete PID on the new sample: the continuous law of twin.effects.amb
+    (I' = e, w' = (e - w)/tau_d, e = K_t x_s) discretised by Tustin's rule, s -> (2/T)(z-1)/(z+1):
+    I_n = I_n-1 + T/2 (e_n-1 + e_n), w_n = ((1 - h) w_n-1 + h (e_n-1 + e_n))/(1 + h), h = T/(2 tau_d).
+    T (P_TICK) s, K_t V/m, tau_d s; held = (readings m, then I V s and w V per axis)."""
     T_s, K_t, tau_d = P[P_TICK], P[P_KT], P[P_TAUD]
     o = I[I_AMB]
     if I[I_HELD] == 0:
-        for k in range(10):
+        for k in range(AMB_STATES):
             held[5 + k] = x[o + k]
     else:
         h = T_s / (2 * tau_d)
@@ -232,7 +237,7 @@ def callback(m, d):
           carray(_as_pointer(u[5]), u[6], f64), carray(_as_pointer(u[7]), (u[8], 4), f64),
           carray(_as_pointer(u[9]), u[6], f64), carray(_as_pointer(u[10]), u[11], f64),
           carray(_as_pointer(u[12]), N_I, i64), carray(_as_pointer(u[13]), (7, u[14]), f64),
-          carray(_as_pointer(u[15]), 15, f64), carray(_as_pointer(u[16]), (u[17], u[18]), f64),
+          carray(_as_pointer(u[15]), 5 + AMB_STATES, f64), carray(_as_pointer(u[16]), (u[17], u[18]), f64),
           carray(_as_pointer(u[19]), (2, 4), f64))
 """
 
@@ -256,7 +261,7 @@ def composition_source(calls, laws, compiled: bool, offsets: dict | None, cache:
     lines += ["", compose(calls), "", stage_src]
     if compiled:
         lines += ["from numba import carray, cfunc, njit, types",
-                  "from twin.kernel import N_I, N_USERDATA, _as_pointer", ""]
+                  "from twin.kernel import AMB_STATES, N_I, N_USERDATA, _as_pointer", ""]
         lines += [f"O_{k.upper()} = {v}" for k, v in sorted(offsets.items())]
         lines += [f"N_W = {max(offsets.values()) + 1}", ""]
         lines += [f'law_{k} = njit(error_model="numpy")(law_{k})' for k in range(len(laws))]
@@ -358,7 +363,7 @@ class Kernel:
         self.I = np.zeros(N_I, np.int64)
         self.x, self.DX = np.zeros(n_x), np.zeros(n_x)
         self.F = np.zeros((max(1, sum(r for *_, r in laws)), 4))
-        self.held, self.ev = np.zeros(15), np.zeros((2, 4))
+        self.held, self.ev = np.zeros(5 + AMB_STATES), np.zeros((2, 4))
         self.rec = np.zeros((1, 1))
         self.prof = np.zeros((7, 2))
         calls, p0, r0 = [], P_COMMON, 0

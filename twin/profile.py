@@ -62,6 +62,12 @@ class SpeedProfile:
         return (TH[i] + w * tau + 0.5 * a * tau * tau, w + a * tau, a,
                 PH[i] + math.pi * (f * tau + 0.5 * df * tau * tau), f + df * tau)
 
+    def table(self) -> tuple[np.ndarray, float]:
+        """(rows t s, omega rad/s, alpha rad/s^2, theta rad, slip Hz, dslip Hz/s, phi rad at the
+        knots, shape (7, n); the knot spacing s if uniform, else 0): what ``at`` reads, for the
+        compiled step (twin.kernel.profile_at)."""
+        return np.array(self._lists, float), self._uniform_h or 0.0
+
     @property
     def t_start(self) -> float:
         return float(self.t[0])
