@@ -140,7 +140,9 @@ def test_a_killed_simulation_leaves_the_old_output_whole(tmp_path):
     args = [sys.executable, "-m", "twin", "simulate", "--rpm", "2000", "--settle", "0", "--out", str(out)]
     assert subprocess.run(args + ["--duration", "0.2"], capture_output=True).returncode == 0
     old = out.read_bytes()
-    proc = subprocess.Popen(args + ["--duration", "30"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # long enough to be still going at 4 s (the compiled engine runs ~10 rotor seconds per second)
+    proc = subprocess.Popen(args + ["--duration", "600", "--fs", "1000"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
     time.sleep(4.0)
     assert proc.poll() is None, "the long run should still be going"
     proc.send_signal(signal.SIGKILL)
