@@ -13,12 +13,12 @@ import time
 import mujoco
 import numpy as np
 
-from twin import analysis
+from twin.analysis import signals as analysis
 from twin.effects import build_effects
-from twin.engine import Options, Simulation
-from twin.harmonic import unbalance_response
-from twin.machine import Machine
-from twin.profile import SpeedProfile
+from twin.sim.engine import Options, Simulation
+from twin.linear.harmonic import unbalance_response
+from twin.core.machine import Machine
+from twin.core.profile import SpeedProfile
 
 RPM, SECONDS, GOAL_S = 2000.0, 3.0, 0.3
 

@@ -16,10 +16,11 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from twin import batch, measurement  # noqa: E402
-from twin.cli import add_sensor_errors  # noqa: E402
-from twin.engine import Options, simulate  # noqa: E402
-from twin.machine import Machine  # noqa: E402
+from twin.batch import run as batch
+from twin.analysis import measurement  # noqa: E402
+from twin.sim.sensors import add_sensor_errors  # noqa: E402
+from twin.sim.engine import Options, simulate  # noqa: E402
+from twin.core.machine import Machine  # noqa: E402
 
 
 def make_files(folder: Path, n: int, duration: float) -> list[str]:

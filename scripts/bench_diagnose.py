@@ -9,11 +9,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from twin import measurement
-from twin.cli import add_sensor_errors
-from twin.diagnose import diagnose
-from twin.engine import Options, simulate
-from twin.machine import Machine
+from twin.analysis import measurement
+from twin.sim.sensors import add_sensor_errors
+from twin.analysis.diagnosis.diagnose import diagnose
+from twin.sim.engine import Options, simulate
+from twin.core.machine import Machine
 
 
 def main():

@@ -18,7 +18,7 @@ def peak_mb(args) -> tuple[float, float]:
     t0 = time.perf_counter()
     out = subprocess.run(
         [sys.executable, "-c",
-         "import resource, sys; from twin.cli import main; rc = main(sys.argv[1:]); "
+         "import resource, sys; from twin.cli.main import main; rc = main(sys.argv[1:]); "
          "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); sys.exit(rc)", *args],
         capture_output=True, text=True, check=True)
     return int(out.stderr.strip().splitlines()[-1]) / 1024, time.perf_counter() - t0

@@ -8,11 +8,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from twin import measurement, recording
-from twin.cli import add_sensor_errors
-from twin.compare import compare
-from twin.engine import Options, simulate
-from twin.machine import Machine
+from twin.analysis import measurement
+from twin.io import recording
+from twin.sim.sensors import add_sensor_errors
+from twin.analysis.compare import compare
+from twin.sim.engine import Options, simulate
+from twin.core.machine import Machine
 
 
 def main():

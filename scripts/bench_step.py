@@ -16,10 +16,10 @@ import time
 import mujoco
 import numpy as np
 
-from twin import kernel as K
-from twin.engine import Options, Simulation
-from twin.machine import Machine
-from twin.profile import SpeedProfile
+from twin.sim import kernel as K
+from twin.sim.engine import Options, Simulation
+from twin.core.machine import Machine
+from twin.core.profile import SpeedProfile
 
 EFFECTS = ["ump", "anisotropy", "touchdown"]
 

@@ -1,8 +1,8 @@
 """Regenerate mjcf/spindle.xml, the MJCF of the reference machine (as the engine builds it for a touchdown study, backup rings included)."""
 from pathlib import Path
 
-from twin.engine import Simulation
-from twin.machine import Machine
+from twin.sim.engine import Simulation
+from twin.core.machine import Machine
 
 if __name__ == "__main__":
     out = Path(__file__).resolve().parents[1] / "mjcf" / "spindle.xml"

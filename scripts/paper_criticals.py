@@ -7,7 +7,7 @@ parameters and the critical speeds the twin's Bode analysis finds for x and y.
 
 The calibration matches the linear model's steady-state Bode peaks at the plane-1 probes
 (x1 softer for delta > 0); the check is a full MuJoCo spin-down 3600 -> 1600 rpm through
-the speed-controlled drive, analysed by twin.bode exactly as a measurement would be.
+the speed-controlled drive, analysed by twin.analysis.bode exactly as a measurement would be.
 """
 import argparse
 import json
@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
-from twin import measurement
-from twin.bode import bode, linear_bode_peaks
+from twin.analysis import measurement
+from twin.analysis.bode import bode, linear_bode_peaks
 from twin.effects import build_effects
-from twin.engine import Options, simulate
-from twin.machine import Machine
+from twin.sim.engine import Options, simulate
+from twin.core.machine import Machine
 
 
 def pairs(machine):

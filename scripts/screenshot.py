@@ -7,11 +7,12 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from twin import measurement, recording
-from twin.cli import add_sensor_errors
-from twin.diagnose import diagnose
-from twin.engine import Options, simulate
-from twin.machine import Machine
+from twin.analysis import measurement
+from twin.io import recording
+from twin.sim.sensors import add_sensor_errors
+from twin.analysis.diagnosis.diagnose import diagnose
+from twin.sim.engine import Options, simulate
+from twin.core.machine import Machine
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()

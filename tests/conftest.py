@@ -5,7 +5,7 @@ import tempfile
 
 import pytest
 
-from twin.machine import Machine
+from twin.core.machine import Machine
 
 # Rerun's viewer and server read their analytics setting from the user's config folder:
 # point it at a private one, with analytics disabled, for everything the tests start.

@@ -4,9 +4,11 @@ import gzip
 
 import pytest
 
-from twin import batch, measurement
-from twin.cli import add_sensor_errors, main
-from twin.engine import Options, simulate
+from twin.batch import run as batch
+from twin.analysis import measurement
+from twin.cli.main import main
+from twin.sim.sensors import add_sensor_errors
+from twin.sim.engine import Options, simulate
 
 HIDDEN = {"anisotropy": {"delta1": 0.08, "delta2": -0.05}}
 
@@ -26,7 +28,7 @@ def folder(tmp_path_factory, machine_module):
 
 @pytest.fixture(scope="module")
 def machine_module():
-    from twin.machine import Machine
+    from twin.core.machine import Machine
     return Machine.reference()
 
 

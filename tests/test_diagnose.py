@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin import measurement
-from twin.cli import main
-from twin.diagnose import diagnose
+from twin.analysis import measurement
+from twin.cli.main import main
+from twin.analysis.diagnosis.diagnose import diagnose
 from twin.effects.base import station
-from twin.machine import Machine
+from twin.core.machine import Machine
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "example_ump_2200rpm.csv.gz"
 NOISE = ["--noise-um", "0.3", "--offset-um", "5", "--seed", "3", "--settle", "1"]
@@ -116,7 +116,7 @@ def test_null_case_has_an_empty_verdict(made):
     rep = run(p)
     assert rep["verdict"] == []
     # too short for the pull (one beat period, 1/f_slip = 12.2 s): said, not silently skipped
-    from twin.slip import slip_hz
+    from twin.core.slip import slip_hz
     sk = {s["effect"]: s for s in rep["skipped"]}
     f_slip = slip_hz(Machine.reference(), 2500)
     assert set(sk) == {"ump", "ump_eddy"} and sk["ump"]["needs_s"] == pytest.approx(1 / f_slip, rel=0.01)

@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from twin import analysis
+from twin.analysis import signals as analysis
 from twin.effects import Effect, build_effects
-from twin.engine import Options, Simulation, SimulationError, simulate
-from twin.harmonic import unbalance_response
-from twin.profile import SpeedProfile
+from twin.sim.engine import Options, Simulation, SimulationError, simulate
+from twin.linear.harmonic import unbalance_response
+from twin.core.profile import SpeedProfile
 
 QUIET = Options(progress=False)
 
@@ -131,7 +131,7 @@ def test_touchdown_contact_holds_the_rotor_in_the_clearance(machine):
 
 
 def test_same_seed_gives_identical_files(tmp_path):
-    from twin.cli import main
+    from twin.cli.main import main
     args = ["simulate", "--rpm", "2304", "--duration", "0.2", "--settle", "0.1", "--effects", "ump",
             "--set", "ump.scale=1.3", "--noise-um", "0.3", "--seed", "1"]
     assert main(args + ["--out", str(tmp_path / "a.csv.gz")]) == 0

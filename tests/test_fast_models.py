@@ -4,12 +4,12 @@ the diagnosis sees it, through a measurement file and the keyphasor."""
 import numpy as np
 import pytest
 
-from twin import measurement
-from twin.analysis import nrmse
+from twin.analysis import measurement
+from twin.analysis.signals import nrmse
 from twin.effects import build_effects
-from twin.engine import Options, simulate
-from twin.evaluate import HarmonicEvaluator
-from twin.harmonic import SteadyState
+from twin.sim.engine import Options, simulate
+from twin.analysis.evaluate import HarmonicEvaluator
+from twin.linear.harmonic import SteadyState
 
 CASES = {
     "ump": {"ump": {"scale": 1.3, "field_angle": 1.0}},
@@ -23,7 +23,7 @@ CASES = {
 
 @pytest.fixture(scope="module", params=sorted(CASES))
 def case(request, tmp_path_factory):
-    from twin.machine import Machine
+    from twin.core.machine import Machine
     machine = Machine.reference().with_effects(CASES[request.param])
     names = list(CASES[request.param])
     res = simulate(machine, names, rpm=2210, duration=2.0, settle=0.2, options=Options(progress=False))

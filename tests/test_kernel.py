@@ -7,8 +7,8 @@ import pytest
 
 from twin.effects import Effect, register, unregister
 from twin.effects.base import THETA
-from twin.engine import Options, Simulation, simulate
-from twin.profile import SpeedProfile
+from twin.sim.engine import Options, Simulation, simulate
+from twin.core.profile import SpeedProfile
 
 MACHINE_EFFECTS = {"ump": {"scale": 1.3, "field_angle": 1.0}, "anisotropy": {"delta1": 0.08},
                    "runout": {"a11": 1e-6}}
@@ -94,8 +94,8 @@ class Push(Effect):
     law = staticmethod(push)
 '''
 
-RUN = ("import sys; sys.path.insert(0, {here!r}); import push_effect; from twin.engine import Options, simulate; "
-       "from twin.machine import Machine; "
+RUN = ("import sys; sys.path.insert(0, {here!r}); import push_effect; from twin.sim.engine import Options, simulate; "
+       "from twin.core.machine import Machine; "
        "r = simulate(Machine.reference(), ['push_test'], rpm=1000, duration=0.01, settle=0.0, "
        "options=Options(progress=False)); print(r['force.push_test.p.x'][0], r.meta['compiled'])")
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from twin.effects import build_effects
-from twin.linear import LinearModel, critical_speeds
+from twin.linear.model import LinearModel, critical_speeds
 
 
 def test_standstill_rigid_body_modes(machine):

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from twin.machine import Machine, MachineError
+from twin.core.machine import Machine, MachineError
 
 REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "machine.toml"
 

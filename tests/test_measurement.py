@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin import measurement
-from twin.measurement import MeasurementError
-from twin.result import Result, keyphasor_from_angle
+from twin.analysis import measurement
+from twin.analysis.measurement import MeasurementError
+from twin.core.result import Result, keyphasor_from_angle
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "example_ump_2200rpm.csv.gz"
 
@@ -97,7 +97,7 @@ def test_bad_files_are_refused_naming_row_and_column(tmp_path, machine, mangle, 
         measurement.read(p, machine)
     assert words in str(e.value) and str(p) in str(e.value)
     # the command line: exit status 2 and that one line, no traceback
-    from twin.cli import main
+    from twin.cli.main import main
     capsys.readouterr()
     assert main(["compare", str(p)]) == 2
     err = capsys.readouterr().err
@@ -113,7 +113,7 @@ def _field(text, row, col, value):
 
 
 def test_bad_gzip_and_cli_exit_status(tmp_path, capsys):
-    from twin.cli import main
+    from twin.cli.main import main
     p = tmp_path / "bad.csv.gz"
     p.write_bytes(gzip.compress(b"t,x1\n0,1\n")[:-8] + b"garbage!")
     assert main(["compare", str(p)]) == 2

@@ -5,7 +5,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin.engine import Simulation
+from twin.sim.engine import Simulation
 
 SHIPPED = Path(__file__).resolve().parents[1] / "mjcf" / "spindle.xml"
 
@@ -38,6 +38,6 @@ def test_compiled_model_carries_the_machine(machine):
 def test_changed_machine_changes_the_model(machine):
     d = {k: dict(v) for k, v in machine.data.items()}
     d["rotor"]["mass"] = 7.0
-    from twin.machine import Machine
+    from twin.core.machine import Machine
     sim = Simulation(Machine(d))
     assert sim.model.body_mass[sim.body] == pytest.approx(7.0)

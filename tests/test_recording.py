@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from twin import measurement
-from twin.analysis import CHANNELS
-from twin.cli import main
+from twin.analysis import measurement
+from twin.analysis.signals import CHANNELS
+from twin.cli.main import main
 
 rr_chunk = pytest.importorskip("rerun.chunk")
 
@@ -90,7 +90,7 @@ def test_diagnose_recording_has_each_variant_and_the_error(record):
 
 
 def test_a_failed_recording_leaves_no_file(record, monkeypatch):
-    from twin import recording
+    from twin.io import recording
     d, p = record
     out = d / "broken.rrd"
 
@@ -104,7 +104,7 @@ def test_a_failed_recording_leaves_no_file(record, monkeypatch):
 
 
 def test_rerun_is_not_imported_without_a_recording(tmp_path):
-    code = ("import sys; from twin.cli import main; "
+    code = ("import sys; from twin.cli.main import main; "
             f"main(['simulate', '--rpm', '2000', '--duration', '0.05', '--settle', '0', '--out', r'{tmp_path / 'a.csv'}']); "
             "main(['compare', r'" + str(tmp_path / "a.csv") + "']); "
             "print('RERUN' if 'rerun' in sys.modules else 'NO-RERUN')")
@@ -159,7 +159,7 @@ def _lavapipe():
 @pytest.mark.skipif(not _lavapipe() and not os.environ.get("CI"),
                     reason="no Vulkan software renderer (apt-get install mesa-vulkan-drivers); CI installs it")
 def test_the_real_viewer_shows_the_recording(record, tmp_path):
-    from twin import recording
+    from twin.io import recording
     d, p = record
     rrd = d / "view.rrd"
     assert main(["compare", str(p), "--rrd", str(rrd)]) == 0

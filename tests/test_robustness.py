@@ -12,10 +12,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from twin import measurement
-from twin.cli import main
-from twin.measurement import MeasurementError
-from twin.result import Result, keyphasor_from_angle
+from twin.analysis import measurement
+from twin.cli.main import main
+from twin.analysis.measurement import MeasurementError
+from twin.core.result import Result, keyphasor_from_angle
 
 
 def good_text(n=400, rpm=2400.0, fs=5000.0):

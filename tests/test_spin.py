@@ -4,13 +4,13 @@ import json
 import numpy as np
 import pytest
 
-from twin import measurement
-from twin.bode import bode, linear_bode_peaks
-from twin.cli import main
+from twin.analysis import measurement
+from twin.analysis.bode import bode, linear_bode_peaks
+from twin.cli.main import main
 from twin.effects import build_effects
-from twin.linear import critical_speeds
-from twin.machine import Machine
-from twin.slip import slip_hz
+from twin.linear.model import critical_speeds
+from twin.core.machine import Machine
+from twin.core.slip import slip_hz
 
 
 def test_slip_table_interpolation_and_extrapolation(machine):

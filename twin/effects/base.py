@@ -5,58 +5,18 @@ maps the time and the rotor state (the vector x, laid out below) to forces at ax
 stations of the rotor (``kind = "force"``) or to additions to the probe readings
 (``kind = "reading"``). The engine, not the effect, writes MuJoCo's applied forces: it
 composes the laws of a run and compiles them into MuJoCo's control callback
-(twin.kernel). An effect with internal states (the AMB controller) also writes their
+(twin.sim.kernel). An effect with internal states (the AMB controller) also writes their
 time derivatives, which MuJoCo integrates inside each RK4 stage.
 """
 from __future__ import annotations
 
-import math
 from abc import ABC
-from dataclasses import dataclass
 from typing import ClassVar
 
-REGISTRY: dict[str, type["Effect"]] = {}
-ALWAYS_ON = ("amb", "unbalance")
-
-
-@dataclass(frozen=True)
-class Param:
-    default: float
-    unit: str
-    doc: str
-    fit: bool = True          # adjusted by the diagnosis
-    lo: float = -math.inf     # physical range, inclusive
-    hi: float = math.inf
-    angle: bool = False       # wraps modulo ``period``
-    period: float = 2 * math.pi
-    step: float = 0.1         # typical size of a fit step (initial simplex)
-
-
-# The state vector x that every law reads (indices; SI units):
-# t s; x, y, z centre of gravity m; r02, r12, r22 the spin axis (r02, r12 = slopes dX/dz,
-# dY/dz for small tilt); theta rotor angle from the keyphasor mark rad; omega spin speed
-# rad/s; alpha d(omega)/dt rad/s^2; slip_angle pi * int slip_hz dt rad; slip_hz field minus
-# shaft frequency Hz; reading x1, y1, x2, y2, z the probe readings m (reading laws add to
-# them); then the internal states of the effects, each at its offset ``at[name]``.
-T, X, Y, Z, R02, R12, R22, THETA, OMEGA, ALPHA, SLIP_ANGLE, SLIP_HZ = range(12)
-READ = 12
-N_COMMON = READ + 5
-
-
-def helper(fn):
-    """Mark a function that laws call: compiled with numba where numba is installed (the
-    engine compiles the laws themselves, see twin.kernel)."""
-    try:
-        import numba
-    except ImportError:
-        return fn
-    return numba.njit(error_model="numpy")(fn)
-
-
-@helper
-def station(x, zeta):
-    """Radial displacement (X, Y) of the rotor axis at axial station zeta, m."""
-    return x[X] + zeta * x[R02], x[Y] + zeta * x[R12]
+from twin.core.catalogue import (ALWAYS_ON, REGISTRY, Param, check_effect_params, lookup,  # noqa: F401
+                                 register, unregister)
+from twin.core.state import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE,  # noqa: F401
+                             SLIP_HZ, THETA, X, Y, Z, T, helper, station)
 
 
 class Effect(ABC):
@@ -98,51 +58,12 @@ class Effect(ABC):
         """The numbers ``law`` reads as p; ``at[name]`` is where effect ``name``'s states start in x."""
         return []
 
-    # linear / harmonic description (see twin.linear) ---------------------------
+    # linear / harmonic description (see twin.linear.model) ---------------------------
     def linearize(self, lm) -> None:
         """Add this effect's linear, time-invariant part to the linear model ``lm``."""
 
     def __repr__(self):
         return f"{type(self).__name__}({self.p})"
-
-
-def register(cls: type[Effect]) -> type[Effect]:
-    """Class decorator: make an effect known under its catalogue name."""
-    if cls.name in REGISTRY and REGISTRY[cls.name] is not cls:
-        raise ValueError(f"effect {cls.name!r} is already registered by {REGISTRY[cls.name].__module__}")
-    REGISTRY[cls.name] = cls
-    return cls
-
-
-def unregister(name: str) -> None:
-    REGISTRY.pop(name, None)
-
-
-def lookup(name: str) -> type[Effect]:
-    try:
-        return REGISTRY[name]
-    except KeyError:
-        raise KeyError(f"unknown effect {name!r}; valid effects: {', '.join(sorted(REGISTRY))}") from None
-
-
-def check_effect_params(name: str, values: dict, where: str = "") -> dict[str, float]:
-    """Validate parameters of effect ``name``; raise ValueError naming the key and the range."""
-    from twin.machine import MachineError
-
-    cls = lookup(name)
-    where = where or name
-    out = {}
-    for k, v in values.items():
-        if k not in cls.params:
-            valid = ", ".join(cls.params) or "none"
-            raise MachineError(f"unknown key {where}.{k} = {v!r}; valid parameters of {name}: {valid}")
-        spec = cls.params[k]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise MachineError(f"{where}.{k} = {v!r}: expected a number in [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
-        if not spec.lo <= v <= spec.hi:
-            raise MachineError(f"{where}.{k} = {v!r}: out of range, allowed [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
-        out[k] = float(v)
-    return out
 
 
 def build_effects(machine, names, always_on=ALWAYS_ON) -> dict[str, Effect]:

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin import analysis
-from twin.analysis import CHANNELS
-from twin.evaluate import evaluator_for
-from twin.result import Result
+from twin.analysis import signals as analysis
+from twin.analysis.signals import CHANNELS
+from twin.analysis.evaluate import evaluator_for
+from twin.core.result import Result
 
 
 def noise_floor(meas) -> tuple[np.ndarray, float]:

@@ -2,7 +2,7 @@
 
 Two evaluators with one interface:
 - ``HarmonicEvaluator`` for a steady record: the model is the harmonic steady state
-  (twin.harmonic), a sum of lines at fixed frequencies nu_n that depend only on the
+  (twin.linear.harmonic), a sum of lines at fixed frequencies nu_n that depend only on the
   operating point. The squared error of any parameter set follows from the record's
   projections on those lines and their Gram matrix, both computed once, so a fit's
   trial costs milliseconds, not a simulation.
@@ -16,9 +16,9 @@ import math
 
 import numpy as np
 
-from twin.analysis import nrmse
+from twin.analysis.signals import nrmse
 from twin.effects import build_effects
-from twin.harmonic import M_DEFAULT, SteadyState
+from twin.linear.harmonic import M_DEFAULT, SteadyState
 
 
 
@@ -237,14 +237,14 @@ class TimeDomainEvaluator:
     def __init__(self, meas, settle: float = 0.5, window: float | None = None):
         self.meas = meas if window is None else meas.slice(meas.t[0], meas.t[0] + window)
         self.settle = settle
-        from twin.analysis import residual
+        from twin.analysis.signals import residual
         mt = self.meas.displacements()
         self.mm = float(np.sum(residual(mt, np.zeros_like(mt), self.meas.meta.get("mask")) ** 2))
 
     def profile(self):
         """The measured rotor angle as the drive's reference: knots every 5 ms (or per
         sample for short records), speed from the keyphasor angle, slip from the record."""
-        from twin.profile import SpeedProfile
+        from twin.core.profile import SpeedProfile
 
         m = self.meas
         step = max(1, int(round(0.005 * m.fs)))
@@ -258,7 +258,7 @@ class TimeDomainEvaluator:
         return prof
 
     def signals(self, machine, names) -> np.ndarray:
-        from twin.engine import Options, Simulation
+        from twin.sim.engine import Options, Simulation
 
         sim = Simulation(machine, _active(names), Options(fs=self.meas.fs, progress=False, record_forces=False))
         res = sim.run(self.profile(), t_record=0.0)
@@ -273,8 +273,8 @@ class TimeDomainEvaluator:
     def sse(self, machine, names) -> np.ndarray:
         """Squared error per channel; a trial that cannot run (it diverges or touches
         down) counts as a very bad fit (NRMSE 10), not as an error."""
-        from twin.analysis import residual
-        from twin.engine import SimulationError
+        from twin.analysis.signals import residual
+        from twin.sim.engine import SimulationError
         try:
             y = self.signals(machine, names)
         except SimulationError:

@@ -4,7 +4,7 @@ Every RK4 stage calls the control callback. It reads the stage's state (qpos, qv
 activations), runs each effect's law, and writes the body wrench (``xfrc_applied``)
 and the state rates (``ctrl`` of the integrator actuators, so act' = ctrl is integrated
 inside the stages too). The laws are composed and compiled into one native callback
-(twin.kernel), which also records each sample at the start of its step, so Python runs
+(twin.sim.kernel), which also records each sample at the start of its step, so Python runs
 only between chunks of steps: for the divergence and touchdown checks and streaming.
 
 Kinematics come from qpos directly (not ``site_xpos``, which after ``mj_step`` still
@@ -21,12 +21,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin import kernel as K
-from twin import mjcf
+from twin.sim import kernel as K
+from twin.sim import mjcf
 from twin.effects import ALWAYS_ON, build_effects
 from twin.effects.base import N_COMMON
-from twin.profile import SpeedProfile
-from twin.result import Result, keyphasor_from_angle
+from twin.core.profile import SpeedProfile
+from twin.core.result import Result, keyphasor_from_angle
 
 SPIN_BANDWIDTH = 200.0   # rad/s, of the reference angle follower (drive="follow")
 SPEED_BANDWIDTH = 10.0   # rad/s, of the speed-controlled drive (drive="speed")
@@ -121,7 +121,7 @@ class Simulation:
         """Largest RK4 step, s, that keeps |lambda| dt <= 2.5 for the fastest pole of the
         linear model (RK4's real-axis limit is 2.79); the AMB's derivative filter
         (tau_d = 50 us) sets it."""
-        from twin.linear import LinearModel
+        from twin.linear.model import LinearModel
 
         lin = {k: v for k, v in self.effects.items() if k != "touchdown"}
         if "amb" not in lin:
@@ -188,7 +188,7 @@ class Simulation:
     def initial_state(self, profile: SpeedProfile, steady: bool = True):
         """Levitated equilibrium under gravity, plus (``steady``) the harmonic steady state
         at the start speed: (qpos 7, qvel 6, act) at the profile's first instant."""
-        from twin.harmonic import SteadyState
+        from twin.linear.harmonic import SteadyState
 
         t0 = profile.t_start
         th0, w0, _, _, f0 = profile.at(t0)

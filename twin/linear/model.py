@@ -12,7 +12,7 @@ radial axes a = x1, y1, x2, y2 (see twin.effects.amb). 16 states.
 
 The motor's pull F = k_c (u . d) u splits (complex coordinates, u = e^{j theta_s}) into
 an isotropic part k_c d / 2, which is time-invariant and belongs here, and a turning
-part k_c conj(d) e^{2 j theta_s} / 2, which twin.harmonic handles.
+part k_c conj(d) e^{2 j theta_s} / 2, which twin.linear.harmonic handles.
 """
 from __future__ import annotations
 
@@ -176,7 +176,7 @@ def critical_speeds(machine, effects: dict, rpm_max: float = 6000.0, n: int = 30
     frequency equals the spin frequency (the Campbell diagram's crossings with 1X).
     Returns [{"rpm", "freq_hz", "zeta", "whirl"}] by speed; ``whirl`` selects which modes
     count (unbalance excites forward whirl; anisotropy makes modes planar)."""
-    from twin.slip import slip_hz as table_slip
+    from twin.core.slip import slip_hz as table_slip
 
     def modes(r):
         return LinearModel(machine, effects, r * np.pi / 30, table_slip(machine, r)).rotor_modes()

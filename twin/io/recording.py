@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from twin import analysis
-from twin.analysis import CHANNELS
+from twin.analysis import signals as analysis
+from twin.analysis.signals import CHANNELS
 
 UM = 1e6
 COLOURS = {"measured": (31, 119, 180), "model": (255, 127, 14), "residual": (214, 39, 40)}
@@ -57,7 +57,7 @@ class Recording:
         self.path = Path(path) if path is not None else None
         self.rec = rr.RecordingStream(f"twin_{name}", recording_id=f"twin-{name}", send_properties=False)
         if self.path is not None:
-            from twin.measurement import temporary_beside
+            from twin.core.files import temporary_beside
             fd, tmp = temporary_beside(self.path)
             os.close(fd)
             self.tmp = Path(tmp)
@@ -201,7 +201,7 @@ def blueprint(kinds=("measured", "model", "residual"), with_error=False):
 
 # whole recordings ---------------------------------------------------------------------------
 def _frequencies(res):
-    from twin.compare import frequencies
+    from twin.analysis.compare import frequencies
     return frequencies(res)
 
 
@@ -283,7 +283,7 @@ def _write_compare(R, meas, model):
 def save_diagnosis(meas, rep: dict, path, url=None):
     """Measured against each model variant (baseline, then each candidate), with
     /error/nrmse by variant: scrubbing the ``variant`` timeline shows the error falling."""
-    from twin.diagnose import variant_signals
+    from twin.analysis.diagnosis.diagnose import variant_signals
 
     rr = _rr()[0]
     R = Recording("diagnose", path, url)

@@ -11,22 +11,18 @@ import gzip
 import io
 import json
 import math
-import os
-import tempfile
 import zlib
 from pathlib import Path
 
 import numpy as np
 
-from twin.result import DISPLACEMENTS, Result
+from twin.core.errors import MeasurementError
+from twin.core.files import atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
+from twin.core.result import DISPLACEMENTS, Result
 
 REQUIRED = ("t", "x1", "y1", "x2", "y2", "speed_rpm")
 OPTIONAL = ("slip_hz", "keyphasor")
 COLUMNS = REQUIRED + OPTIONAL
-
-
-class MeasurementError(ValueError):
-    """A measurement file that cannot be read as one; the message names file, row and column."""
 
 
 def _open_text(path: Path) -> str:
@@ -110,7 +106,7 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
     if "slip_hz" not in ch:
         if machine is None:
             raise MeasurementError(f"{path}: no 'slip_hz' column and no machine slip table to take it from")
-        from twin.slip import slip_hz as table_slip
+        from twin.core.slip import slip_hz as table_slip
         ch["slip_hz"] = table_slip(machine, sp)
         meta["slip_from"] = "slip table"
     else:
@@ -190,47 +186,6 @@ def rotor_angle(t, speed_rpm, keyphasor=None):
 
 
 # writing ----------------------------------------------------------------------------
-def temporary_beside(path) -> tuple[int, str]:
-    """A new temporary file beside ``path`` (same folder, so a rename is atomic), with the
-    permissions a plain new file would get: (fd, name)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    return fd, tmp
-
-
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write to a temporary name beside ``path`` and rename into place."""
-    atomic_write(path, [data])
-
-
-def atomic_write(path, chunks, gzip_level: int | None = None) -> None:
-    """Write the byte chunks (gzip-compressed if ``gzip_level``) to a temporary name beside
-    ``path`` and rename into place: readers see the old file or the whole new one."""
-    path = Path(path)
-    fd, tmp = temporary_beside(path)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            out = gzip.GzipFile(filename="", mode="wb", fileobj=f, compresslevel=gzip_level, mtime=0) \
-                if gzip_level else f
-            for chunk in chunks:
-                out.write(chunk)
-            if out is not f:
-                out.close()
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def csv_chunks(res: Result, rows: int = 20000):
     """The measurement-format CSV of a result (t from 0), in chunks of ``rows`` lines."""
     yield b"t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor\n"

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.linear import NS, LinearModel
+from twin.linear.model import NS, LinearModel
 
 M_DEFAULT = 4
 

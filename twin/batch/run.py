@@ -21,21 +21,19 @@ import os
 import threading
 from pathlib import Path
 
+from twin.core.errors import BatchError
+
 DIAGNOSE_COLUMNS = ("file", "verdict", "nrmse_before", "nrmse_after", "params", "error")
 SIMULATE_COLUMNS = ("file", "rpm", "params", "error")
 DIGITS = 7
 SWEEP_INDEX = "index.csv"
 
 
-class BatchError(ValueError):
-    """A batch that cannot start (no files, a bad sweep, Dask missing)."""
-
-
 # the tasks (module level, so processes and Dask workers can import them) ----------------
 def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None) -> dict:
     """Diagnose one file: its row of DIAGNOSE_COLUMNS."""
-    from twin import measurement
-    from twin.diagnose import diagnose
+    from twin.analysis import measurement
+    from twin.analysis.diagnosis.diagnose import diagnose
 
     row = dict.fromkeys(DIAGNOSE_COLUMNS, "")
     row["file"] = path
@@ -45,7 +43,7 @@ def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None) -> 
         row.update(verdict=";".join(rep["verdict"]), nrmse_before=_num(rep["nrmse"]),
                    nrmse_after=_num(rep["nrmse_after"]), params=_params(rep["fitted"]))
         if rrd_dir:
-            from twin import recording
+            from twin.io import recording
             recording.save_diagnosis(meas, rep, Path(rrd_dir) / (_stem(path) + ".rrd"))
     except Exception as e:   # a row, not a stop: the others go on
         row.update(verdict="", nrmse_before="", nrmse_after="", params="", error=_one_line(e))
@@ -55,16 +53,14 @@ def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None) -> 
 def simulate_task(out_path: str, machine_path: str | None, effects: list[str], sets: dict[str, float],
                   run: dict) -> dict:
     """Simulate one point of a sweep into ``out_path``: its row of SIMULATE_COLUMNS."""
-    from types import SimpleNamespace
-
-    from twin import measurement
-    from twin.cli import add_sensor_errors, machine_from_args
-    from twin.engine import Options, simulate
+    from twin.analysis import measurement
+    from twin.core.settings import configure
+    from twin.sim.engine import Options, simulate
+    from twin.sim.sensors import add_sensor_errors
 
     row = {"file": out_path, "rpm": _num(run["rpm"]), "params": json.dumps(sets, sort_keys=True), "error": ""}
     try:
-        args = SimpleNamespace(machine=machine_path, set=[f"{k}={v!r}" for k, v in sets.items()])
-        machine, names = machine_from_args(args, effects)
+        machine, names = configure(machine_path, effects, [f"{k}={v!r}" for k, v in sets.items()])
         res = simulate(machine, names, rpm=run["rpm"], duration=run["duration"], settle=run["settle"],
                        options=Options(fs=run["fs"], progress=False))
         res = add_sensor_errors(res, run["noise_um"], run["offset_um"], run["seed"])
@@ -206,7 +202,7 @@ class Table:
 
     def finish(self, order: list[str], rows: dict[str, dict]):
         """Rewrite the table, atomically, in input order."""
-        from twin.measurement import atomic_write_bytes
+        from twin.core.files import atomic_write_bytes
 
         self._f.close()
         buf = io.StringIO()

@@ -19,11 +19,13 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import chi2
 
-from twin import analysis
-from twin.analysis import CHANNELS
-from twin.compare import frequencies, noise_floor
+from twin.core.errors import RecordTooShort
+
+from twin.analysis import signals as analysis
+from twin.analysis.signals import CHANNELS
+from twin.analysis.compare import frequencies, noise_floor
 from twin.effects import REGISTRY, Effect, lookup
-from twin.evaluate import HarmonicEvaluator, TimeDomainEvaluator, has_harmonic_form, is_steady
+from twin.analysis.evaluate import HarmonicEvaluator, TimeDomainEvaluator, has_harmonic_form, is_steady
 
 P_FALSE = 1e-6
 MATERIAL = 0.25
@@ -206,7 +208,7 @@ def _linear_solve(pb, ev, names, params, linear, pairs):
         H = np.array([[np.real(np.sum(np.conj(Di) * (ev.G @ Dj))) for Dj in cols] for Di in cols])
         g = np.array([np.real(np.sum(np.conj(Di) * R)) for Di in cols])
     else:
-        from twin.engine import SimulationError
+        from twin.sim.engine import SimulationError
         try:
             y0 = ev.signals(at(zero), names)
         except SimulationError:
@@ -312,10 +314,6 @@ def candidates_for(model_names) -> list[str]:
     have = set(model_names) | {"amb", "unbalance"}
     return [n for n, cls in REGISTRY.items() if n not in have and cls.kind != "contact"
             and any(p.fit for p in cls.params.values())]
-
-
-class RecordTooShort(ValueError):
-    """A record that cannot hold the effects to be fitted; says how long it must be."""
 
 
 def _long_enough(meas, cands):

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from twin.slip import slip_hz as table_slip
+from twin.core.slip import slip_hz as table_slip
 
 RPM = math.pi / 30  # rad/s per rpm
 

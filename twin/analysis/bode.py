@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.analysis import CHANNELS
+from twin.analysis.signals import CHANNELS
 
 PROMINENCE = 0.03    # a peak stands this fraction above the lower of its two flanks,
 SWING_DEG = 10.0     # the phase lag swings at least this much across it,
@@ -94,7 +94,7 @@ def format_report(rep: dict) -> str:
 
 def linear_bode_peaks(machine, effects: dict, channel: str, rpm=None) -> list[float]:
     """Bode peaks (rpm) of one channel in the linear model's steady unbalance response."""
-    from twin.harmonic import unbalance_response
+    from twin.linear.harmonic import unbalance_response
 
     rpm = np.arange(1500.0, 3800.0, 10.0) if rpm is None else np.asarray(rpm, float)
     i = CHANNELS.index(channel)

@@ -12,12 +12,9 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-MU0 = 4e-7 * math.pi  # H/m
-
-
-class MachineError(ValueError):
-    """A machine file that cannot describe a real machine."""
-
+from twin.core.catalogue import REGISTRY, check_effect_params
+from twin.core.errors import MachineError
+from twin.core.units import MU0
 
 @dataclass(frozen=True)
 class Key:
@@ -95,8 +92,6 @@ def _check_value(path: str, key: Key, v):
 
 def validate(raw: dict) -> dict:
     """Return a checked copy of a parsed machine file, or raise MachineError naming the key."""
-    from twin.effects import REGISTRY, check_effect_params
-
     out: dict = {}
     for section in raw:
         if section not in SCHEMA and section != "effects":
@@ -179,8 +174,6 @@ class Machine:
 
     def with_effects(self, effects: dict[str, dict]) -> "Machine":
         """A copy whose [effects] tables are replaced by ``effects`` (checked)."""
-        from twin.effects import REGISTRY, check_effect_params
-
         out = {}
         for name, params in effects.items():
             if name not in REGISTRY:

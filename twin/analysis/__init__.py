@@ -1,0 +1,1 @@
+"""The model against a measurement: reading records, signals, compare, bode, diagnosis."""

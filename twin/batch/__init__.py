@@ -1,0 +1,1 @@
+"""Many files or a sweep at once: serial, local processes or a Dask cluster."""

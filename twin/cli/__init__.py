@@ -1,0 +1,1 @@
+"""The command line (``twin``, ``python -m twin``)."""

@@ -1,0 +1,90 @@
+"""twin batch diagnose / simulate: many files or a sweep, on local cores or a Dask cluster."""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from twin.batch import run as batch
+from twin.cli.options import machine_from_args, machine_opts
+from twin.core.errors import UsageError
+
+NAME = "batch"
+
+
+def run_diagnose(args) -> int:
+    try:
+        files = batch.measurement_files(args.files)
+        if args.out in files or any(Path(f).resolve() == Path(args.out).resolve() for f in files):
+            raise UsageError(f"{args.out} is an input of this batch; refusing to overwrite it")
+        machine, names = machine_from_args(args)
+        if args.rrd_dir:
+            Path(args.rrd_dir).mkdir(parents=True, exist_ok=True)
+        table = batch.Table(args.out, batch.DIAGNOSE_COLUMNS, args.resume)
+        skipped = sum(f in table.done for f in files)
+        print(f"{len(files)} files" + (f", {skipped} already done" if skipped else "")
+              + f"; {where(args)}", file=sys.stderr)
+        rows, failed = run_each(args, batch.diagnose_task, [(f, machine, names, args.rrd_dir) for f in files],
+                                  table)
+    except batch.BatchError as e:
+        raise UsageError(str(e)) from None
+    print(f"wrote {args.out}: {len(rows)} rows, {failed} failed")
+    return 0
+
+
+def run_simulate(args) -> int:
+    try:
+        runs, effects, _ = batch.read_sweep(args.sweep)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        table = batch.Table(out / batch.SWEEP_INDEX, batch.SIMULATE_COLUMNS, args.resume)
+        tasks = [(str(out / f"run_{k:04d}.csv.gz"), args.machine, effects, r["set"], r) for k, r in enumerate(runs)]
+        print(f"{len(tasks)} runs; {where(args)}", file=sys.stderr)
+        rows, failed = run_each(args, batch.simulate_task, tasks, table)
+    except batch.BatchError as e:
+        raise UsageError(str(e)) from None
+    print(f"wrote {len(rows) - failed} measurement files and {table.path}; {failed} failed")
+    return 0
+
+
+def run_each(args, task, tasks, table) -> tuple[list[dict], int]:
+    """Run the tasks where --jobs / --scheduler say, reporting each row; (rows, failed)."""
+    rows = batch.batch(task, tasks, table, jobs=args.jobs, scheduler=args.scheduler, on_row=say_row)
+    return rows, sum(bool(r["error"]) for r in rows)
+
+
+def where(args) -> str:
+    return f"on {args.scheduler}" if args.scheduler else f"{args.jobs or os.cpu_count()} local process(es)"
+
+
+def say_row(row):
+    print(f"  {row['file']}: {row['error'] or row.get('verdict', '') or 'done'}", file=sys.stderr)
+
+
+def add_parser(sub) -> None:
+    b = sub.add_parser("batch", help="many files or a sweep, on local cores or a Dask cluster")
+    bs = b.add_subparsers(dest="batch_command", required=True)
+
+    def exec_opts(sp):
+        """Where the tasks run."""
+        sp.add_argument("--jobs", type=int, help="local worker processes (default: all cores)")
+        sp.add_argument("--scheduler", metavar="ADDRESS",
+                        help="a dask.distributed scheduler, tcp://HOST:PORT (pip install 'twin[dask]')")
+        sp.add_argument("--resume", action="store_true", help="skip the rows already in the output")
+
+    s = bs.add_parser("diagnose", help="diagnose every measurement file; one CSV row per file")
+    s.add_argument("files", metavar="DIR_OR_GLOB", help="a folder of *.csv / *.csv.gz, or a glob pattern")
+    s.add_argument("--out", required=True, metavar="CSV",
+                   help="results: file, verdict, nrmse_before, nrmse_after, params, error")
+    s.add_argument("--rrd-dir", metavar="DIR", help="also keep each file's Rerun recording here")
+    machine_opts(s)
+    exec_opts(s)
+    s.set_defaults(func=run_diagnose)
+
+    s = bs.add_parser("simulate", help="a sweep of speeds and parameters, as measurement files")
+    s.add_argument("sweep", metavar="SWEEP.toml",
+                   help='rpm = [...], duration, settle, fs, effects = [...], noise_um, seed, [set] "ump.scale" = [...]')
+    s.add_argument("--out", required=True, metavar="DIR", help="folder for run_NNNN.csv.gz and index.csv")
+    s.add_argument("--machine", metavar="FILE", help="machine file (TOML); default: the reference machine")
+    exec_opts(s)
+    s.set_defaults(func=run_simulate)

@@ -1,0 +1,68 @@
+"""twin demo: the main job on the reference machine: simulate, diagnose, record."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from twin.analysis import measurement
+from twin.analysis.compare import compare, format_report as format_comparison
+from twin.analysis.diagnosis.diagnose import applied_machine, diagnose, format_report
+from twin.core.machine import Machine
+from twin.sim.engine import Options, simulate
+from twin.sim.sensors import add_sensor_errors
+
+NAME = "demo"
+HIDDEN_PULL = {"scale": 1.3, "field_angle": 1.0}
+
+
+def add_parser(sub) -> None:
+    s = sub.add_parser(NAME, help="the main job on the reference machine: simulate, diagnose, record")
+    s.add_argument("--out-dir", default="twin-demo", help="folder for the demo's files (default twin-demo)")
+    s.add_argument("--rpm", type=float, default=2304.0)
+    s.add_argument("--duration", type=float, default=16.0, help="recorded time, s")
+    s.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Simulate the reference machine with a hidden pull, diagnose it, and show the error fall."""
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ref = Machine.reference()
+    meas_path = simulate_hidden_pull(ref, args.rpm, args.duration, out / "demo_measurement.csv.gz")
+    meas = measurement.read(meas_path, ref)
+    print("2/4 comparing with the plain model (amb + unbalance)")
+    before, _ = compare(meas, ref, [])
+    print("    " + format_comparison(before).replace("\n", "\n    "))
+    print("3/4 diagnosing")
+    t0 = time.monotonic()
+    rep = diagnose(meas, ref, [])
+    print("    " + format_report(rep).replace("\n", "\n    "))
+    print(f"    ({time.monotonic() - t0:.1f} s)")
+    fitted = applied_machine(rep, ref)
+    if fitted is not None:
+        (out / "demo_fitted.toml").write_text(fitted.to_toml())
+        after, _ = compare(meas, fitted, list(fitted.effects))
+        print(f"4/4 with {rep['verdict'][0]} added: NRMSE {before['nrmse']:.4f} -> {after['nrmse']:.4f} "
+              f"(noise floor {after['noise_floor_nrmse']:.4f}); fitted machine in {out / 'demo_fitted.toml'}")
+    else:
+        print("4/4 nothing significant found")
+    from twin.io import recording   # imports Rerun only when it records
+    if recording.available():
+        path = out / "demo.rrd"
+        recording.save_diagnosis(meas, rep, path)
+        print(f"    recording: {path} (open it with: twin view {path})")
+    return 0
+
+
+def simulate_hidden_pull(ref, rpm: float, duration: float, path: Path) -> Path:
+    """Step 1: the reference machine with the motor's pull hidden in it, as a measurement file."""
+    hidden = ref.with_effects({"ump": HIDDEN_PULL})
+    print(f"1/4 simulating the reference spindle at {rpm:g} rpm for {duration:g} s, "
+          "with the motor's pull hidden in it (scale 1.3)")
+    t0 = time.monotonic()
+    res = simulate(hidden, ["ump"], rpm=rpm, duration=duration, settle=2.0, options=Options())
+    res = add_sensor_errors(res, 0.3, 5.0, 1)
+    measurement.write(res, path, sidecar={"description": "twin demo: hidden ump", "effects": {
+        "amb": {}, "unbalance": {}, "ump": dict(HIDDEN_PULL)}, "speed_rpm": rpm, "noise_um_rms": 0.3})
+    print(f"    wrote {path} ({time.monotonic() - t0:.1f} s)")
+    return path

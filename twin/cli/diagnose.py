@@ -1,0 +1,49 @@
+"""twin diagnose: find, name and fit the effect the model lacks."""
+from __future__ import annotations
+
+import sys
+import time
+
+from twin.analysis.diagnosis.diagnose import applied_machine, diagnose, format_report
+from twin.cli.options import allow_gaps_opt, machine_from_args, machine_opts, measurement_opts, read_measurement
+from twin.core.files import atomic_write_bytes
+from twin.io.output import refuse_overwrite, write_json
+
+NAME = "diagnose"
+
+
+def add_parser(sub) -> None:
+    s = sub.add_parser(NAME, help="find, name and fit the effect the model lacks")
+    measurement_opts(s)
+    machine_opts(s)
+    s.add_argument("--json", metavar="OUT", help="write the diagnosis as JSON")
+    s.add_argument("--apply", metavar="FITTED.toml", help="write the machine file with the best effect fitted")
+    s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording")
+    allow_gaps_opt(s)
+    s.set_defaults(func=run)
+
+
+def run(args) -> int:
+    for out in (args.json, args.apply, args.rrd):
+        refuse_overwrite(out, args.measurement, args.machine)
+    machine, names = machine_from_args(args)
+    meas = read_measurement(args, machine)
+    t0 = time.monotonic()
+    progress = (lambda s: print(f"  {s}", file=sys.stderr)) if sys.stderr.isatty() else None
+    rep = diagnose(meas, machine, names, progress=progress)
+    print(format_report(rep))
+    print(f"({time.monotonic() - t0:.1f} s)")
+    if args.json:
+        write_json(args.json, rep)
+    if args.apply:
+        fitted = applied_machine(rep, machine)
+        if fitted is None:
+            print(f"nothing significant to apply; {args.apply} not written")
+        else:
+            atomic_write_bytes(args.apply, fitted.to_toml().encode())
+            print(f"wrote {args.apply} with {rep['verdict'][0]} fitted")
+    if args.rrd:
+        from twin.io import recording
+        recording.save_diagnosis(meas, rep, args.rrd)
+        print(f"wrote {args.rrd}")
+    return 0

@@ -1,0 +1,42 @@
+"""The ``twin`` command line: one module per command, registered in COMMANDS.
+
+Units at the edges: rpm, Hz, s, um where the option says so. Bad input (any TwinError)
+is one line on stderr and exit status 2; a run that had to stop exits with status 3.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from twin.cli import batch, bode, compare, demo, diagnose, modes, simulate, spin, view
+from twin.core.errors import TwinError
+
+COMMANDS = (simulate, modes, compare, diagnose, spin, bode, view, demo, batch)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="twin", description="Digital twin of an AMB spindle with an induction motor.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for command in COMMANDS:
+        command.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except TwinError as e:
+        print(f"twin {args.command}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"twin {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:   # output piped into head, say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

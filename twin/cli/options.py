@@ -1,0 +1,46 @@
+"""Options shared by the commands, and the steps every command begins with."""
+from __future__ import annotations
+
+from twin.analysis import measurement
+from twin.core.settings import configure, effect_list
+
+
+def machine_opts(sp, effects: bool = True) -> None:
+    """--machine, --effects and --set."""
+    sp.add_argument("--machine", metavar="FILE", help="machine file (TOML); default: the reference machine")
+    if effects:
+        sp.add_argument("--effects", metavar="A,B", default="", help="effects to switch on, comma-separated")
+    sp.add_argument("--set", action="append", metavar="NAME.KEY=VALUE",
+                    help="set an effect parameter (ump.scale=1.3) or a machine value (rotor.mass=6.2)")
+
+
+def run_output_opts(sp, settle: float) -> None:
+    """Options of the commands that run the twin and write what it measured."""
+    sp.add_argument("--settle", type=float, default=settle, help=f"settling time before recording, s (default {settle:g})")
+    sp.add_argument("--noise-um", type=float, default=0.0, help="probe noise, um RMS")
+    sp.add_argument("--offset-um", type=float, default=0.0, help="probe offsets, up to +- this many um")
+    sp.add_argument("--seed", type=int, default=0, help="seed of the noise and offsets")
+    sp.add_argument("--out", metavar="FILE", help="measurement file to write (.csv or .csv.gz)")
+    sp.add_argument("--rrd", metavar="PATH", help="also save a Rerun recording")
+    sp.add_argument("--connect", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
+                    help="stream to a running Rerun viewer while running (default: the local viewer)")
+
+
+def measurement_opts(sp) -> None:
+    """The measurement file (positional)."""
+    sp.add_argument("measurement", metavar="MEAS", help="measurement file (.csv or .csv.gz)")
+
+
+def allow_gaps_opt(sp) -> None:
+    """--allow-gaps: mask short NaN dropouts."""
+    sp.add_argument("--allow-gaps", action="store_true", help="mask short NaN dropouts instead of refusing")
+
+
+def machine_from_args(args):
+    """(machine, effect names) of --machine, --effects and --set."""
+    return configure(getattr(args, "machine", None), effect_list(getattr(args, "effects", None)),
+                     getattr(args, "set", None))
+
+
+def read_measurement(args, machine):
+    return measurement.read(args.measurement, machine, allow_gaps=getattr(args, "allow_gaps", False))

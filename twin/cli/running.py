@@ -1,0 +1,55 @@
+"""Running the twin from a command: simulate, stream, add probe errors, write the outputs."""
+from __future__ import annotations
+
+import sys
+
+from twin.analysis import measurement
+from twin.core.catalogue import lookup
+from twin.sim.engine import SimulationError, simulate
+from twin.sim.sensors import add_sensor_errors
+
+
+def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, options, sidecar) -> int:
+    """Run a simulation (streaming it with --connect), add the probe errors, and write the
+    measurement file (--out) and recording (--rrd). A run that had to stop keeps and
+    writes what it computed, and exits with status 3."""
+    stopped, res = None, None
+    streamer = None
+    if getattr(args, "connect", None):
+        from twin.io import recording
+        streamer = recording.Streamer(args.connect)
+    try:
+        res = simulate(machine, names, rpm=rpm, duration=duration, rpm_end=rpm_end,
+                       settle=args.settle, options=options, on_block=streamer)
+    except SimulationError as e:
+        stopped, res = e, e.result
+    finally:
+        if streamer is not None:
+            streamer.close()
+    res = add_sensor_errors(res, args.noise_um, args.offset_um, args.seed)
+    if res is not None and len(res) and args.out:
+        if stopped is not None:
+            sidecar["stopped"] = str(stopped)
+        measurement.write(res, args.out, sidecar=sidecar)
+        print(f"wrote {args.out}: {len(res)} samples, {res.duration:.3f} s at {options.fs:g} Hz")
+    for event in res.events if res is not None else []:
+        print(f"event: {event['event']} at t = {event['time_s']:.4f} s, bearing {event['bearing']}, "
+              f"{event['angle_deg']:.0f} deg, radius {event['radius_m'] * 1e6:.0f} um")
+    if getattr(args, "rrd", None) and res is not None and len(res):
+        from twin.io import recording
+        recording.save_simulation(res, args.rrd, machine)
+        print(f"wrote {args.rrd}")
+    if stopped is not None:
+        print(f"twin {command}: stopped: {stopped}", file=sys.stderr)
+        return 3
+    return 0
+
+
+def effect_values(machine, names) -> dict[str, dict]:
+    """Every parameter of the always-on and the named effects, defaults filled in."""
+    out = {"amb": {}, "unbalance": dict(machine.effects.get("unbalance", {}))}
+    for n in names:
+        values = {k: v.default for k, v in lookup(n).params.items()}
+        values.update(machine.effects.get(n, {}))
+        out[n] = values
+    return out

@@ -1,0 +1,46 @@
+"""twin simulate: a run written as a measurement file."""
+from __future__ import annotations
+
+from twin.cli.options import machine_from_args, machine_opts, run_output_opts
+from twin.cli.running import effect_values, run_to_outputs
+from twin.core.errors import UsageError
+from twin.io.output import refuse_overwrite
+from twin.sim.engine import Options
+
+NAME = "simulate"
+
+
+def add_parser(sub) -> None:
+    s = sub.add_parser(NAME, help="simulate the spindle and write a measurement file")
+    machine_opts(s)
+    s.add_argument("--rpm", type=float, required=True, help="shaft speed, rpm (start speed of a ramp)")
+    s.add_argument("--rpm-end", type=float, help="end speed of a linear ramp, rpm")
+    s.add_argument("--duration", type=float, default=4.0, help="recorded time, s (default 4)")
+    s.add_argument("--fs", type=float, default=5000.0, help="sampling rate, Hz (default 5000)")
+    s.add_argument("--controller", choices=("continuous", "digital"), default="continuous")
+    s.add_argument("--controller-hz", type=float, default=20000.0, help="digital controller rate, Hz (>= 10000)")
+    s.add_argument("--dt", type=float, default=1e-4, help="largest integration step, s")
+    run_output_opts(s, settle=3.0)
+    s.set_defaults(func=run)
+
+
+def run(args) -> int:
+    refuse_overwrite(args.out, args.machine)
+    refuse_overwrite(args.rrd, args.machine, args.out)
+    machine, names = machine_from_args(args)
+    if args.duration <= 0 or args.fs <= 0 or args.rpm <= 0:
+        raise UsageError("--rpm, --duration and --fs must be above zero")
+    opts = Options(fs=args.fs, controller=args.controller, controller_hz=args.controller_hz, dt=args.dt)
+    return run_to_outputs(args, machine, names, NAME, rpm=args.rpm, rpm_end=args.rpm_end,
+                          duration=args.duration, options=opts, sidecar=describe_run(args, machine, names))
+
+
+def describe_run(args, machine, names) -> dict:
+    """The sidecar of a simulated measurement: how it was made."""
+    effects = effect_values(machine, names)
+    speed = f"{args.rpm:g} rpm" if args.rpm_end is None else f"a ramp {args.rpm:g} -> {args.rpm_end:g} rpm"
+    return {"description": f"twin simulate: {speed}, {args.duration:g} s at {args.fs:g} Hz, "
+                           f"effects {', '.join(effects)}; sensor noise {args.noise_um:g} um RMS.",
+            "speed_rpm": args.rpm, "speed_rpm_end": args.rpm_end, "sampling_hz": args.fs,
+            "machine": machine.source, "effects": effects, "noise_um_rms": args.noise_um,
+            "offset_um_max": args.offset_um, "seed": args.seed, "settle_s": args.settle}

@@ -1,0 +1,1 @@
+"""Outputs: JSON reports and Rerun recordings."""

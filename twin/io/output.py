@@ -1,0 +1,40 @@
+"""Reports as files: JSON written atomically, and no output over one of a run's inputs."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from twin.core.errors import UsageError
+from twin.core.files import atomic_write_bytes
+
+
+def refuse_overwrite(out, *inputs) -> None:
+    """Raise UsageError if ``out`` is one of ``inputs`` (None entries are ignored)."""
+    if out is None:
+        return
+    target = Path(out).resolve()
+    for i in inputs:
+        if i is not None and Path(i).resolve() == target:
+            raise UsageError(f"{out} is an input of this run; refusing to overwrite it")
+
+
+def write_json(path, obj) -> None:
+    """``obj`` (a result with ``to_dict()``, or plain data) as indented JSON at ``path``."""
+    if hasattr(obj, "to_dict"):
+        obj = obj.to_dict()
+    atomic_write_bytes(path, (json.dumps(plain(obj), indent=1) + "\n").encode())
+
+
+def plain(value):
+    """JSON-ready copy: numpy scalars and arrays as Python numbers and lists."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items() if not str(k).startswith("_")}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value

@@ -1,0 +1,1 @@
+"""Time-domain simulation: the MJCF model, the compiled callback, the MuJoCo run."""
