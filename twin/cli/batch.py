@@ -13,36 +13,31 @@ NAME = "batch"
 
 
 def run_diagnose(args) -> int:
-    try:
-        files = batch.measurement_files(args.files)
-        if args.out in files or any(Path(f).resolve() == Path(args.out).resolve() for f in files):
-            raise UsageError(f"{args.out} is an input of this batch; refusing to overwrite it")
-        machine, names = machine_from_args(args)
-        if args.rrd_dir:
-            Path(args.rrd_dir).mkdir(parents=True, exist_ok=True)
-        table = batch.Table(args.out, batch.DIAGNOSE_COLUMNS, args.resume)
-        skipped = sum(f in table.done for f in files)
-        print(f"{len(files)} files" + (f", {skipped} already done" if skipped else "")
-              + f"; {where(args)}", file=sys.stderr)
-        rows, failed = run_each(args, batch.diagnose_task, [(f, machine, names, args.rrd_dir) for f in files],
-                                  table)
-    except batch.BatchError as e:
-        raise UsageError(str(e)) from None
+    """twin batch diagnose: one CSV row per measurement file."""
+    files = batch.measurement_files(args.files)
+    if any(Path(f).resolve() == Path(args.out).resolve() for f in files):
+        raise UsageError(f"{args.out} is an input of this batch; refusing to overwrite it")
+    machine, names = machine_from_args(args)
+    if args.rrd_dir:
+        Path(args.rrd_dir).mkdir(parents=True, exist_ok=True)
+    table = batch.Table(args.out, batch.DIAGNOSE_COLUMNS, args.resume)
+    skipped = sum(f in table.done for f in files)
+    print(f"{len(files)} files" + (f", {skipped} already done" if skipped else "") + f"; {where(args)}",
+          file=sys.stderr)
+    rows, failed = run_each(args, batch.diagnose_task, [(f, machine, names, args.rrd_dir) for f in files], table)
     print(f"wrote {args.out}: {len(rows)} rows, {failed} failed")
     return 0
 
 
 def run_simulate(args) -> int:
-    try:
-        runs, effects, _ = batch.read_sweep(args.sweep)
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        table = batch.Table(out / batch.SWEEP_INDEX, batch.SIMULATE_COLUMNS, args.resume)
-        tasks = [(str(out / f"run_{k:04d}.csv.gz"), args.machine, effects, r["set"], r) for k, r in enumerate(runs)]
-        print(f"{len(tasks)} runs; {where(args)}", file=sys.stderr)
-        rows, failed = run_each(args, batch.simulate_task, tasks, table)
-    except batch.BatchError as e:
-        raise UsageError(str(e)) from None
+    """twin batch simulate: every combination of a sweep as a measurement file."""
+    runs, effects, _ = batch.read_sweep(args.sweep)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = batch.Table(out / batch.SWEEP_INDEX, batch.SIMULATE_COLUMNS, args.resume)
+    tasks = [(str(out / f"run_{k:04d}.csv.gz"), args.machine, effects, r["set"], r) for k, r in enumerate(runs)]
+    print(f"{len(tasks)} runs; {where(args)}", file=sys.stderr)
+    rows, failed = run_each(args, batch.simulate_task, tasks, table)
     print(f"wrote {len(rows) - failed} measurement files and {table.path}; {failed} failed")
     return 0
 
