@@ -110,20 +110,30 @@ def test_touchdown_stops_a_run_that_does_not_study_it(machine):
     m = machine.with_effects({"unbalance": {"scale": 10.0}})
     with pytest.raises(SimulationError) as e:
         simulate(m, [], rpm=2000, duration=0.5, settle=0.0, options=QUIET)
-    ev = e.value.result.events[0]
-    assert ev["event"] == "touchdown" and ev["bearing"] in (1, 2)
-    assert ev["radius_m"] >= 0.999 * machine["geometry"]["backup_clearance"]
+    event = e.value.result.events[0]
+    assert event.event == "touchdown" and event.bearing in (1, 2)
+    assert event.radius_m >= 0.999 * machine["geometry"]["backup_clearance"]
     assert "touchdown at t =" in str(e.value) and len(e.value.result) > 0
-    assert e.value.result.t[-1] <= ev["time_s"] + 1e-3
+    assert e.value.result.t[-1] <= event.time_s + 1e-3
+
+
+def test_a_touchdown_event_gives_its_dict_and_its_line():
+    from twin.sim.events import TouchdownEvent
+    event = TouchdownEvent(0.0358, 1, 2.5e-4, -4e-6)
+    radius, angle = math.hypot(2.5e-4, -4e-6), math.degrees(math.atan2(-4e-6, 2.5e-4))
+    assert event.to_dict() == {"event": "touchdown", "time_s": 0.0358, "bearing": 1, "x_m": 2.5e-4,
+                               "y_m": -4e-6, "radius_m": radius, "angle_deg": angle}
+    assert list(event.to_dict()) == ["event", "time_s", "bearing", "x_m", "y_m", "radius_m", "angle_deg"]
+    assert event.format() == "event: touchdown at t = 0.0358 s, bearing 1, -1 deg, radius 250 um"
 
 
 def test_touchdown_contact_holds_the_rotor_in_the_clearance(machine):
     m = machine.with_effects({"unbalance": {"scale": 10.0}})
     res = simulate(m, ["touchdown"], rpm=2000, duration=0.3, settle=0.0,
                    options=QUIET)
-    ev = res.events[0]
-    assert ev["event"] == "touchdown"
-    assert 0.0 <= ev["time_s"] < 0.3
+    event = res.events[0]
+    assert event.event == "touchdown"
+    assert 0.0 <= event.time_s < 0.3
     c = machine["geometry"]["backup_clearance"]
     # probes are 30 mm outboard of the backup planes, so allow for the tilt there
     r = np.hypot(res["x1"], res["y1"])

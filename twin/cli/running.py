@@ -33,8 +33,7 @@ def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, opt
         measurement.write(res, args.out, sidecar=sidecar)
         print(f"wrote {args.out}: {len(res)} samples, {res.duration:.3f} s at {options.fs:g} Hz")
     for event in res.events if res is not None else []:
-        print(f"event: {event['event']} at t = {event['time_s']:.4f} s, bearing {event['bearing']}, "
-              f"{event['angle_deg']:.0f} deg, radius {event['radius_m'] * 1e6:.0f} um")
+        print(event.format())
     if getattr(args, "rrd", None) and res is not None and len(res):
         from twin.io import recording
         recording.save_simulation(res, args.rrd, machine)

@@ -23,6 +23,7 @@ import numpy as np
 
 from twin.sim import kernel as K
 from twin.sim import mjcf
+from twin.sim.events import TouchdownEvent
 from twin.effects import ALWAYS_ON, build_effects
 from twin.effects.base import N_COMMON
 from twin.core.profile import SpeedProfile
@@ -346,16 +347,13 @@ class Simulation:
             if kern.ev[j, 0] and not rec.touched[j]:
                 rec.touched[j] = True
                 t, X, Y = kern.ev[j, 1:4]
-                rad = math.hypot(X, Y)
-                ang = math.degrees(math.atan2(Y, X))
-                rec.events.append({"event": "touchdown", "time_s": float(t), "bearing": j + 1,
-                                   "x_m": float(X), "y_m": float(Y), "radius_m": float(rad),
-                                   "angle_deg": float(ang)})
+                event = TouchdownEvent(float(t), j + 1, float(X), float(Y))
+                rec.events.append(event)
                 if not self.studies_touchdown:
                     rec.i = min(rec.i, int(np.searchsorted(rec.t[:rec.i], t, side="right")))
                     raise SimulationError(
-                        f"touchdown at t = {t:.4f} s on backup bearing {j + 1} at {ang:.0f} deg (radius "
-                        f"{rad * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um); add the effect "
+                        f"touchdown at t = {t:.4f} s on backup bearing {j + 1} at {event.angle_deg:.0f} deg (radius "
+                        f"{event.radius_m * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um); add the effect "
                         f"'touchdown' to study it")
         want = self.studies_touchdown and kern.P[K.P_WORST] > 0.5 * self.clearance
         kern.P[K.P_WORST] = 0.0
@@ -395,7 +393,7 @@ class _Recorder:
                     rows += 1
         self.n_rows = rows
         self.buffer = np.zeros((len(K.REC_FIXED) + 3 * rows, n))
-        self.events: list[dict] = []
+        self.events: list[TouchdownEvent] = []
         self.touched = [False, False]
 
     def result(self) -> Result:
