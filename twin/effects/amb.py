@@ -8,6 +8,7 @@ Axes: x1, y1, x2, y2 (radial, bearings 1 and 2) and z (the axial bearing, an ass
 PID with the same gains at the centre of gravity).
 """
 from twin.effects.base import READ, Z, Effect, helper, register, station
+from twin.effects.linear_terms import Suspension
 
 AXES = ("x1", "y1", "x2", "y2", "z")
 
@@ -45,7 +46,6 @@ def amb_law(x, p, f, dx):
 @register
 class AMB(Effect):
     name = "amb"
-    harmonic = True
     planes = ("bearing1", "bearing2", "axial")
     state_names = tuple(f"{k}_{a}" for a in AXES for k in ("int", "filt"))
     preload_states = tuple(f"int_{a}" for a in AXES)
@@ -61,5 +61,5 @@ class AMB(Effect):
     def law_params(self, at):
         return [*self.z_b, self.k_s, self.k_i, self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d, at["amb"]]
 
-    def linearize(self, lm):
-        lm.set_amb(self.z_b, self.k_s, self.k_i, self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d)
+    def linear_part(self):
+        return [Suspension(self.z_b, self.k_s, self.k_i, self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d)]

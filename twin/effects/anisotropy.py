@@ -6,6 +6,7 @@ dF = k_i * (-K_a K_c) * (-/+ delta_j) * PID bracket of that axis.
 """
 from twin.effects.amb import pid_bracket
 from twin.effects.base import READ, Effect, Param, register
+from twin.effects.linear_terms import GainFactors
 
 
 def anisotropy_law(x, p, f, dx):
@@ -22,7 +23,6 @@ def anisotropy_law(x, p, f, dx):
 @register
 class Anisotropy(Effect):
     name = "anisotropy"
-    harmonic = True
     signature = "unequal suspension of the x and y axes"
     fit_grid = {"delta1": (-0.1, 0.0, 0.1), "delta2": (-0.1, 0.0, 0.1)}
     requires = ("amb",)
@@ -43,5 +43,5 @@ class Anisotropy(Effect):
         return [*amb.z_b, amb.k_i, amb.K_ac, amb.K_t, amb.inv_ti, amb.t_d, amb.tau_d, at["amb"],
                 *(g - 1.0 for g in self.gain_factors())]
 
-    def linearize(self, lm):
-        lm.scale_gains(self.gain_factors())
+    def linear_part(self):
+        return [GainFactors(self.gain_factors())]

@@ -17,6 +17,7 @@ from twin.core.catalogue import (ALWAYS_ON, REGISTRY, Param, check_effect_params
                                  register, unregister)
 from twin.core.state import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE,  # noqa: F401
                              SLIP_HZ, THETA, X, Y, Z, T, helper, station)
+from twin.effects.linear_terms import Term
 
 
 class Effect(ABC):
@@ -29,7 +30,7 @@ class Effect(ABC):
     planes: ClassVar[tuple[str, ...]] = ()    # labels of the stations force() returns
     state_names: ClassVar[tuple[str, ...]] = ()
     preload_states: ClassVar[tuple[str, ...]] = ()   # integrators the engine presets to carry gravity
-    harmonic: ClassVar[bool] = False   # has a linear/harmonic form (linearize, harmonic_*) for fast fits
+    harmonic: ClassVar[bool] = False   # has a linear form (defines linear_part): fitted on the fast path
     signature: ClassVar[str] = ""      # what the effect looks like, in a vibration engineer's words
     fit_grid: ClassVar[dict[str, tuple]] = {}            # starting values of the fit, per parameter
     complex_pairs: ClassVar[tuple[tuple[str, str], ...]] = ()  # (a, psi): output linear in a e^{j psi}
@@ -58,9 +59,20 @@ class Effect(ABC):
         """The numbers ``law`` reads as p; ``at[name]`` is where effect ``name``'s states start in x."""
         return []
 
-    # linear / harmonic description (see twin.linear.model) ---------------------------
-    def linearize(self, lm) -> None:
-        """Add this effect's linear, time-invariant part to the linear model ``lm``."""
+    # linear part (twin.effects.linear_terms; summed by twin.linear) -------------------
+    def linear_part(self) -> list[Term]:
+        """What this effect adds to the linear model and the harmonic steady state.
+
+        A class that defines it has a linear form (``harmonic``), even when the list is
+        empty (touchdown: no contact in a steady run); one that does not is fitted by
+        MuJoCo runs only."""
+        return []
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "harmonic" in cls.__dict__:
+            raise TypeError(f"{cls.__name__}: harmonic is derived; define linear_part() to give a linear form")
+        cls.harmonic = cls.linear_part is not Effect.linear_part
 
     def __repr__(self):
         return f"{type(self).__name__}({self.p})"

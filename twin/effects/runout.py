@@ -6,6 +6,7 @@ reading, so the AMB controller acts on it too; it is not a force.
 import math
 
 from twin.effects.base import READ, THETA, Effect, Param, register
+from twin.effects.linear_terms import ReadingAtOrder
 
 
 def runout_law(x, p, f, dx):
@@ -25,7 +26,6 @@ PLANES, ORDERS = (1, 2), (1, 2, 3)
 class Runout(Effect):
     name = "runout"
     kind = "reading"
-    harmonic = True
     signature = "probe-track runout, locked to the keyphasor"
     law = staticmethod(runout_law)
     complex_pairs = tuple((f"a{j}{k}", f"psi{j}{k}") for j in PLANES for k in ORDERS)
@@ -36,17 +36,16 @@ class Runout(Effect):
            for j in PLANES for k in ORDERS},
     }
 
-
     def law_params(self, at):
         return [self.p[f"{c}{j}{k}"] for j in PLANES for k in ORDERS for c in ("a", "psi")]
 
-    def harmonic_readings(self):
-        """[(k, [R_x1, R_y1, R_x2, R_y2])]: reading = Re(R e^{j k theta_r}), m."""
+    def linear_part(self):
+        """Each order k, even at zero amplitude: reading = Re(R e^{j k theta_r}), R = (x1, y1, x2, y2) m."""
         out = []
         for k in ORDERS:
             row = []
             for j in PLANES:
                 a = self.p[f"a{j}{k}"] * complex(math.cos(self.p[f"psi{j}{k}"]), math.sin(self.p[f"psi{j}{k}"]))
                 row += [a, a * complex(math.cos(-k * math.pi / 2), math.sin(-k * math.pi / 2))]
-            out.append((k, row))
+            out.append(ReadingAtOrder(k, tuple(row)))
         return out

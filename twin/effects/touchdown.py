@@ -11,6 +11,9 @@ from twin.effects.base import Effect, Param, register
 class Touchdown(Effect):
     name = "touchdown"
     kind = "contact"
-    harmonic = True   # not touching in a steady run: nothing to add
     params = {"friction": Param(0.1, "1", "sliding friction coefficient of the backup bearing",
                                 fit=False, lo=0.0, hi=2.0)}
+
+    def linear_part(self):
+        """Nothing: a steady run does not touch (so the effect still has a linear form)."""
+        return []

@@ -7,6 +7,7 @@ F = k (u . d) u at the motor plane, k = scale * k_m, d the rotor axis displaceme
 import math
 
 from twin.effects.base import SLIP_ANGLE, THETA, Effect, Param, helper, register, station
+from twin.effects.linear_terms import TurningPull
 
 
 @helper
@@ -27,7 +28,6 @@ def ump_law(x, p, f, dx):
 @register
 class UMP(Effect):
     name = "ump"
-    harmonic = True
     signature = "the motor's magnetic pull"
     planes = ("motor",)
     params = {
@@ -52,9 +52,6 @@ class UMP(Effect):
     def law_params(self, at):
         return [self.k, self.z_m, self.p["field_angle"]]
 
-    def pull(self, slip_hz: float) -> complex:
-        """Complex pull stiffness, N/m: k for the plain pull (ump_eddy changes it)."""
-        return complex(self.k)
-
-    def linearize(self, lm):
-        lm.add_ump(self)
+    def linear_part(self):
+        """The plain pull, k_c = k (ump_eddy adds a factor)."""
+        return [TurningPull(self.z_m, complex(self.k), self.p["field_angle"])]

@@ -6,6 +6,7 @@ As a force law this is the correction to ``ump``: (1/(1 + j x) - 1) k (u . d) u.
 import math
 
 from twin.effects.base import SLIP_HZ, Effect, Param, register
+from twin.effects.linear_terms import PullFactor
 from twin.effects.ump import pull_along_axis
 
 
@@ -20,7 +21,6 @@ def ump_eddy_law(x, p, f, dx):
 @register
 class UMPEddy(Effect):
     name = "ump_eddy"
-    harmonic = True
     signature = "the motor's pull, weakened and turned back by rotor-cage currents"
     requires = ("ump",)
     planes = ("motor",)
@@ -37,10 +37,9 @@ class UMPEddy(Effect):
         """1/(1 + j x), x = 2 pi f_slip tau."""
         return 1.0 / complex(1.0, 2 * math.pi * slip_hz * self.p["tau"])
 
-
     def law_params(self, at):
         ump = self.others["ump"]
         return [ump.k, ump.z_m, ump.p["field_angle"], self.p["tau"]]
 
-    def linearize(self, lm):
-        lm.ump_factor = self.factor
+    def linear_part(self):
+        return [PullFactor(self.factor)]

@@ -6,6 +6,7 @@ given in the rotor-fixed frame whose angle is zero at the keyphasor mark.
 import math
 
 from twin.effects.base import ALPHA, OMEGA, THETA, Effect, Param, register
+from twin.effects.linear_terms import SpinForce
 
 
 def unbalance_law(x, p, f, dx):
@@ -21,7 +22,6 @@ def unbalance_law(x, p, f, dx):
 @register
 class Unbalance(Effect):
     name = "unbalance"
-    harmonic = True
     planes = ("plane1", "plane2")
     params = {"scale": Param(1.0, "1", "multiplies the machine's unbalance", fit=False, lo=0.0)}
     law = staticmethod(unbalance_law)
@@ -33,10 +33,9 @@ class Unbalance(Effect):
         self.z = (u["plane1_z"], u["plane2_z"])
         self.U = (machine.unbalance_kgm(1) * sc, machine.unbalance_kgm(2) * sc)
 
-
     def law_params(self, at):
         return [v for z, U in zip(self.z, self.U) for v in (z, U.real, U.imag)]
 
-    def harmonic_forces(self):
-        """Complex-coordinate forces per unit omega^2 at +1X: [(zeta m, U kg m)]."""
-        return list(zip(self.z, self.U))
+    def linear_part(self):
+        """At each plane, F_x + j F_y = omega^2 U e^{j theta_r} (the steady part, domega/dt = 0)."""
+        return [SpinForce(z, U) for z, U in zip(self.z, self.U)]

@@ -12,75 +12,102 @@ from __future__ import annotations
 
 import numpy as np
 
+from twin.effects.linear_terms import PullFactor, ReadingAtOrder, SpinForce, TurningPull
 from twin.linear.model import NS, LinearModel
 
 M_DEFAULT = 4
 
 
 class SteadyState:
-    """Steady state at spin omega (rad/s), slip (Hz), rotor angle theta(t) = theta0 + omega t."""
+    """Steady state at spin omega (rad/s), slip (Hz), rotor angle theta(t) = theta0 + omega t.
+
+    Built from the effects' declared terms (twin.effects.linear_terms): the linear model,
+    the SpinForce and ReadingAtOrder terms as direct inputs at their orders, and the
+    turning part of every TurningPull as the coupling between lines."""
 
     def __init__(self, machine, effects: dict, omega: float, slip_hz: float, theta0: float = 0.0,
                  M: int = M_DEFAULT):
         self.omega, self.slip_hz, self.theta0 = float(omega), float(slip_hz), float(theta0)
-        lm = self.lm = LinearModel(machine, effects, omega, slip_hz)
-        self.Omega = omega + np.pi * slip_hz
-        ump = effects.get("ump")
-        runout = effects.get("runout")
-        orders = [1, 2, 3] if runout is not None else [1]
-        ms = range(-M, M + 1) if ump is not None else [0]
+        self.model = LinearModel(machine, effects, omega, slip_hz)
+        self.Omega = omega + np.pi * slip_hz      # speed of the pull's axis, rad/s
+        self._place_nodes(M)
+        inputs, self.reading_added = self._direct_inputs()
+        pulls = self.model.pulls
+        X_direct, X_per_pull_force = self._solve_at_nodes(inputs, pulls)
+        self.X = X_direct if not pulls else X_direct + self._pull_coupling(pulls, X_direct, X_per_pull_force)
+        self.Y = self.X @ self.model.C_sensors.T + self.reading_added   # reading coefficients (x1, y1, x2, y2)
+
+    def _place_nodes(self, M: int) -> None:
+        """The lines (k, m) at nu = k omega + 2 m Omega: the orders k (1 and every declared
+        order, both signs), and m = -M..M when a pull turns (else m = 0)."""
+        model = self.model
+        orders = sorted({1, *(t.order for t in model.declared(SpinForce)),
+                         *(t.order for t in model.declared(ReadingAtOrder))})
+        ms = range(-M, M + 1) if model.pulls else [0]
         self.nodes = [(s * k, m) for k in orders for s in (1, -1) for m in ms]
         self.index = {n: i for i, n in enumerate(self.nodes)}
-        self.nu = np.array([k * omega + 2 * m * self.Omega for k, m in self.nodes])
+        self.nu = np.array([k * self.omega + 2 * m * self.Omega for k, m in self.nodes])
+
+    def _direct_inputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(state-space input vectors (nodes, 16), reading feedthrough (nodes, 4)) at each node."""
+        model, theta0 = self.model, self.theta0
+        inputs = np.zeros((len(self.nodes), NS), complex)
+        readings = np.zeros((len(self.nodes), 4), complex)
+        for t in model.declared(SpinForce):    # F = Re([F_c, -j F_c] e^{j k omega t})
+            F_c = self.omega ** 2 * t.U * np.exp(1j * t.order * theta0)
+            B = model.B_force(t.z)
+            inputs[self.index[(t.order, 0)]] += B @ np.array([F_c / 2, -1j * F_c / 2])
+            inputs[self.index[(-t.order, 0)]] += B @ np.conj(np.array([F_c / 2, -1j * F_c / 2]))
+        added = model.declared(ReadingAtOrder)
+        for t in added:
+            c = np.asarray(t.R) * np.exp(1j * t.order * theta0) / 2
+            readings[self.index[(t.order, 0)]] += c
+            readings[self.index[(-t.order, 0)]] += np.conj(c)
+        if added:    # the controller acts on the reading
+            inputs += readings @ model.B_reading.T
+        return inputs, readings
+
+    def _solve_at_nodes(self, inputs, pulls):
+        """The resolvent (j nu I - A)^-1 at every node in one batched solve, applied to the
+        direct inputs and to a unit force (F_x, F_y) at each pull's station: (states of
+        the direct response (nodes, 16), states per pull force (nodes, 16, 2 pulls) or None)."""
         nn = len(self.nodes)
-        # direct inputs (state-space input vectors) and reading feedthrough at each node
-        U = np.zeros((nn, NS), complex)
-        R = np.zeros((nn, 4), complex)
-        unb = effects.get("unbalance")
-        if unb is not None:
-            for zeta, Uk in unb.harmonic_forces():
-                Fc = omega ** 2 * Uk * np.exp(1j * theta0)
-                Bf = lm.B_force(zeta)
-                U[self.index[(1, 0)]] += Bf @ np.array([Fc / 2, -1j * Fc / 2])
-                U[self.index[(-1, 0)]] += Bf @ np.conj(np.array([Fc / 2, -1j * Fc / 2]))
-        if runout is not None:
-            for k, row in runout.harmonic_readings():
-                c = np.asarray(row) * np.exp(1j * k * theta0) / 2
-                R[self.index[(k, 0)]] += c
-                R[self.index[(-k, 0)]] += np.conj(c)
-            U += R @ lm.B_reading.T
-        self.R = R
-        # resolvent at every node in one batched solve
-        Bm = lm.B_force(ump.z_m) if ump is not None else None
-        rhs = U[:, :, None] if Bm is None else np.concatenate([U[:, :, None], np.broadcast_to(Bm, (nn, NS, 2))], axis=2)
-        K = 1j * self.nu[:, None, None] * np.eye(NS)[None] - lm.A[None]
-        sol = np.linalg.solve(K, rhs)
-        X0 = sol[:, :, 0]
-        Xm = sol[:, :, 1:] if Bm is not None else None
-        if ump is not None:
-            Cm = lm.C_station(ump.z_m)
-            k_c = lm.pull_stiffness()
-            c0 = k_c / 2 * np.exp(2j * (ump.p["field_angle"] + theta0))
-            Pp = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
-            Pm = np.conj(Pp)
-            # D_n = Cm X0_n + Cm Xm_n (P+ D_(k,m-1) + P- D_(k,m+1)), all nodes at once
-            jm = np.array([self.index.get((k, m - 1), -1) for k, m in self.nodes])
-            jp = np.array([self.index.get((k, m + 1), -1) for k, m in self.nodes])
-            Hm = Cm[None] @ Xm                                   # (nn, 2, 2)
-            A4 = np.zeros((nn, 2, nn, 2), complex)
-            A4[np.arange(nn), :, np.arange(nn), :] = np.eye(2)
-            for j, P in ((jm, Pp), (jp, Pm)):
-                ok = np.nonzero(j >= 0)[0]
-                A4[ok, :, j[ok], :] -= Hm[ok] @ P
-            D = np.linalg.solve(A4.reshape(2 * nn, 2 * nn), (X0 @ Cm.T).reshape(-1)).reshape(nn, 2)
-            FD = np.zeros((nn, 2), complex)
-            for j, P in ((jm, Pp), (jp, Pm)):
-                ok = np.nonzero(j >= 0)[0]
-                FD[ok] += D[j[ok]] @ P.T
-            self.X = X0 + np.einsum("nsa,na->ns", Xm, FD)
-        else:
-            self.X = X0
-        self.Y = self.X @ lm.C_sensors.T + R   # reading coefficients (x1, y1, x2, y2)
+        rhs = inputs[:, :, None]
+        if pulls:
+            B_pulls = np.hstack([self.model.B_force(t.z) for t in pulls])
+            rhs = np.concatenate([rhs, np.broadcast_to(B_pulls, (nn, NS, B_pulls.shape[1]))], axis=2)
+        sol = np.linalg.solve(1j * self.nu[:, None, None] * np.eye(NS)[None] - self.model.A[None], rhs)
+        return sol[:, :, 0], (sol[:, :, 1:] if pulls else None)
+
+    def _pull_coupling(self, pulls, X_direct, X_per_pull_force) -> np.ndarray:
+        """The states the turning part of the pulls adds at each node (nodes, 16).
+
+        Turning part: F = P_up d e^{2 j Omega t} + P_down d e^{-2 j Omega t} on the
+        displacements d at the pull stations, so line (k, m) feels d of (k, m - 1) through
+        P_up and of (k, m + 1) through P_down. Solved for d at all nodes at once:
+        d_n = C X_direct_n + C X_per_pull_force_n (P_up d_(k,m-1) + P_down d_(k,m+1))."""
+        nn = len(self.nodes)
+        C_pulls = np.vstack([self.model.C_station(t.z) for t in pulls])   # (2 pulls, 16)
+        npf = C_pulls.shape[0]                   # pull force components: (F_x, F_y) per pull
+        P_up = np.zeros((npf, npf), complex)
+        for i, t in enumerate(pulls):
+            c0 = t.k_c / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
+            P_up[2 * i:2 * i + 2, 2 * i:2 * i + 2] = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
+        P_down = np.conj(P_up)
+        below = np.array([self.index.get((k, m - 1), -1) for k, m in self.nodes])   # node (k, m-1), -1: none
+        above = np.array([self.index.get((k, m + 1), -1) for k, m in self.nodes])   # node (k, m+1)
+        H = C_pulls[None] @ X_per_pull_force          # (nodes, 2 pulls, 2 pulls): receptance at the stations
+        system = np.zeros((nn, npf, nn, npf), complex)   # I - H P, node by node
+        system[np.arange(nn), :, np.arange(nn), :] = np.eye(npf)
+        for other, P in ((below, P_up), (above, P_down)):
+            ok = np.nonzero(other >= 0)[0]
+            system[ok, :, other[ok], :] -= H[ok] @ P
+        d = np.linalg.solve(system.reshape(npf * nn, npf * nn), (X_direct @ C_pulls.T).reshape(-1)).reshape(nn, npf)
+        force = np.zeros((nn, npf), complex)        # the turning pull force at each node
+        for other, P in ((below, P_up), (above, P_down)):
+            ok = np.nonzero(other >= 0)[0]
+            force[ok] += d[other[ok]] @ P.T
+        return np.einsum("nsa,na->ns", X_per_pull_force, force)
 
     # evaluation -------------------------------------------------------------------
     def _sum(self, coef: np.ndarray, t) -> np.ndarray:
@@ -106,7 +133,9 @@ class SteadyState:
 
 
 def unbalance_response(machine, effects: dict, rpm: float, slip_hz: float = 0.0) -> np.ndarray:
-    """1X phasors of (x1, y1, x2, y2), m: reading = Re(X e^{j theta_r}), without the pull."""
-    eff = {k: v for k, v in effects.items() if k not in ("ump", "ump_eddy", "runout")}
+    """1X phasors of (x1, y1, x2, y2), m: reading = Re(X e^{j theta_r}), of the time-invariant
+    model: the effects that declare a turning pull, a factor on it, or a reading are left out."""
+    left_out = (TurningPull, PullFactor, ReadingAtOrder)
+    eff = {k: e for k, e in effects.items() if not any(isinstance(t, left_out) for t in e.linear_part())}
     ss = SteadyState(machine, eff, rpm * np.pi / 30, slip_hz)
     return 2 * ss.Y[ss.index[(1, 0)]]

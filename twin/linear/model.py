@@ -10,15 +10,19 @@ with Q = sum over stations of (F_x, F_y, z F_x, z F_y).
 State: (q, q', I_a, w_a) with the PID integral I and filter state w of the four
 radial axes a = x1, y1, x2, y2 (see twin.effects.amb). 16 states.
 
-The motor's pull F = k_c (u . d) u splits (complex coordinates, u = e^{j theta_s}) into
-an isotropic part k_c d / 2, which is time-invariant and belongs here, and a turning
-part k_c conj(d) e^{2 j theta_s} / 2, which twin.linear.harmonic handles.
+A turning pull (the motor's) F = k_c (u . d) u splits (complex coordinates,
+u = e^{j theta_s}) into an isotropic part k_c d / 2, which is time-invariant and belongs
+here, and a turning part k_c conj(d) e^{2 j theta_s} / 2, which twin.linear.harmonic
+handles.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
+
+from twin.effects.linear_terms import GainFactors, PullFactor, Stiffness, Suspension, TurningPull
 
 AXES4 = ("x1", "y1", "x2", "y2")
 NQ, NS = 4, 16
@@ -35,7 +39,11 @@ def cplx_matrix(a: complex) -> np.ndarray:
 
 
 class LinearModel:
-    """State space x' = A x + B u of the machine with the given effects at spin omega (rad/s)."""
+    """State space x' = A x + B u of the machine with the given effects at spin omega (rad/s).
+
+    The sum of what the effects declare (``Effect.linear_part``, twin.effects.linear_terms):
+    one Suspension, the GainFactors on it, the Stiffness terms and the isotropic part of
+    every TurningPull (its k_c times the PullFactors at ``slip_hz``)."""
 
     def __init__(self, machine, effects: dict, omega: float = 0.0, slip_hz: float = 0.0):
         self.machine, self.effects = machine, effects
@@ -45,72 +53,69 @@ class LinearModel:
         self.mass = r["mass"]
         self.M = np.diag([r["mass"], r["mass"], r["J_transverse"], r["J_transverse"]])
         self.J_p = r["J_polar"]
-        self.gains = np.ones(4)
-        self.K_extra = np.zeros((NQ, NQ))  # stiffness terms Q = K_extra q
-        self.ump = None
-        self.ump_factor = None
-        self.amb = None
-        for e in effects.values():
-            e.linearize(self)
-        if self.amb is None:
-            raise ValueError("the linear model needs the amb effect")
-        if self.ump is not None:
-            self.add_stiffness(self.ump.z_m, cplx_matrix(self.pull_stiffness() / 2))
+        self.terms = [t for e in effects.values() for t in e.linear_part()]
+        suspensions = self.declared(Suspension)
+        if len(suspensions) != 1:
+            raise ValueError(f"the linear model needs exactly one Suspension term (the magnetic bearings), "
+                             f"got {len(suspensions)}")
+        self.suspension = suspensions[0]
+        self.gains = np.ones(4)           # controller gain factors of x1, y1, x2, y2
+        for t in self.declared(GainFactors):
+            self.gains = self.gains * np.asarray(t.factors, float)
+        self.pulls = [self._with_factors(t) for t in self.declared(TurningPull)]   # k_c at this slip
+        self.K_added = np.zeros((NQ, NQ))  # declared stiffness in q: generalised force Q = K_added q
+        for t in self.declared(Stiffness):
+            self._add_force_gradient(t.z, -np.asarray(t.K, float))
+        for t in self.pulls:               # the pull's isotropic part, F = k_c d / 2
+            self._add_force_gradient(t.z, cplx_matrix(t.k_c / 2))
         self._build()
 
-    # hooks used by Effect.linearize ------------------------------------------
-    def set_amb(self, z_b, k_s, k_i, K_t, K_ac, inv_ti, t_d, tau_d):
-        self.amb = dict(z_b=z_b, k_s=k_s, k_i=k_i, K_t=K_t, K_ac=K_ac, inv_ti=inv_ti, t_d=t_d, tau_d=tau_d)
+    def declared(self, kind: type) -> list:
+        """The effects' terms of one type, in the effects' order."""
+        return [t for t in self.terms if isinstance(t, kind)]
 
-    def scale_gains(self, factors):
-        self.gains = self.gains * np.asarray(factors, float)
+    def _with_factors(self, pull: TurningPull) -> TurningPull:
+        k_c = pull.k_c
+        for t in self.declared(PullFactor):
+            k_c = k_c * t.of_slip(self.slip_hz)
+        return replace(pull, k_c=k_c)
 
-    def add_stiffness(self, zeta: float, K2: np.ndarray):
-        """A force F = K2 (X, Y) at station zeta, proportional to the displacement there."""
+    def _add_force_gradient(self, zeta: float, dF_dX: np.ndarray):
+        """A force F = dF_dX (X, Y) at station zeta (2x2, N/m), proportional to the displacement there."""
         T = station_rows(zeta)
-        self.K_extra += T.T @ K2 @ T
-
-    def add_ump(self, ump):
-        self.ump = ump
-
-    def pull_stiffness(self) -> complex:
-        """Complex pull stiffness k_c of the motor, N/m (eddy factor included), 0 without ump."""
-        if self.ump is None:
-            return 0j
-        k = self.ump.pull(self.slip_hz)
-        return k * self.ump_factor(self.slip_hz) if self.ump_factor else k
+        self.K_added += T.T @ dF_dX @ T
 
     # matrices ------------------------------------------------------------------
     def _build(self):
-        a = self.amb
-        Minv = np.linalg.inv(self.M)
-        G = np.zeros((NQ, NQ))
+        a = self.suspension
+        Minv = np.linalg.inv(self.M)                     # inverse mass matrix
+        G = np.zeros((NQ, NQ))                           # gyroscopic matrix
         G[2, 3], G[3, 2] = self.J_p * self.omega, -self.J_p * self.omega
-        Tb = np.vstack([station_rows(a["z_b"][0]), station_rows(a["z_b"][1])])  # 4x4 bearing rows
+        Tb = np.vstack([station_rows(a.z_b[0]), station_rows(a.z_b[1])])  # 4x4 bearing rows
         Ts = np.vstack([station_rows(self.z_s[0]), station_rows(self.z_s[1])])  # 4x4 sensor rows
         self.Ts = Ts
-        Kg = a["K_ac"] * self.gains                       # per-axis K_a K_c (1 -/+ delta)
-        cP = a["K_t"] * (1 + a["t_d"] / a["tau_d"])       # bracket per metre of reading
+        Kg = a.K_ac * self.gains                         # per-axis K_a K_c (1 -/+ delta)
+        cP = a.K_t * (1 + a.t_d / a.tau_d)               # bracket per metre of reading
         # i_c = -Kg [cP * r + inv_ti I - t_d/tau_d w], r = Ts q + rho
         Ki_q = -(Kg * cP)[:, None] * Ts                  # 4x4: current from q
-        Ki_I = -np.diag(Kg * a["inv_ti"])
-        Ki_w = np.diag(Kg * a["t_d"] / a["tau_d"])
-        K_q = Tb.T @ (a["k_s"] * Tb + a["k_i"] * Ki_q) + self.K_extra
+        Ki_I = -np.diag(Kg * a.inv_ti)
+        Ki_w = np.diag(Kg * a.t_d / a.tau_d)
+        K_q = Tb.T @ (a.k_s * Tb + a.k_i * Ki_q) + self.K_added
         A = np.zeros((NS, NS))
         A[0:4, 4:8] = np.eye(4)
         A[4:8, 0:4] = Minv @ K_q
         A[4:8, 4:8] = -Minv @ G
-        A[4:8, 8:12] = Minv @ Tb.T @ (a["k_i"] * Ki_I)
-        A[4:8, 12:16] = Minv @ Tb.T @ (a["k_i"] * Ki_w)
-        A[8:12, 0:4] = a["K_t"] * Ts
-        A[12:16, 0:4] = a["K_t"] * Ts / a["tau_d"]
-        A[12:16, 12:16] = -np.eye(4) / a["tau_d"]
+        A[4:8, 8:12] = Minv @ Tb.T @ (a.k_i * Ki_I)
+        A[4:8, 12:16] = Minv @ Tb.T @ (a.k_i * Ki_w)
+        A[8:12, 0:4] = a.K_t * Ts
+        A[12:16, 0:4] = a.K_t * Ts / a.tau_d
+        A[12:16, 12:16] = -np.eye(4) / a.tau_d
         self.A = A
         # reading input rho (4): enters exactly like Ts q
-        Br = np.zeros((NS, 4))
-        Br[4:8] = Minv @ Tb.T @ (a["k_i"] * (-(Kg * cP)[:, None] * np.eye(4)))
-        Br[8:12] = a["K_t"] * np.eye(4)
-        Br[12:16] = a["K_t"] * np.eye(4) / a["tau_d"]
+        Br = np.zeros((NS, 4))                           # B_reading
+        Br[4:8] = Minv @ Tb.T @ (a.k_i * (-(Kg * cP)[:, None] * np.eye(4)))
+        Br[8:12] = a.K_t * np.eye(4)
+        Br[12:16] = a.K_t * np.eye(4) / a.tau_d
         self.B_reading = Br
         self._Minv = Minv
 
