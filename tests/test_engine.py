@@ -187,4 +187,4 @@ def test_mujocos_instability_warning_is_reported_by_name(machine):
     sim = Simulation(machine, [], QUIET)
     sim.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number = 1
     with pytest.raises(SimulationError, match=r"diverged at t = [0-9.]+ s \(mjWARN_BADQACC\)"):
-        sim._check(sim.data, None)
+        sim._check_stable(sim.data)

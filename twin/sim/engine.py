@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin.sim import kernel as K
 from twin.sim import mjcf
+from twin.sim.kernel import REC_FIXED, STAGES_PER_STEP, Kernel
 from twin.sim.events import TouchdownEvent
 from twin.effects import ALWAYS_ON, build_effects
 from twin.effects.base import N_COMMON
@@ -150,41 +150,40 @@ class Simulation:
 
     # the compiled laws ---------------------------------------------------------------
     @property
-    def kernel(self) -> K.Kernel:
+    def kernel(self) -> Kernel:
         """The composed laws of this run's effects (built at first use)."""
         if self._kernel is None:
-            at, off = {}, N_COMMON
-            for n, cnt in self.state_layout:
-                at[n] = off
-                off += cnt
-            laws = []
-            for phase, group in ((0, self.reading_effects), (1, self.force_effects)):
-                for e in group:
-                    if e.law is None:
-                        raise TypeError(f"effect {e.name!r} has no law: set law = staticmethod(function), "
-                                        f"see twin.effects.base.Effect.law")
-                    laws.append((e.name, e.law, phase, e.law_params(at), len(e.planes) if phase else 0))
-            kern = K.Kernel(laws, off, compiled=self.opt.compiled)
-            P, I = kern.P, kern.I
-            P[K.P_ZS1], P[K.P_ZS2] = self.z_sensor
-            P[K.P_ZB1], P[K.P_ZB2] = self.z_backup
-            P[K.P_CLEAR], P[K.P_JP], P[K.P_BW] = self.clearance, self._J_p, self._drive_bw
-            P[K.P_TAUMAX] = math.inf if self._tau_max is None else self._tau_max
-            I[K.I_QADR], I[K.I_VADR], I[K.I_ACT0], I[K.I_CTRL0] = self.qadr, self.vadr, self.act0, self.ctrl0
-            I[K.I_BODY], I[K.I_NSTATES] = self.body, self.n_states
+            at, n_x = self._state_offsets()
+            kern = Kernel(self._laws(at), n_x, compiled=self.opt.compiled)
+            kern.set_layout(self.qadr, self.vadr, self.act0, self.ctrl0, self.body, self.n_states,
+                            self.steps_per_sample)
+            kern.set_stations(self.z_sensor, self.z_backup, self.clearance)
+            kern.set_drive(self._J_p, self._drive_bw, math.inf if self._tau_max is None else self._tau_max)
             if self.digital:
                 amb = self.effects["amb"]
-                I[K.I_DIGITAL], I[K.I_AMB], I[K.I_TICK] = 1, at["amb"], self.steps_per_tick
-                P[K.P_TICK] = self.steps_per_tick * self.model.opt.timestep
-                P[K.P_KT], P[K.P_TAUD] = amb.K_t, amb.tau_d
-            I[K.I_SAMPLE] = self.steps_per_sample
+                kern.set_digital(at["amb"], self.steps_per_tick, self.steps_per_tick * self.model.opt.timestep,
+                                 amb.K_t, amb.tau_d)
             self._kernel = kern
         return self._kernel
 
-    @staticmethod
-    def _load_profile(kern: K.Kernel, profile: SpeedProfile):
-        kern.prof, kern.P[K.P_H] = profile.table()
-        kern.P[K.P_T0] = profile.t_start
+    def _state_offsets(self):
+        """({effect: offset of its first state in x}, length of x)."""
+        at, off = {}, N_COMMON
+        for n, cnt in self.state_layout:
+            at[n] = off
+            off += cnt
+        return at, off
+
+    def _laws(self, at):
+        """(name, law, phase, params, force rows) per effect: reading laws first (phase 0)."""
+        laws = []
+        for phase, group in ((0, self.reading_effects), (1, self.force_effects)):
+            for e in group:
+                if e.law is None:
+                    raise TypeError(f"effect {e.name!r} has no law: set law = staticmethod(function), "
+                                    f"see twin.effects.base.Effect.law")
+                laws.append((e.name, e.law, phase, e.law_params(at), len(e.planes) if phase else 0))
+        return laws
 
     def initial_state(self, profile: SpeedProfile, steady: bool = True):
         """Levitated equilibrium under gravity, plus (``steady``) the harmonic steady state
@@ -236,7 +235,7 @@ class Simulation:
         g = np.array(m.opt.gravity) * self.machine["rotor"]["mass"]
         kern = self.kernel
         at_rest = SpeedProfile(np.array([0.0, 1.0]), [0.0, 0.0], [profile.at(profile.t_start)[4]] * 2)
-        self._load_profile(kern, at_rest)
+        kern.load_profile(at_rest)
         n_ctrl = self.n_states - 1
         int_idx = [i for i in range(n_ctrl) if self._state_name(i) in self._preloadable]
         d = self.data
@@ -246,11 +245,8 @@ class Simulation:
             d.qpos[:], d.qvel[:], d.act[:] = 0.0, 0.0, 0.0
             d.qpos[self.qadr + 3] = 1.0
             d.act[self.act0:self.act0 + n_ctrl] = states
-            kern.I[K.I_NOREAD] = 1   # gravity only: no runout or other reading law at the rest angle
-            try:
+            with kern.without_reading_laws():   # gravity only: no runout or other reading law at the rest angle
                 kern.evaluate(m, d)
-            finally:
-                kern.I[K.I_NOREAD] = 0
             return d.xfrc_applied[self.body, :5].copy()
 
         base = np.zeros(n_ctrl)
@@ -287,87 +283,104 @@ class Simulation:
         (every ``block_s`` s of record), for live streaming."""
         if start not in ("steady", "levitated"):
             raise ValueError(f"start must be 'steady' or 'levitated', not {start!r}")
+        self._start(profile, steady=start == "steady")
+        dt = self.model.opt.timestep
+        n_total = int(round((profile.t_end - profile.t_start) / dt))
+        n_skip = int(round((t_record - profile.t_start) / dt))
+        n_samples = max(0, (n_total - n_skip) // self.steps_per_sample)
+        recorder = _Recorder(self, n_samples, t_record)
+        kern = self.kernel
+        kern.load_profile(profile)
+        kern.start_run(recorder.buffer, n_skip, n_samples, recorder.n_rows)
+        blocks = _Blocks(on_block, max(1, int(round(block_s * self.opt.fs))), n_samples)
+        with _RUN_LOCK:   # the control callback is global: one run at a time in a process
+            try:
+                with kern.running(self.model, self.data):
+                    self._integrate(n_total, recorder, blocks)
+            except SimulationError as e:
+                e.result = recorder.result()
+                raise
+        self._check_stable(self.data)
+        return recorder.result()
+
+    def _start(self, profile: SpeedProfile, steady: bool):
+        """MuJoCo's data reset to the initial state at the profile's first instant."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        qpos, qvel, act = self.initial_state(profile, steady=start == "steady")
+        qpos, qvel, act = self.initial_state(profile, steady=steady)
         d.time = profile.t_start
         d.qpos[self.qadr:self.qadr + 7] = qpos
         d.qvel[self.vadr:self.vadr + 6] = qvel
         d.act[self.act0:self.act0 + self.n_states] = act
-        dt = m.opt.timestep
-        n_total = int(round((profile.t_end - profile.t_start) / dt))
-        n_skip = int(round((t_record - profile.t_start) / dt))
-        n_samples = max(0, (n_total - n_skip) // self.steps_per_sample)
-        rec = _Recorder(self, n_samples, t_record)
-        kern = self.kernel
-        self._load_profile(kern, profile)
-        kern.rec, kern.held[:], kern.ev[:] = rec.buffer, 0.0, 0.0
-        I = kern.I
-        I[K.I_SKIP], I[K.I_NREC], I[K.I_NROWS] = n_skip, n_samples, rec.n_rows
-        I[K.I_CALL] = I[K.I_IREC] = I[K.I_HELD] = 0
-        kern.P[K.P_WORST] = 0.0
+
+    def _integrate(self, n_total: int, recorder: _Recorder, blocks: _Blocks):
+        """n_total steps in chunks; between chunks Python checks the run, watches the backup
+        bearings, streams the new samples and shows progress."""
+        m, d, kern = self.model, self.data, self.kernel
         bar = _Progress(self.opt.progress, n_total)
         chunk = 20 if self.studies_touchdown else 100   # steps between Python's checks
         contact_on = False
         step = 0
-        sent, block_n = 0, max(1, int(round(block_s * self.opt.fs)))
-        with _RUN_LOCK:   # the control callback is global: one run at a time in a process
-            mujoco.set_mjcb_control(kern.install(m, d))
-            I[K.I_RUN] = 1
-            try:
-                while step < n_total:
-                    nstep = min(chunk, n_total - step)
-                    mujoco.mj_step(m, d, nstep)
-                    step += nstep
-                    rec.i = int(I[K.I_IREC])
-                    self._check(d, rec)   # MuJoCo resets silently on instability: look every chunk
-                    if I[K.I_CALL] != K.STAGES_PER_STEP * step:
-                        raise RuntimeError(f"the control callback ran {I[K.I_CALL]} times in {step} steps; "
-                                           f"the kernel expects {K.STAGES_PER_STEP} per step (RK4)")
-                    contact_on = self._watch_touchdown(rec, contact_on)
-                    if on_block is not None and (rec.i - sent >= block_n or (rec.i == n_samples and sent < rec.i)):
-                        on_block(rec.result(), sent, rec.i)
-                        sent = rec.i
-                    if step % 2000 < nstep:
-                        bar.update(step)
-            except SimulationError as e:
-                e.result = rec.result()
-                raise
-            finally:
-                I[K.I_RUN] = 0
-                mujoco.set_mjcb_control(None)
-                bar.close()
-        self._check(d, rec)
-        return rec.result()
+        try:
+            while step < n_total:
+                n_steps = min(chunk, n_total - step)
+                mujoco.mj_step(m, d, n_steps)
+                step += n_steps
+                recorder.i = kern.samples_recorded
+                self._check_stable(d)   # MuJoCo resets silently on instability: look every chunk
+                self._check_calls(step)
+                contact_on = self._watch_touchdown(recorder, contact_on)
+                blocks.send(recorder)
+                if step % 2000 < n_steps:
+                    bar.update(step)
+        finally:
+            bar.close()
 
-    def _watch_touchdown(self, rec, contact_on):
+    def _check_calls(self, step: int):
+        calls = self.kernel.calls
+        if calls != STAGES_PER_STEP * step:
+            raise RuntimeError(f"the control callback ran {calls} times in {step} steps; "
+                               f"the kernel expects {STAGES_PER_STEP} per step (RK4)")
+
+    def _watch_touchdown(self, recorder, contact_on):
         """Touchdown events from the kernel's watch; contact on while the rotor is near the rings."""
-        m, kern = self.model, self.kernel
+        kern = self.kernel
         for j in range(2):
-            if kern.ev[j, 0] and not rec.touched[j]:
-                rec.touched[j] = True
-                t, X, Y = kern.ev[j, 1:4]
-                event = TouchdownEvent(float(t), j + 1, float(X), float(Y))
-                rec.events.append(event)
+            reached = kern.touchdown_at(j)
+            if reached is not None and not recorder.touched[j]:
+                recorder.touched[j] = True
+                t, X, Y = reached
+                event = TouchdownEvent(t, j + 1, X, Y)
+                recorder.events.append(event)
                 if not self.studies_touchdown:
-                    rec.i = min(rec.i, int(np.searchsorted(rec.t[:rec.i], t, side="right")))
-                    raise SimulationError(
-                        f"touchdown at t = {t:.4f} s on backup bearing {j + 1} at {event.angle_deg:.0f} deg (radius "
-                        f"{event.radius_m * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um); add the effect "
-                        f"'touchdown' to study it")
-        want = self.studies_touchdown and kern.P[K.P_WORST] > 0.5 * self.clearance
-        kern.P[K.P_WORST] = 0.0
+                    self._stop_at_touchdown(recorder, event)
+        worst = kern.take_worst_radius()
+        want = self.studies_touchdown and worst > 0.5 * self.clearance
         if want != contact_on:
-            if want:
-                m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-            else:
-                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+            self._set_contact(want)
         return want
+
+    def _stop_at_touchdown(self, recorder, event: TouchdownEvent):
+        """A run that does not study touchdown ends at the first contact, its record cut there."""
+        t = event.time_s
+        recorder.i = min(recorder.i, int(np.searchsorted(recorder.t[:recorder.i], t, side="right")))
+        raise SimulationError(
+            f"touchdown at t = {t:.4f} s on backup bearing {event.bearing} at {event.angle_deg:.0f} deg (radius "
+            f"{event.radius_m * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um); add the effect "
+            f"'touchdown' to study it")
+
+    def _set_contact(self, on: bool):
+        m = self.model
+        if on:
+            m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        else:
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
     _WARNINGS = tuple((w, int(getattr(mujoco.mjtWarning, w))) for w in
                       ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL"))
 
-    def _check(self, d, rec):
+    def _check_stable(self, d):
+        """Stop a run that diverged: MuJoCo's warnings, or the rotor out of the bearing gap."""
         bad = [w for w, i in self._WARNINGS if d.warning[i].number > 0]
         q = d.qpos[self.qadr:self.qadr + 3]
         lim = 10 * self.machine["amb"]["gap"]
@@ -389,16 +402,16 @@ class _Recorder:
             for e in sim.force_effects:
                 for p in e.planes:
                     for a in ("x", "y") if p != "axial" else ("z",):
-                        self.force_columns[f"force.{e.name}.{p}.{a}"] = len(K.REC_FIXED) + 3 * rows + "xyz".index(a)
+                        self.force_columns[f"force.{e.name}.{p}.{a}"] = len(REC_FIXED) + 3 * rows + "xyz".index(a)
                     rows += 1
         self.n_rows = rows
-        self.buffer = np.zeros((len(K.REC_FIXED) + 3 * rows, n))
+        self.buffer = np.zeros((len(REC_FIXED) + 3 * rows, n))
         self.events: list[TouchdownEvent] = []
         self.touched = [False, False]
 
     def result(self) -> Result:
         n = self.i
-        ch = {k: self.buffer[r, :n] for r, k in enumerate(K.REC_FIXED)}
+        ch = {k: self.buffer[r, :n] for r, k in enumerate(REC_FIXED)}
         ch.update({k: self.buffer[r, :n] for k, r in self.force_columns.items()})
         ch["keyphasor"] = keyphasor_from_angle(ch["theta"])
         sim = self.sim
@@ -410,6 +423,20 @@ class _Recorder:
                 "interpreted_because": sim.kernel.why_interpreted,
                 "complete": n == self.n}
         return Result(self.t[:n], ch, meta, list(self.events))
+
+
+class _Blocks:
+    """Hands each new block of samples (every ``size`` samples, and the last) to
+    ``on_block(result so far, i0, i1)``, for live streaming."""
+
+    def __init__(self, on_block, size: int, n_samples: int):
+        self.on_block, self.size, self.n_samples, self.sent = on_block, size, n_samples, 0
+
+    def send(self, recorder: _Recorder):
+        i = recorder.i
+        if self.on_block is not None and (i - self.sent >= self.size or (i == self.n_samples and self.sent < i)):
+            self.on_block(recorder.result(), self.sent, i)
+            self.sent = i
 
 
 class _Progress:

@@ -28,6 +28,7 @@ import inspect
 import math
 import os
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import mujoco
@@ -35,7 +36,7 @@ import numpy as np
 
 from twin.sim.mjcf import N_USERDATA
 from twin.effects.base import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, T, THETA, X, Y, Z,
-                               station)
+                               helper, station)
 
 try:
     import numba
@@ -45,6 +46,12 @@ try:
 except ImportError:   # the interpreted path still works
     numba = None
 
+# The blocks the compiled step works on. Their one-letter names are the ABI the generated
+# module and the laws share (a law's signature is law(x, p, f, dx)):
+#   x   the state vector (twin.core.state);  DX  the rates of x's states (and the raw readings);
+#   F   force rows (zeta m, fx, fy, fz N), one per plane of each force law;
+#   P   floats: the common ones at P_* below, then each law's parameters;
+#   I   integers: the common ones at I_* below (indices, counters, switches).
 # common float block P -------------------------------------------------------------
 P_ZS1, P_ZS2, P_ZB1, P_ZB2, P_CLEAR, P_JP, P_BW, P_TAUMAX, P_T0, P_H, P_WORST, P_TICK, P_KT, P_TAUD = range(14)
 P_COMMON = 16
@@ -55,62 +62,133 @@ N_I = 20
 REC_FIXED = ("x1", "y1", "x2", "y2", "speed_rpm", "slip_hz", "theta")  # then fx, fy, fz per force row
 STAGES_PER_STEP = 4    # MuJoCo's RK4 calls the control callback once per stage
 AMB_STATES = 10        # integral and filter state of the five AMB axes (twin.effects.amb)
+N_PROBES = 5           # readings x1, y1, x2, y2, z
 
 
 # the law of one stage (numba-compiled or interpreted) --------------------------------
-def profile_at(prof, t0, h, t):
-    """(theta, omega, alpha, slip angle, slip) of the tabulated profile at t (see twin.core.profile)."""
-    n = prof.shape[1]
-    if h > 0.0:
-        i = int((t - t0) / h)
-    else:
-        i = np.searchsorted(prof[0], t, side="right") - 1
-    i = 0 if i < 0 else (n - 1 if i >= n else i)
-    tau = t - prof[0, i]
-    w, a, f, df = prof[1, i], prof[2, i], prof[4, i], prof[5, i]
-    return (prof[3, i] + w * tau + 0.5 * a * tau * tau, w + a * tau, a,
-            prof[6, i] + math.pi * (f * tau + 0.5 * df * tau * tau), f + df * tau)
+def _inlined(fn):
+    """A step of ``stage``, compiled into it (numba's inline="always"): LLVM leaves calls
+    that pass arrays out of line, and a call with its reference counting in every stage
+    costs a few per cent of a step."""
+    if numba is None:
+        return fn
+    return numba.njit(error_model="numpy", inline="always")(fn)
 
 
-def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, prof, held, rec, ev, laws):
-    """One evaluation of the twin's laws at time t: writes xfrc (body wrench) and ctrl (state rates)."""
-    q, v, a0, ns = I[I_QADR], I[I_VADR], I[I_ACT0], I[I_NSTATES]
-    first, step = False, 0
-    if I[I_RUN] == 1:
-        c = I[I_CALL]
-        I[I_CALL] = c + 1
-        if c % STAGES_PER_STEP == 0:
-            first, step = True, c // STAGES_PER_STEP
-    # kinematics: centre, spin axis (third column of the rotation), angle, speed
-    x[T] = t
-    x[X], x[Y], x[Z] = qpos[q], qpos[q + 1], qpos[q + 2]
-    w, qa, qb, qc = qpos[q + 3], qpos[q + 4], qpos[q + 5], qpos[q + 6]
-    x[R02], x[R12], x[R22] = 2 * (qa * qc + w * qb), 2 * (qb * qc - w * qa), 1 - 2 * (qa * qa + qb * qb)
-    x[THETA] = act[a0 + ns - 1]
-    x[OMEGA] = qvel[v + 5]
-    th_ref, w_ref, alpha, slip_angle, slip = profile_at(prof, P[P_T0], P[P_H], t)
-    x[ALPHA], x[SLIP_ANGLE], x[SLIP_HZ] = alpha, slip_angle, slip
-    for k in range(ns - 1):
-        x[N_COMMON + k] = act[a0 + k]
-    x[READ], x[READ + 1] = station(x, P[P_ZS1])
-    x[READ + 2], x[READ + 3] = station(x, P[P_ZS2])
-    x[READ + 4] = x[Z]
+def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record, touchdown, laws):
+    """One evaluation of the twin's laws at time t: writes xfrc (body wrench) and ctrl (state rates).
+
+    ``profile``: the speed profile's table; ``held``: the digital controller's held view;
+    ``record``: the record's channels by sample; ``touchdown``: the backup-bearing watch.
+    The C callback passes the blocks in this order (_CALLBACK_SOURCE)."""
+    first, step = _count_call(I)
+    _read_kinematics(t, qpos, qvel, act, x, I)
+    theta_ref, omega_ref = _follow_profile(profile, P, t, x)
+    _read_probes(x, P)
     if I[I_NOREAD] == 0:
         laws(x, P, F, DX, 0)                # reading laws
     if first:
-        _watch(x, P, ev)
-        if I[I_DIGITAL] == 1 and step % I[I_TICK] == 0:
-            _tick(x, P, I, held)
-        for r in range(5):                  # DX's reading slots keep what the probes read, for the record
-            DX[READ + r] = x[READ + r]
-    if I[I_DIGITAL] == 1 and I[I_HELD] == 1:   # zero-order hold: the controller's view is held
-        for r in range(5):
+        _sample_instant(x, DX, P, I, held, touchdown, step)
+    _hold_controller_view(x, I, held)
+    _clear_forces(F)
+    laws(x, P, F, DX, 1)                    # force laws and state rates
+    _write_wrench(x, F, P, I, xfrc, theta_ref, omega_ref)
+    _write_rates(x, DX, I, ctrl)
+    if first:
+        _record(x, F, DX, I, record, step)
+
+
+_STAGE_SOURCE = inspect.getsource(stage)   # read now, while the file is the one loaded
+
+
+@_inlined
+def _count_call(I):
+    """Count the call during a run; (first stage of a step?, step number)."""
+    if I[I_RUN] != 1:
+        return False, 0
+    call = I[I_CALL]
+    I[I_CALL] = call + 1
+    if call % STAGES_PER_STEP == 0:
+        return True, call // STAGES_PER_STEP
+    return False, 0
+
+
+@_inlined
+def _read_kinematics(t, qpos, qvel, act, x, I):
+    """Time, centre, spin axis (third column of the rotation), angle and speed, and the
+    effects' states, into x."""
+    qadr, vadr, act0, n_states = I[I_QADR], I[I_VADR], I[I_ACT0], I[I_NSTATES]
+    x[T] = t
+    x[X], x[Y], x[Z] = qpos[qadr], qpos[qadr + 1], qpos[qadr + 2]
+    qw, qx, qy, qz = qpos[qadr + 3], qpos[qadr + 4], qpos[qadr + 5], qpos[qadr + 6]
+    x[R02], x[R12], x[R22] = 2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)
+    x[THETA] = act[act0 + n_states - 1]
+    x[OMEGA] = qvel[vadr + 5]
+    for k in range(n_states - 1):
+        x[N_COMMON + k] = act[act0 + k]
+
+
+@helper
+def profile_at(table, t0, h, t):
+    """(theta, omega, alpha, slip angle, slip) of the tabulated profile at t (see twin.core.profile)."""
+    n = table.shape[1]
+    if h > 0.0:
+        i = int((t - t0) / h)
+    else:
+        i = np.searchsorted(table[0], t, side="right") - 1
+    i = 0 if i < 0 else (n - 1 if i >= n else i)
+    tau = t - table[0, i]
+    w, a, f, df = table[1, i], table[2, i], table[4, i], table[5, i]
+    return (table[3, i] + w * tau + 0.5 * a * tau * tau, w + a * tau, a,
+            table[6, i] + math.pi * (f * tau + 0.5 * df * tau * tau), f + df * tau)
+
+
+@_inlined
+def _follow_profile(profile, P, t, x):
+    """The profile's acceleration and slip into x; (reference angle, reference speed)."""
+    theta_ref, omega_ref, alpha, slip_angle, slip = profile_at(profile, P[P_T0], P[P_H], t)
+    x[ALPHA], x[SLIP_ANGLE], x[SLIP_HZ] = alpha, slip_angle, slip
+    return theta_ref, omega_ref
+
+
+@_inlined
+def _read_probes(x, P):
+    """What the probes see of the rotor (the reading laws then add to it)."""
+    x[READ], x[READ + 1] = station(x, P[P_ZS1])
+    x[READ + 2], x[READ + 3] = station(x, P[P_ZS2])
+    x[READ + 4] = x[Z]
+
+
+@_inlined
+def _sample_instant(x, DX, P, I, held, touchdown, step):
+    """The work of the first stage of a step (the actual state): the touchdown watch, the
+    digital controller's tick, and what the probes read kept in DX's reading slots for the record."""
+    _watch(x, P, touchdown)
+    if I[I_DIGITAL] == 1 and step % I[I_TICK] == 0:
+        _tick(x, P, I, held)
+    for r in range(N_PROBES):
+        DX[READ + r] = x[READ + r]
+
+
+@_inlined
+def _hold_controller_view(x, I, held):
+    """Zero-order hold: a digital controller sees the readings and states of its last tick."""
+    if I[I_DIGITAL] == 1 and I[I_HELD] == 1:
+        for r in range(N_PROBES):
             x[READ + r] = held[r]
         for k in range(AMB_STATES):
-            x[I[I_AMB] + k] = held[5 + k]
+            x[I[I_AMB] + k] = held[N_PROBES + k]
+
+
+@_inlined
+def _clear_forces(F):
     for r in range(F.shape[0]):
         F[r, 0] = F[r, 1] = F[r, 2] = F[r, 3] = 0.0
-    laws(x, P, F, DX, 1)                    # force laws and state rates
+
+
+@_inlined
+def _net_wrench(x, F):
+    """Sum of the force rows and their moments about the centre: (Fx, Fy, Fz, Tx, Ty, Tz)."""
     ax, ay, az = x[R02], x[R12], x[R22]
     Fx = Fy = Fz = Tx = Ty = Tz = 0.0
     for r in range(F.shape[0]):
@@ -122,40 +200,57 @@ def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, prof, held, rec, ev, l
         Tx += ry * fz - rz * fy
         Ty += rz * fx - rx * fz
         Tz += rx * fy - ry * fx
-    # the drive about the spin axis, N m: J_p (alpha_ref + 2 bw dw + bw^2 dtheta), a critically
-    # damped follower of bandwidth bw rad/s (twin.sim.engine), torque-limited for the speed drive
+    return Fx, Fy, Fz, Tx, Ty, Tz
+
+
+@_inlined
+def _drive_torque(x, P, theta_ref, omega_ref):
+    """The drive about the spin axis, N m: J_p (alpha_ref + 2 bw dw + bw^2 dtheta), a critically
+    damped follower of bandwidth bw rad/s (twin.sim.engine), torque-limited for the speed drive."""
     bw = P[P_BW]
-    tau = P[P_JP] * (x[ALPHA] + 2 * bw * (w_ref - x[OMEGA]) + bw * bw * (th_ref - x[THETA]))
-    tm = P[P_TAUMAX]
-    tau = -tm if tau < -tm else (tm if tau > tm else tau)
-    b = 6 * I[I_BODY]
-    xfrc[b], xfrc[b + 1], xfrc[b + 2] = Fx, Fy, Fz
-    xfrc[b + 3], xfrc[b + 4], xfrc[b + 5] = Tx + tau * ax, Ty + tau * ay, Tz + tau * az
-    c0 = I[I_CTRL0]
-    for k in range(ns - 1):
-        ctrl[c0 + k] = DX[N_COMMON + k]
+    tau = P[P_JP] * (x[ALPHA] + 2 * bw * (omega_ref - x[OMEGA]) + bw * bw * (theta_ref - x[THETA]))
+    tau_max = P[P_TAUMAX]
+    return -tau_max if tau < -tau_max else (tau_max if tau > tau_max else tau)
+
+
+@_inlined
+def _write_wrench(x, F, P, I, xfrc, theta_ref, omega_ref):
+    """The body wrench: the force rows and the drive torque, into xfrc_applied."""
+    Fx, Fy, Fz, Tx, Ty, Tz = _net_wrench(x, F)
+    tau = _drive_torque(x, P, theta_ref, omega_ref)
+    ax, ay, az = x[R02], x[R12], x[R22]
+    body = 6 * I[I_BODY]
+    xfrc[body], xfrc[body + 1], xfrc[body + 2] = Fx, Fy, Fz
+    xfrc[body + 3], xfrc[body + 4], xfrc[body + 5] = Tx + tau * ax, Ty + tau * ay, Tz + tau * az
+
+
+@_inlined
+def _write_rates(x, DX, I, ctrl):
+    """The states' rates into ctrl (act' = ctrl): the effects' (a digital controller's are
+    frozen between ticks) and the rotor angle's."""
+    ctrl0, n_states = I[I_CTRL0], I[I_NSTATES]
+    for k in range(n_states - 1):
+        ctrl[ctrl0 + k] = DX[N_COMMON + k]
     if I[I_DIGITAL] == 1:
         for k in range(AMB_STATES):
-            ctrl[c0 + I[I_AMB] - N_COMMON + k] = 0.0
-    ctrl[c0 + ns - 1] = x[OMEGA]
-    if first:
-        _record(x, F, DX, I, rec, step)
+            ctrl[ctrl0 + I[I_AMB] - N_COMMON + k] = 0.0
+    ctrl[ctrl0 + n_states - 1] = x[OMEGA]
 
 
-_STAGE_SOURCE = inspect.getsource(stage)   # read now, while the file is the one loaded
-
-
-def _watch(x, P, ev):
-    """Largest radius at the backup bearings, and the first instant each is reached."""
+@helper
+def _watch(x, P, touchdown):
+    """Largest radius at the backup bearings, and the first instant each is reached:
+    touchdown[j] = (reached, t s, X m, Y m) of bearing j + 1."""
     for j in range(2):
         bx, by = station(x, P[P_ZB1 + j])
         rad = math.sqrt(bx * bx + by * by)
         if rad > P[P_WORST]:
             P[P_WORST] = rad
-        if rad >= P[P_CLEAR] * (1 - 1e-3) and ev[j, 0] == 0.0:
-            ev[j, 0], ev[j, 1], ev[j, 2], ev[j, 3] = 1.0, x[T], bx, by
+        if rad >= P[P_CLEAR] * (1 - 1e-3) and touchdown[j, 0] == 0.0:
+            touchdown[j, 0], touchdown[j, 1], touchdown[j, 2], touchdown[j, 3] = 1.0, x[T], bx, by
 
 
+@helper
 def _tick(x, P, I, held):
     """One tick of the discrete PID on the new sample: the continuous law of twin.effects.amb
     (I' = e, w' = (e - w)/tau_d, e = K_t x_s) discretised by Tustin's rule, s -> (2/T)(z-1)/(z+1):
@@ -177,17 +272,19 @@ def _tick(x, P, I, held):
     I[I_HELD] = 1
 
 
-def _record(x, F, DX, I, rec, step):
+@helper
+def _record(x, F, DX, I, record, step):
+    """One sample of the record, if this step is a sample instant and the record not full."""
     i = I[I_IREC]
     if step < I[I_SKIP] or (step - I[I_SKIP]) % I[I_SAMPLE] != 0 or i >= I[I_NREC]:
         return
     for r in range(4):
-        rec[r, i] = DX[READ + r]
-    rec[4, i] = x[OMEGA] * 30 / math.pi
-    rec[5, i] = x[SLIP_HZ]
-    rec[6, i] = x[THETA]
+        record[r, i] = DX[READ + r]
+    record[4, i] = x[OMEGA] * 30 / math.pi
+    record[5, i] = x[SLIP_HZ]
+    record[6, i] = x[THETA]
     for r in range(I[I_NROWS]):
-        rec[7 + 3 * r, i], rec[8 + 3 * r, i], rec[9 + 3 * r, i] = F[r, 1], F[r, 2], F[r, 3]
+        record[7 + 3 * r, i], record[8 + 3 * r, i], record[9 + 3 * r, i] = F[r, 1], F[r, 2], F[r, 3]
     I[I_IREC] = i + 1
 
 
@@ -211,9 +308,6 @@ def _jit(fn):
 
 
 if numba is not None:
-    profile_at = _jit(profile_at)
-    _watch, _tick, _record = _jit(_watch), _jit(_tick), _jit(_record)
-
     @intrinsic
     def _as_pointer(typingctx, address):
         def codegen(context, builder, signature, args):
@@ -247,7 +341,7 @@ def composition_source(calls, laws, compiled: bool, offsets: dict | None, cache:
     the C callback. ``laws``: (name, function) per law; a law that is a module-level function
     is imported by name, others must be put in the namespace as law_k before running it."""
     stage_src = _STAGE_SOURCE
-    head = "def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, prof, held, rec, ev, laws):"
+    head = "def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record, touchdown, laws):"
     assert stage_src.startswith(head), "twin.kernel.stage's signature changed: update composition_source"
     stage_src = head.replace(", laws):", "):") + stage_src[len(head):]
     g = globals()
@@ -363,9 +457,10 @@ class Kernel:
         self.I = np.zeros(N_I, np.int64)
         self.x, self.DX = np.zeros(n_x), np.zeros(n_x)
         self.F = np.zeros((max(1, sum(r for *_, r in laws)), 4))
-        self.held, self.ev = np.zeros(5 + AMB_STATES), np.zeros((2, 4))
-        self.rec = np.zeros((1, 1))
-        self.prof = np.zeros((7, 2))
+        self.held = np.zeros(N_PROBES + AMB_STATES)   # the digital controller's view at its last tick
+        self.touchdown = np.zeros((2, 4))             # per backup bearing: (reached, t s, X m, Y m)
+        self.record = np.zeros((1, 1))                # the record's channels (REC_FIXED, forces) by sample
+        self.profile = np.zeros((7, 2))               # the speed profile's table (twin.core.profile)
         calls, p0, r0 = [], P_COMMON, 0
         for k, (name, fn, phase, params, rows) in enumerate(laws):
             self.P[p0:p0 + len(params)] = params
@@ -379,6 +474,91 @@ class Kernel:
         self.compiled = self._composition.compiled
         self.why_interpreted = self._composition.why_interpreted
         self.stage = self._composition.stage
+
+    # the engine's settings, by name ---------------------------------------------------
+    def set_layout(self, qadr: int, vadr: int, act0: int, ctrl0: int, body: int, n_states: int,
+                   steps_per_sample: int):
+        """Where the rotor's joint (qpos, qvel addresses), the state actuators (first
+        activation, first ctrl, how many) and the rotor body sit in the model, and the
+        steps between samples of the record."""
+        I = self.I
+        I[I_QADR], I[I_VADR], I[I_ACT0], I[I_CTRL0] = qadr, vadr, act0, ctrl0
+        I[I_BODY], I[I_NSTATES] = body, n_states
+        I[I_SAMPLE] = steps_per_sample
+
+    def set_stations(self, z_sensor: tuple[float, float], z_backup: tuple[float, float], clearance: float):
+        """Axial stations of the probes and the backup bearings, m, and the backup clearance, m."""
+        P = self.P
+        P[P_ZS1], P[P_ZS2] = z_sensor
+        P[P_ZB1], P[P_ZB2] = z_backup
+        P[P_CLEAR] = clearance
+
+    def set_drive(self, J_polar: float, bandwidth: float, torque_max: float):
+        """The drive: polar inertia kg m^2, follower bandwidth rad/s, torque limit N m (inf: none)."""
+        self.P[P_JP], self.P[P_BW], self.P[P_TAUMAX] = J_polar, bandwidth, torque_max
+
+    def set_digital(self, amb_offset: int, steps_per_tick: int, tick_s: float, K_t: float, tau_d: float):
+        """A digital controller: the AMB states at x[amb_offset:], a tick every steps_per_tick
+        steps (tick_s s), sensor gain K_t V/m and derivative filter tau_d s."""
+        self.I[I_DIGITAL], self.I[I_AMB], self.I[I_TICK] = 1, amb_offset, steps_per_tick
+        self.P[P_TICK], self.P[P_KT], self.P[P_TAUD] = tick_s, K_t, tau_d
+
+    def load_profile(self, profile):
+        """The speed profile the rotor follows (a twin.core.profile.SpeedProfile)."""
+        self.profile, self.P[P_H] = profile.table()
+        self.P[P_T0] = profile.t_start
+
+    # a run --------------------------------------------------------------------------
+    def start_run(self, record: np.ndarray, n_skip: int, n_samples: int, n_force_rows: int):
+        """Fresh counters, controller hold and touchdown watch; the record goes to ``record``
+        from step n_skip on, n_samples samples with n_force_rows force rows."""
+        self.record, self.held[:], self.touchdown[:] = record, 0.0, 0.0
+        I = self.I
+        I[I_SKIP], I[I_NREC], I[I_NROWS] = n_skip, n_samples, n_force_rows
+        I[I_CALL] = I[I_IREC] = I[I_HELD] = 0
+        self.P[P_WORST] = 0.0
+
+    @contextmanager
+    def running(self, m, d):
+        """MuJoCo calls the kernel in every stage within the block, counted as a run."""
+        mujoco.set_mjcb_control(self.install(m, d))
+        self.I[I_RUN] = 1
+        try:
+            yield self
+        finally:
+            self.I[I_RUN] = 0
+            mujoco.set_mjcb_control(None)
+
+    @contextmanager
+    def without_reading_laws(self):
+        """Within the block the probes read the rotor as it is (no runout or other reading law)."""
+        self.I[I_NOREAD] = 1
+        try:
+            yield self
+        finally:
+            self.I[I_NOREAD] = 0
+
+    @property
+    def calls(self) -> int:
+        """Stages run so far in this run."""
+        return int(self.I[I_CALL])
+
+    @property
+    def samples_recorded(self) -> int:
+        return int(self.I[I_IREC])
+
+    def take_worst_radius(self) -> float:
+        """The largest radius at the backup bearings since the last call, m (then reset)."""
+        worst = float(self.P[P_WORST])
+        self.P[P_WORST] = 0.0
+        return worst
+
+    def touchdown_at(self, j: int):
+        """(t s, X m, Y m) where the rotor first reached backup bearing j + 1, or None."""
+        if not self.touchdown[j, 0]:
+            return None
+        t, X, Y = self.touchdown[j, 1:4]
+        return float(t), float(X), float(Y)
 
     def evaluate(self, m, d):
         """Run one stage on d's present state (no counters, no record): for set-up and checks.
@@ -403,7 +583,7 @@ class Kernel:
                 return self._composition.callback.ctypes
             warnings.warn("twin: unexpected mjData layout; the laws run interpreted (slow)")
             self.compiled, self.why_interpreted = False, "unexpected mjData layout"
-        arrays = (self.x, self.F, self.DX, self.P, self.I, self.prof, self.held, self.rec, self.ev)
+        arrays = (self.x, self.F, self.DX, self.P, self.I, self.profile, self.held, self.record, self.touchdown)
         stage_fn = self.stage
 
         def callback(m, d):
@@ -419,10 +599,10 @@ class Kernel:
         u[9] = self.DX.ctypes.data
         u[10], u[11] = self.P.ctypes.data, len(self.P)
         u[12] = self.I.ctypes.data
-        u[13], u[14] = self.prof.ctypes.data, self.prof.shape[1]
+        u[13], u[14] = self.profile.ctypes.data, self.profile.shape[1]
         u[15] = self.held.ctypes.data
-        u[16], u[17], u[18] = self.rec.ctypes.data, self.rec.shape[0], self.rec.shape[1]
-        u[19] = self.ev.ctypes.data
+        u[16], u[17], u[18] = self.record.ctypes.data, self.record.shape[0], self.record.shape[1]
+        u[19] = self.touchdown.ctypes.data
 
 
 class _Composition:
