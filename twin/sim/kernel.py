@@ -390,7 +390,7 @@ def _source_fingerprint(laws) -> str:
     import hashlib
 
     h = hashlib.sha1(f"{numba.__version__} {mujoco.__version__}".encode())
-    files = sorted(Path(__file__).parent.rglob("*.py"))
+    files = sorted(Path(__file__).parents[1].rglob("*.py"))   # all of twin: helpers live in core and effects too
     files += sorted({Path(inspect.getfile(fn)) for _, fn in laws if _importable(fn)})
     for f in files:
         h.update(str(f).encode())
