@@ -29,7 +29,8 @@ def state_actuators(effect_states: list[str]) -> list[str]:
     return [f"state_{n}" for n in effect_states]
 
 
-def _f(v: float) -> str:
+def _num(v: float) -> str:
+    """A number as MJCF takes it: 9 significant digits."""
     return f"{v:.9g}"
 
 
@@ -39,17 +40,21 @@ def generate(machine, state_names: list[str], backup_rings: bool = True) -> str:
     ``backup_rings``: the segmented touchdown rings. Their geometry costs about a third of
     every step even with contact off, so the engine leaves them out of runs that do not
     study touchdown (those stop at the first contact, which needs no geometry)."""
-    r, g, mo = machine["rotor"], machine["geometry"], machine["motor"]
-    u = machine["unbalance"]
-    R = r["radius"]
-    L = r["length"]
-    R_in = R + g["backup_clearance"]
-    half_t = R_in * math.tan(math.pi / SEGMENTS) * 1.05
-    lines = [
+    lines = [*_head(), '  <worldbody>', '    <body name="stator">', *_stator(machine)]
+    if backup_rings:
+        lines += _backup_rings(machine)
+    lines += ['    </body>', '    <body name="rotor">', *_rotor(machine), *_rotor_sites(machine), '    </body>',
+              '  </worldbody>', *_actuators(state_names), '</mujoco>']
+    return "\n".join(lines) + "\n"
+
+
+def _head() -> list[str]:
+    """The model's name, compiler, size, options and defaults."""
+    return [
         '<mujoco model="amb_spindle">',
         '  <compiler angle="radian" autolimits="true"/>',
         f'  <size nuserdata="{N_USERDATA}"/>',
-        f'  <option timestep="{_f(TIMESTEP)}" integrator="RK4" gravity="{" ".join(_f(x) for x in GRAVITY)}">',
+        f'  <option timestep="{_num(TIMESTEP)}" integrator="RK4" gravity="{" ".join(_num(x) for x in GRAVITY)}">',
         '    <flag contact="disable"/>',
         '  </option>',
         '  <visual><global offwidth="1280" offheight="720"/></visual>',
@@ -57,46 +62,66 @@ def generate(machine, state_names: list[str], backup_rings: bool = True) -> str:
         '    <geom contype="0" conaffinity="0" rgba="0.6 0.6 0.65 1"/>',
         '    <general dyntype="integrator" gainprm="0" biastype="none" gear="0 0 0 0 0 0"/>',
         '  </default>',
-        '  <worldbody>',
-        '    <body name="stator">',
     ]
-    stator_parts = [("amb1_stator", g["bearing1_z"], R + machine["amb"]["gap"], 0.02),
-                    ("amb2_stator", g["bearing2_z"], R + machine["amb"]["gap"], 0.02),
-                    ("motor_stator", g["motor_z"], mo["stator_bore"] / 2, mo["length"] / 2)]
-    for name, z, rb, hl in stator_parts:
-        lines.append(f'      <geom name="{name}" type="cylinder" pos="0 0 {_f(z)}" size="{_f(rb + 0.02)} {_f(hl)}" '
-                     'rgba="0.3 0.35 0.5 0.25" group="2"/>')
-    for j, z in ((1, g["bearing1_z"]), (2, g["bearing2_z"])) if backup_rings else ():
+
+
+def _stator(machine) -> list[str]:
+    """The bearing and motor stators: translucent cylinders, for the picture only."""
+    g, mo, R = machine["geometry"], machine["motor"], machine["rotor"]["radius"]
+    parts = [("amb1_stator", g["bearing1_z"], R + machine["amb"]["gap"], 0.02),
+             ("amb2_stator", g["bearing2_z"], R + machine["amb"]["gap"], 0.02),
+             ("motor_stator", g["motor_z"], mo["stator_bore"] / 2, mo["length"] / 2)]
+    return [f'      <geom name="{name}" type="cylinder" pos="0 0 {_num(z)}" size="{_num(bore + 0.02)} {_num(half_length)}" '
+            'rgba="0.3 0.35 0.5 0.25" group="2"/>' for name, z, bore, half_length in parts]
+
+
+def _backup_rings(machine) -> list[str]:
+    """The backup bearings' stator rings, SEGMENTS boxes each, their inner faces at the clearance."""
+    g = machine["geometry"]
+    r_inner = machine["rotor"]["radius"] + g["backup_clearance"]
+    r_centre = r_inner + RING_THICKNESS / 2
+    half_tangential = r_inner * math.tan(math.pi / SEGMENTS) * 1.05   # the segments overlap a little
+    lines = []
+    for j, z in ((1, g["bearing1_z"]), (2, g["bearing2_z"])):
         for k in range(SEGMENTS):
             phi = 2 * math.pi * k / SEGMENTS
-            rc = R_in + RING_THICKNESS / 2
+            x, y = r_centre * math.cos(phi), r_centre * math.sin(phi)
             lines.append(
-                f'      <geom name="backup{j}_{k}" type="box" pos="{_f(rc * math.cos(phi))} {_f(rc * math.sin(phi))} {_f(z)}" '
-                f'euler="0 0 {_f(phi)}" size="{_f(RING_THICKNESS / 2)} {_f(half_t)} {_f(RING_HALF_WIDTH_AXIAL)}" '
+                f'      <geom name="backup{j}_{k}" type="box" pos="{_num(x)} {_num(y)} {_num(z)}" euler="0 0 {_num(phi)}" '
+                f'size="{_num(RING_THICKNESS / 2)} {_num(half_tangential)} {_num(RING_HALF_WIDTH_AXIAL)}" '
                 f'contype="0" conaffinity="1" friction="0.1 0.005 0.0001" solref="{CONTACT_SOLREF}" '
                 'rgba="0.8 0.5 0.2 1" group="3"/>')
-    lines += [
-        '    </body>',
-        '    <body name="rotor">',
+    return lines
+
+
+def _rotor(machine) -> list[str]:
+    """The rotor's free joint, inertia, shaft, motor rotor and the journals at the backup bearings."""
+    r, g, mo = machine["rotor"], machine["geometry"], machine["motor"]
+    R, L = r["radius"], r["length"]
+    return [
         '      <freejoint name="rotor"/>',
-        f'      <inertial pos="0 0 0" mass="{_f(r["mass"])}" '
-        f'diaginertia="{_f(r["J_transverse"])} {_f(r["J_transverse"])} {_f(r["J_polar"])}"/>',
-        f'      <geom name="shaft" type="cylinder" size="{_f(R)} {_f(L / 2)}"/>',
-        f'      <geom name="motor_rotor" type="cylinder" pos="0 0 {_f(g["motor_z"])}" '
-        f'size="{_f(mo["rotor_diameter"] / 2)} {_f(mo["length"] / 2)}" rgba="0.7 0.4 0.2 1"/>',
-        f'      <geom name="journal1" type="sphere" pos="0 0 {_f(g["bearing1_z"])}" size="{_f(R)}" '
-        f'contype="1" conaffinity="0" friction="0.1 0.005 0.0001" solref="{CONTACT_SOLREF}" group="3"/>',
-        f'      <geom name="journal2" type="sphere" pos="0 0 {_f(g["bearing2_z"])}" size="{_f(R)}" '
-        f'contype="1" conaffinity="0" friction="0.1 0.005 0.0001" solref="{CONTACT_SOLREF}" group="3"/>',
+        f'      <inertial pos="0 0 0" mass="{_num(r["mass"])}" '
+        f'diaginertia="{_num(r["J_transverse"])} {_num(r["J_transverse"])} {_num(r["J_polar"])}"/>',
+        f'      <geom name="shaft" type="cylinder" size="{_num(R)} {_num(L / 2)}"/>',
+        f'      <geom name="motor_rotor" type="cylinder" pos="0 0 {_num(g["motor_z"])}" '
+        f'size="{_num(mo["rotor_diameter"] / 2)} {_num(mo["length"] / 2)}" rgba="0.7 0.4 0.2 1"/>',
+        *(f'      <geom name="journal{j}" type="sphere" pos="0 0 {_num(g[f"bearing{j}_z"])}" size="{_num(R)}" '
+          f'contype="1" conaffinity="0" friction="0.1 0.005 0.0001" solref="{CONTACT_SOLREF}" group="3"/>'
+          for j in (1, 2)),
     ]
+
+
+def _rotor_sites(machine) -> list[str]:
+    """The named stations on the rotor (see the module's docstring)."""
+    g, u, R = machine["geometry"], machine["unbalance"], machine["rotor"]["radius"]
     sites = [("bearing1", g["bearing1_z"], 0.0), ("bearing2", g["bearing2_z"], 0.0),
              ("sensor1", g["sensor1_z"], 0.0), ("sensor2", g["sensor2_z"], 0.0),
              ("motor", g["motor_z"], 0.0), ("unbalance1", u["plane1_z"], 0.0),
              ("unbalance2", u["plane2_z"], 0.0), ("keyphasor", g["sensor1_z"], R)]
-    for name, z, x in sites:
-        lines.append(f'      <site name="{name}" pos="{_f(x)} 0 {_f(z)}" size="0.004"/>')
-    lines += ['    </body>', '  </worldbody>', '  <actuator>']
-    for n in state_actuators(state_names):
-        lines.append(f'    <general name="{n}" joint="rotor"/>')
-    lines += ['  </actuator>', '</mujoco>']
-    return "\n".join(lines) + "\n"
+    return [f'      <site name="{name}" pos="{_num(x)} 0 {_num(z)}" size="0.004"/>' for name, z, x in sites]
+
+
+def _actuators(state_names: list[str]) -> list[str]:
+    """One zero-force integrator per internal state (act' = ctrl, see the module's docstring)."""
+    return ['  <actuator>', *(f'    <general name="{n}" joint="rotor"/>' for n in state_actuators(state_names)),
+            '  </actuator>']
