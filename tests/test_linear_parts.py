@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from twin.analysis import measurement
-from twin.analysis.diagnosis.diagnose import diagnose
+from twin.analysis.diagnosis import diagnose
 from twin.analysis.signals import nrmse
 from twin.core.state import N_COMMON, R02, R12, X, Y
 from twin.effects import build_effects
@@ -111,7 +111,6 @@ def test_the_diagnosis_fits_it_on_the_harmonic_path(cross, machine, tmp_path):
     path = tmp_path / "cross.csv.gz"
     measurement.write(add_sensor_errors(res, noise_um=0.3, offset_um=0.0, seed=2), path)
     rep = diagnose(measurement.read(path, machine), machine, [])
-    assert rep["engine"] == "harmonic"
-    assert rep["verdict"] == ["cross_stiffness"]
-    fit = next(c for c in rep["candidates"] if c["effect"] == "cross_stiffness")
-    assert fit["params"]["k_xy"] == pytest.approx(K_XY, rel=0.1)
+    assert rep.engine == "harmonic"
+    assert rep.verdict == ["cross_stiffness"]
+    assert rep.candidate("cross_stiffness").params["k_xy"] == pytest.approx(K_XY, rel=0.1)
