@@ -1,0 +1,142 @@
+"""An independent plant for test records: the linearised rigid rotor on its two PID
+bearings, written from PHYSICS.md and machine.toml alone, with none of twin's code.
+
+Records made here break the twin's own assumptions where a test asks (a wandering
+speed, another balance state, runout, coloured noise), and they do not come out of
+the fitting path that the diagnosis uses, so a diagnosis that merely agrees with
+itself cannot pass. Integration: fixed-step RK4 of the 16 states (q, q', I, w),
+q = (x, y, p_x, p_y) at the centre of gravity, compiled with numba.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numba
+import numpy as np
+
+REFERENCE = Path(__file__).resolve().parents[1] / "twin" / "data" / "reference.toml"
+
+
+def machine_values(path=REFERENCE) -> dict:
+    return tomllib.loads(Path(path).read_text())
+
+
+@numba.njit(cache=True)
+def _rate(s, th, wr, al, extra, p, ds):
+    """ds/dt. p: z_b1 z_b2 z_s1 z_s2 z_m, k_s k_i, K_x1 K_y1 K_x2 K_y2, K_t 1/T_i T_d tau_d,
+    m J_t J_p, (z, Re U, Im U) x 2, k_pull, field angle, slip angle rate (rad/s)."""
+    zb, zs = (p[0], p[1]), (p[2], p[3])
+    k_s, k_i, K_t, inv_ti, t_d, tau_d = p[5], p[6], p[11], p[12], p[13], p[14]
+    m, J_t, J_p = p[15], p[16], p[17]
+    Q = np.zeros(4)
+    for a in range(4):
+        j, c = a // 2, a % 2                  # bearing / sensor plane, axis (0 x, 1 y)
+        e = K_t * (s[c] + zs[j] * s[2 + c] + extra[a])
+        i_c = -p[7 + a] * (e + s[8 + a] * inv_ti + t_d * (e - s[12 + a]) / tau_d)
+        F = k_s * (s[c] + zb[j] * s[2 + c]) + k_i * i_c
+        Q[c] += F
+        Q[2 + c] += zb[j] * F
+        ds[8 + a] = e
+        ds[12 + a] = (e - s[12 + a]) / tau_d
+    cs, sn = math.cos(th), math.sin(th)
+    for j in range(2):
+        z, ur, ui = p[18 + 3 * j], p[19 + 3 * j], p[20 + 3 * j]
+        a_r, a_i = ur * cs - ui * sn, ur * sn + ui * cs          # U e^{j theta}
+        fx, fy = wr * wr * a_r + al * a_i, wr * wr * a_i - al * a_r   # (omega^2 - j alpha) U e^{j theta}
+        Q[0] += fx
+        Q[1] += fy
+        Q[2] += z * fx
+        Q[3] += z * fy
+    return Q
+
+
+@numba.njit(cache=True)
+def _integrate(grid_t, theta, omega, alpha, extra, p, every, settle_steps):
+    """RK4 on a grid of half steps; returns the readings at every ``every``-th full step
+    after the first ``settle_steps`` steps."""
+    n_steps = (len(grid_t) - 1) // 2
+    s = np.zeros(16)
+    ds = np.zeros(16)
+    k = np.zeros((4, 16))
+    n_out = (n_steps - settle_steps) // every + 1
+    out = np.zeros((4, n_out))
+    zs = (p[2], p[3])
+    m, J_t, J_p, z_m, k_pull = p[15], p[16], p[17], p[4], p[24]
+    for i in range(n_steps + 1):
+        if i >= settle_steps and (i - settle_steps) % every == 0:
+            col = (i - settle_steps) // every
+            for a in range(4):
+                out[a, col] = s[a % 2] + zs[a // 2] * s[2 + a % 2] + extra[a, 2 * i]
+        if i == n_steps:
+            break
+        h = grid_t[2 * i + 2] - grid_t[2 * i]
+        for stage in range(4):
+            g = 2 * i + (0 if stage == 0 else (1 if stage < 3 else 2))
+            x = s.copy()
+            if stage > 0:
+                x += (h / 2 if stage < 3 else h) * k[stage - 1]
+            Q = _rate(x, theta[g], omega[g], alpha[g], extra[:, g], p, ds)
+            if k_pull != 0.0:
+                th_s = p[25] + theta[g] + p[26] * grid_t[g]
+                ux, uy = math.cos(th_s), math.sin(th_s)
+                d = ux * (x[0] + z_m * x[2]) + uy * (x[1] + z_m * x[3])
+                for c, u in ((0, ux), (1, uy)):
+                    Q[c] += k_pull * d * u
+                    Q[2 + c] += z_m * k_pull * d * u
+            wr = omega[g]
+            ds[0:4] = x[4:8]
+            ds[4] = Q[0] / m
+            ds[5] = Q[1] / m
+            ds[6] = (Q[2] - J_p * wr * x[7]) / J_t
+            ds[7] = (Q[3] + J_p * wr * x[6]) / J_t
+            k[stage] = ds
+        s = s + h / 6 * (k[0] + 2 * k[1] + 2 * k[2] + k[3])
+    return out
+
+
+def record(fs, duration, theta, omega, alpha, *, m=None, unbalance_scale=1.0, k_pull=0.0, field_angle=0.0,
+           slip_hz=0.0, gain_factors=(1, 1, 1, 1), runout=None, substeps=4, settle=3.0):
+    """Probe readings (4, N), m, sampled at fs (Hz) over [0, duration) s, for a rotor angle
+    theta(t) (rad), speed omega(t) (rad/s) and acceleration alpha(t) (rad/s^2), vectorised
+    callables valid from -settle on. k_pull: pull stiffness, N/m (k_m times the scale), its
+    axis at field_angle + theta + pi slip_hz t. runout(theta) -> (4, len) additions to the
+    readings, m. ``substeps`` RK4 steps per sample."""
+    m = m or machine_values()
+    r, g, a, c = m["rotor"], m["geometry"], m["amb"], m["controller"]
+    k_s = 4 * a["magnet_gain"] * a["bias_current"] ** 2 / a["gap"] ** 3
+    k_i = 4 * a["magnet_gain"] * a["bias_current"] / a["gap"] ** 2
+    u = m["unbalance"]
+    U1 = complex(*u["plane1_g_mm"]) * 1e-6 * unbalance_scale
+    U2 = complex(*u["plane2_g_mm"]) * 1e-6 * unbalance_scale
+    p = np.array([g["bearing1_z"], g["bearing2_z"], g["sensor1_z"], g["sensor2_z"], g["motor_z"], k_s, k_i,
+                  *(c["amplifier_gain"] * c["gain"] * np.asarray(gain_factors, float)),
+                  c["sensor_gain"], 1 / c["reset_time"], c["prediction_time"], c["derivative_time_constant"],
+                  r["mass"], r["J_transverse"], r["J_polar"], u["plane1_z"], U1.real, U1.imag,
+                  u["plane2_z"], U2.real, U2.imag, k_pull, field_angle, math.pi * slip_hz])
+    h = 1.0 / (fs * substeps)
+    settle_steps = int(round(settle / h))
+    n = int(round(duration * fs))
+    steps = settle_steps + (n - 1) * substeps
+    grid_t = -settle_steps * h + h / 2 * np.arange(2 * steps + 1)
+    th = theta(grid_t)
+    extra = np.zeros((4, len(grid_t))) if runout is None else np.asarray(runout(th), float)
+    return _integrate(grid_t, th, omega(grid_t), alpha(grid_t), extra, p, substeps, settle_steps)
+
+
+def keyphasor(theta_samples: np.ndarray) -> np.ndarray:
+    """1 on the first sample at or after each pass of theta through a multiple of 2 pi."""
+    rev = np.floor(theta_samples / (2 * np.pi))
+    kp = np.zeros(len(rev), dtype=int)
+    kp[1:] = rev[1:] > rev[:-1]
+    return kp
+
+
+def write_csv(path, t, readings, speed_rpm, slip_hz, kp) -> None:
+    """A measurement file (shared/reference/measurement-format.md)."""
+    table = np.column_stack([t - t[0], readings.T, speed_rpm, slip_hz])
+    lines = ["t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor"]
+    lines += [f"{r[0]:.6f},{r[1]:.6e},{r[2]:.6e},{r[3]:.6e},{r[4]:.6e},{r[5]:.3f},{r[6]:.4f},{int(k)}"
+              for r, k in zip(table.tolist(), kp)]
+    Path(path).write_text("\n".join(lines) + "\n")
