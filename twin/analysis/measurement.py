@@ -23,6 +23,7 @@ from twin.core.result import DISPLACEMENTS, Result
 REQUIRED = ("t", "x1", "y1", "x2", "y2", "speed_rpm")
 OPTIONAL = ("slip_hz", "keyphasor")
 COLUMNS = REQUIRED + OPTIONAL
+GAP_WITHOUT_MACHINE = 0.75e-3   # m, the bearing gap displacements are checked against when no machine is given
 
 
 def _open_text(path: Path) -> str:
@@ -44,7 +45,33 @@ def _open_text(path: Path) -> str:
 def read(path, machine=None, allow_gaps: bool = False) -> Result:
     """Read and check a measurement file; return a Result with ``theta`` rebuilt."""
     path = Path(path)
-    text = _open_text(path)
+    header, body = _header_and_body(path, _open_text(path))
+    columns = {c: header.index(c) for c in COLUMNS if c in header}
+    data = _parse(path, body, len(header), columns)
+    channels = {c: data[:, i] for i, c in enumerate(columns)}
+    _check_finite(path, data, list(columns), allow_gaps)
+    t, speed = channels["t"], channels["speed_rpm"]
+    _check_time(path, t)
+    _check_displacements(path, channels, machine["amb"]["gap"] if machine is not None else GAP_WITHOUT_MACHINE)
+    _check_speed(path, speed)
+    masked = sum(int((~np.isfinite(channels[c])).sum()) for c in DISPLACEMENTS) if allow_gaps else 0
+    meta = {"source": str(path), "masked_samples": masked}
+    channels["slip_hz"], meta["slip_from"] = _slip(path, channels, machine)
+    meta["probe_offsets_m"] = _remove_offsets(channels, allow_gaps)
+    channels["theta"], meta["angle_from"] = rotor_angle(t, speed, channels.get("keyphasor"))
+    if "keyphasor" in channels:
+        channels["keyphasor"] = channels["keyphasor"].astype(np.int8)
+    t0 = float(t[0])
+    res = Result(t - t0, channels, meta)
+    res.meta["t0"] = t0
+    if allow_gaps:
+        res.meta["mask"] = np.all(np.isfinite(data[:, [columns[c] for c in DISPLACEMENTS]]), axis=1)
+    return res
+
+
+def _header_and_body(path, text):
+    """The header's column names (checked: present, unique, the required ones there) and the
+    sample rows (trailing blank lines dropped, at least one)."""
     lines = text.splitlines()
     if not lines or not lines[0].strip():
         raise MeasurementError(f"{path}: empty file, expected a header row {','.join(REQUIRED)}")
@@ -57,78 +84,84 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
     for c in REQUIRED:
         if c not in header:
             raise MeasurementError(f"{path}: row 1: missing required column {c!r} (header: {','.join(header)})")
-    body = [ln for ln in lines[1:]]
+    body = lines[1:]
     while body and not body[-1].strip():
         body.pop()
     if not body:
         raise MeasurementError(f"{path}: header only, no samples")
-    cols = {c: header.index(c) for c in COLUMNS if c in header}
-    data = _parse(path, body, len(header), cols)
-    n = data.shape[0]
-    ch = {c: data[:, i] for i, c in enumerate(cols)}
-    masked = 0
+    return header, body
+
+
+def _check_finite(path, data, names, allow_gaps):
+    """Refuse the first value that is not a finite number (rows count from the header's 1),
+    unless it is a displacement and gaps are allowed."""
     bad = ~np.isfinite(data)
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        name = list(cols)[c]
-        if not (allow_gaps and name in DISPLACEMENTS):
-            hint = "; use --allow-gaps to mask short dropouts" if name in DISPLACEMENTS else ""
-            raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {float(data[r, c])} is not a finite number{hint}")
-    t = ch["t"]
+    if not bad.any():
+        return
+    r, c = np.argwhere(bad)[0]
+    name = names[c]
+    if not (allow_gaps and name in DISPLACEMENTS):
+        hint = "; use --allow-gaps to mask short dropouts" if name in DISPLACEMENTS else ""
+        raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {float(data[r, c])} is not a finite number{hint}")
+
+
+def _check_time(path, t):
+    """At least two samples, time increasing, and one sampling step (within 1%)."""
+    n = len(t)
     if n < 2:
         raise MeasurementError(f"{path}: only {n} sample, need a record")
     dt = np.diff(t)
     if np.any(dt <= 0):
         r = int(np.nonzero(dt <= 0)[0][0])
-        raise MeasurementError(f"{path}: row {r + 3}, column 't': time {float(t[r + 1]):g} s does not increase (previous {float(t[r]):g} s)")
-    h = float(np.median(dt))
-    off = np.abs(dt - h) > 0.01 * h
-    if off.any():
-        r = int(np.nonzero(off)[0][0])
+        raise MeasurementError(f"{path}: row {r + 3}, column 't': time {float(t[r + 1]):g} s does not increase "
+                               f"(previous {float(t[r]):g} s)")
+    step = float(np.median(dt))
+    uneven = np.abs(dt - step) > 0.01 * step
+    if uneven.any():
+        r = int(np.nonzero(uneven)[0][0])
         raise MeasurementError(f"{path}: row {r + 3}, column 't': sampling step {dt[r]:.6g} s differs by more than 1% "
-                               f"from the record's {h:.6g} s")
-    gap = machine["amb"]["gap"] if machine is not None else 0.75e-3
+                               f"from the record's {step:.6g} s")
+
+
+def _check_displacements(path, channels, gap):
+    """Every displacement within the bearing gap, m (a file in mm or um fails here)."""
     for c in DISPLACEMENTS:
-        v = ch[c]
+        v = channels[c]
         big = np.abs(v) > gap
         if big.any():
             r = int(np.nonzero(big)[0][0])
             raise MeasurementError(f"{path}: row {r + 2}, column {c!r}: {float(v[r]):g} is larger than the bearing gap "
                                    f"{gap:g} m; displacements must be in metres")
-        if allow_gaps:
-            nanm = ~np.isfinite(v)
-            masked += int(nanm.sum())
-    sp = ch["speed_rpm"]
-    if np.any(sp <= 0):
-        r = int(np.nonzero(sp <= 0)[0][0])
-        raise MeasurementError(f"{path}: row {r + 2}, column 'speed_rpm': speed {float(sp[r]):g} rpm must be above zero")
-    meta = {"source": str(path), "masked_samples": masked}
-    if "slip_hz" not in ch:
-        if machine is None:
-            raise MeasurementError(f"{path}: no 'slip_hz' column and no machine slip table to take it from")
-        from twin.core.slip import slip_hz as table_slip
-        ch["slip_hz"] = table_slip(machine, sp)
-        meta["slip_from"] = "slip table"
-    else:
-        meta["slip_from"] = "slip_hz column"
+
+
+def _check_speed(path, speed):
+    if np.any(speed <= 0):
+        r = int(np.nonzero(speed <= 0)[0][0])
+        raise MeasurementError(f"{path}: row {r + 2}, column 'speed_rpm': speed {float(speed[r]):g} rpm must be "
+                               f"above zero")
+
+
+def _slip(path, channels, machine):
+    """(slip_hz, where it came from): the column, else the machine's slip table at the speed."""
+    if "slip_hz" in channels:
+        return channels["slip_hz"], "slip_hz column"
+    if machine is None:
+        raise MeasurementError(f"{path}: no 'slip_hz' column and no machine slip table to take it from")
+    from twin.core.slip import slip_hz as table_slip
+    return table_slip(machine, channels["speed_rpm"]), "slip table"
+
+
+def _remove_offsets(channels, allow_gaps):
+    """Subtract each displacement channel's mean (the probe offset) in place, and, with gaps
+    allowed, set the masked samples to 0; return the offsets, m."""
     offsets = {}
     for c in DISPLACEMENTS:
-        v = ch[c]
-        mu = float(np.nanmean(v))
-        offsets[c] = mu
-        ch[c] = v - mu
+        v = channels[c]
+        offsets[c] = float(np.nanmean(v))
+        channels[c] = v - offsets[c]
         if allow_gaps:
-            ch[c] = np.where(np.isfinite(ch[c]), ch[c], 0.0)
-    meta["probe_offsets_m"] = offsets
-    ch["theta"], meta["angle_from"] = rotor_angle(t, sp, ch.get("keyphasor"))
-    if "keyphasor" in ch:
-        ch["keyphasor"] = ch["keyphasor"].astype(np.int8)
-    t0 = float(t[0])
-    res = Result(t - t0, ch, meta)
-    res.meta["t0"] = t0
-    if allow_gaps:
-        res.meta["mask"] = np.all(np.isfinite(data[:, [cols[c] for c in DISPLACEMENTS]]), axis=1)
-    return res
+            channels[c] = np.where(np.isfinite(channels[c]), channels[c], 0.0)
+    return offsets
 
 
 def _parse(path, body, ncol, cols) -> np.ndarray:
