@@ -112,6 +112,31 @@ def _field(text, row, col, value):
     return "\n".join(lines) + "\n"
 
 
+def test_allowed_gaps_mask_the_dropouts_whatever_the_column_order(tmp_path, machine):
+    p, _ = synthetic(tmp_path, T=0.01)
+    lines = _field(p.read_text(), 7, 1, "nan").splitlines()          # a dropout of x1 in row 7
+    names = lines[0].split(",")
+    order = [names.index(n) for n in ("speed_rpm", "x2", "t", "y1", "keyphasor", "x1", "y2", "slip_hz")]
+    variants = {"as written": lines,
+                "reordered": [",".join(ln.split(",")[i] for i in order) for ln in lines],
+                "five columns before": [("n1,n2,n3,n4,n5," if k == 0 else "1,2,3,4,5,") + ln
+                                        for k, ln in enumerate(lines)]}
+    for name, text in variants.items():
+        q = tmp_path / f"{name}.csv"
+        q.write_text("\n".join(text) + "\n")
+        r = measurement.read(q, machine, allow_gaps=True)
+        assert r.meta["masked_samples"] == 1, name
+        assert list(np.nonzero(~r.meta["mask"])[0]) == [5], name
+        assert r["x1"][5] == 0.0 and np.all(np.isfinite(r["x1"])), name
+
+
+def test_allowed_gaps_are_displacements_only_even_after_a_dropout(tmp_path, machine):
+    p, _ = synthetic(tmp_path, T=0.01)
+    p.write_text(_field(_field(p.read_text(), 7, 1, "nan"), 20, 6, "nan"))   # x1 in row 7, slip_hz in row 20
+    with pytest.raises(MeasurementError, match=r"row 20, column 'slip_hz': nan is not a finite number$"):
+        measurement.read(p, machine, allow_gaps=True)
+
+
 def test_bad_gzip_and_cli_exit_status(tmp_path, capsys):
     from twin.cli.main import main
     p = tmp_path / "bad.csv.gz"

@@ -54,6 +54,7 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
     _check_time(path, t)
     _check_displacements(path, channels, machine["amb"]["gap"] if machine is not None else GAP_WITHOUT_MACHINE)
     _check_speed(path, speed)
+    kept = np.all([np.isfinite(channels[c]) for c in DISPLACEMENTS], axis=0)   # samples without a dropout
     masked = sum(int((~np.isfinite(channels[c])).sum()) for c in DISPLACEMENTS) if allow_gaps else 0
     meta = {"source": str(path), "masked_samples": masked}
     channels["slip_hz"], meta["slip_from"] = _slip(path, channels, machine)
@@ -65,7 +66,7 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
     res = Result(t - t0, channels, meta)
     res.meta["t0"] = t0
     if allow_gaps:
-        res.meta["mask"] = np.all(np.isfinite(data[:, [columns[c] for c in DISPLACEMENTS]]), axis=1)
+        res.meta["mask"] = kept
     return res
 
 
@@ -93,16 +94,17 @@ def _header_and_body(path, text):
 
 
 def _check_finite(path, data, names, allow_gaps):
-    """Refuse the first value that is not a finite number (rows count from the header's 1),
-    unless it is a displacement and gaps are allowed."""
+    """Refuse the first value that is not a finite number (rows count from the header's 1);
+    with gaps allowed, a displacement's is a dropout, not refused."""
     bad = ~np.isfinite(data)
+    if allow_gaps:
+        bad[:, [i for i, name in enumerate(names) if name in DISPLACEMENTS]] = False
     if not bad.any():
         return
     r, c = np.argwhere(bad)[0]
     name = names[c]
-    if not (allow_gaps and name in DISPLACEMENTS):
-        hint = "; use --allow-gaps to mask short dropouts" if name in DISPLACEMENTS else ""
-        raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {float(data[r, c])} is not a finite number{hint}")
+    hint = "; use --allow-gaps to mask short dropouts" if name in DISPLACEMENTS else ""
+    raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {float(data[r, c])} is not a finite number{hint}")
 
 
 def _check_time(path, t):
