@@ -11,7 +11,7 @@ from pathlib import Path
 
 from twin.analysis import measurement
 from twin.sim.sensors import add_sensor_errors
-from twin.analysis.diagnosis.diagnose import diagnose
+from twin.analysis.diagnosis import diagnose
 from twin.sim.engine import Options, simulate
 from twin.core.machine import Machine
 
@@ -31,11 +31,11 @@ def main():
         measurement.write(add_sensor_errors(res, 0.3, 5.0, 1), path)
         t0 = time.perf_counter()
         meas = measurement.read(path, ref)
-        rep = diagnose(meas, ref, [])
+        diagnosis = diagnose(meas, ref, [])
         t_diag = time.perf_counter() - t0
     print(f"record: {a.duration:g} s at 5 kHz, {a.rpm:g} rpm, hidden ump (scale 1.3)")
-    print(f"verdict: {rep['verdict']}, NRMSE {rep['nrmse']:.4f} -> {rep['nrmse_after']:.4f} "
-          f"(noise floor {rep['noise_floor_nrmse']:.4f})")
+    print(f"verdict: {diagnosis.verdict}, NRMSE {diagnosis.nrmse:.4f} -> {diagnosis.nrmse_after:.4f} "
+          f"(noise floor {diagnosis.noise_floor_nrmse:.4f})")
     print(f"plain simulation of the record (incl. 3 s settle): {t_sim:7.2f} s")
     print(f"twin diagnose (read + fit all candidates):        {t_diag:7.2f} s   (goal < 60 s)")
     print(f"diagnose / simulation:    {t_diag / t_sim:.3f}")

@@ -28,10 +28,10 @@ def main():
         measurement.write(add_sensor_errors(res, 0.3, 5.0, 1), p)
         meas = measurement.read(p, ref)
         t0 = time.perf_counter()
-        rep, model = compare(meas, ref, [])
+        comparison = compare(meas, ref, [])
         t_cmp = time.perf_counter() - t0
         t0 = time.perf_counter()
-        recording.save_compare(meas, {"model": model}, rep, Path(d) / "c.rrd")
+        recording.save_compare(meas, comparison, Path(d) / "c.rrd")
         t_rec = time.perf_counter() - t0
         size = (Path(d) / "c.rrd").stat().st_size
     print(f"record: {a.duration:g} s at 5 kHz ({len(meas)} samples x 4 channels)")

@@ -60,7 +60,7 @@ def main():
         p = Path(d) / "spin_down.csv.gz"
         measurement.write(res, p)
         rep = bode(measurement.read(p, ref))
-    crit = rep["critical_speeds_rpm"]
+    crit = rep.critical_speeds_rpm
     soft, stiff = pairs(ref)
     twin_pairs = {"x (softer)": crit["x1"], "y (stiffer)": crit["y1"]}
     errors = [100 * (t / p - 1) for t, p in zip(crit["x1"] + crit["y1"], list(soft) + list(stiff))]

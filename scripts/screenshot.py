@@ -10,7 +10,7 @@ from pathlib import Path
 from twin.analysis import measurement
 from twin.io import recording
 from twin.sim.sensors import add_sensor_errors
-from twin.analysis.diagnosis.diagnose import diagnose
+from twin.analysis.diagnosis import diagnose
 from twin.sim.engine import Options, simulate
 from twin.core.machine import Machine
 
@@ -25,9 +25,9 @@ if __name__ == "__main__":
         p = Path(d) / "m.csv.gz"
         measurement.write(add_sensor_errors(res, 0.3, 5.0, 1), p)
         meas = measurement.read(p, ref)
-        rep = diagnose(meas, ref, [])
+        diagnosis = diagnose(meas, ref, [])
         rrd = Path(d) / "diag.rrd"
-        recording.save_diagnosis(meas, rep, rrd)
+        recording.save_diagnosis(meas, diagnosis, rrd)
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         recording.screenshot(rrd, a.out)
     print(f"wrote {a.out}")

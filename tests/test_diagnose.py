@@ -9,7 +9,7 @@ import pytest
 
 from twin.analysis import measurement
 from twin.cli.main import main
-from twin.analysis.diagnosis.diagnose import diagnose
+from twin.analysis.diagnosis import diagnose
 from twin.effects.base import station
 from twin.core.machine import Machine
 
@@ -34,15 +34,12 @@ def made(tmp_path_factory):
 
 def run(path, machine=None, names=()):
     machine = machine or Machine.reference()
-    rep = diagnose(measurement.read(path, machine), machine, list(names))
-    rep.pop("_problem")
-    return rep
+    return diagnose(measurement.read(path, machine), machine, list(names))
 
 
 def params(rep, effect):
-    c = next(c for c in rep["candidates"] if c["effect"] == effect)
-    return {**{f"{e}.{k}": v for e, p in c.get("with", {}).items() for k, v in p.items()},
-            **c["params"]}
+    c = rep.candidate(effect)
+    return {**{f"{e}.{k}": v for e, p in c.others.items() for k, v in p.items()}, **c.params}
 
 
 def angle_close(a, b, period=2 * math.pi, tol=0.1):
@@ -51,11 +48,11 @@ def angle_close(a, b, period=2 * math.pi, tol=0.1):
 
 
 def assert_found(rep, effect):
-    assert rep["verdict"] and rep["verdict"][0] == effect, rep["verdict"]
-    assert rep["candidates"][0]["effect"] == effect and rep["candidates"][0]["significant"]
+    assert rep.verdict and rep.verdict[0] == effect, rep.verdict
+    assert rep.candidates[0].effect == effect and rep.candidates[0].significant
     # the error falls at least three-fold, to within twice the noise floor
-    assert rep["nrmse_after"] < rep["nrmse"] / 3
-    assert rep["nrmse_after"] < 2 * rep["noise_floor_nrmse"]
+    assert rep.nrmse_after < rep.nrmse / 3
+    assert rep.nrmse_after < 2 * rep.noise_floor_nrmse
 
 
 def test_hidden_ump_is_found_and_fitted(made):
@@ -67,7 +64,7 @@ def test_hidden_ump_is_found_and_fitted(made):
     f = params(rep, "ump")
     assert f["scale"] == pytest.approx(1.3, rel=0.1)
     assert angle_close(f["field_angle"], 2.1, period=math.pi)
-    assert "f + f_slip" in rep["candidates"][0]["evidence"] and "beat at f_slip" in rep["candidates"][0]["evidence"]
+    assert "f + f_slip" in rep.candidates[0].evidence and "beat at f_slip" in rep.candidates[0].evidence
 
 
 def test_hidden_anisotropy_is_found_and_fitted(made):
@@ -114,14 +111,14 @@ def test_hidden_ump_eddy_is_found_and_fitted(made):
 def test_null_case_has_an_empty_verdict(made):
     p = made("null", ["--rpm", "2500", "--duration", "3"])
     rep = run(p)
-    assert rep["verdict"] == []
+    assert rep.verdict == []
     # too short for the pull (one beat period, 1/f_slip = 12.2 s): said, not silently skipped
     from twin.core.slip import slip_hz
-    sk = {s["effect"]: s for s in rep["skipped"]}
+    sk = {s.effect: s for s in rep.skipped}
     f_slip = slip_hz(Machine.reference(), 2500)
-    assert set(sk) == {"ump", "ump_eddy"} and sk["ump"]["needs_s"] == pytest.approx(1 / f_slip, rel=0.01)
-    assert rep["nrmse"] < 2 * rep["noise_floor_nrmse"]
-    assert not any(c["significant"] for c in rep["candidates"])
+    assert set(sk) == {"ump", "ump_eddy"} and sk["ump"].needs_s == pytest.approx(1 / f_slip, rel=0.01)
+    assert rep.nrmse < 2 * rep.noise_floor_nrmse
+    assert not any(c.significant for c in rep.candidates)
 
 
 def test_foundation_tone_is_unexplained(made, tmp_path):
@@ -132,11 +129,11 @@ def test_foundation_tone_is_unexplained(made, tmp_path):
     q = tmp_path / "tone.csv.gz"
     measurement.write(res.with_channels(x1=res["x1"] + tone), q)
     rep = run(q)
-    assert rep["verdict"] == []
-    u = rep["unexplained"][0]
-    assert u["frequency_hz"] == pytest.approx(23.0, abs=0.2)
-    assert u["amplitude_m"] == pytest.approx(2e-6, rel=0.15)
-    assert "x1" in u["channels"]
+    assert rep.verdict == []
+    u = rep.unexplained[0]
+    assert u.frequency_hz == pytest.approx(23.0, abs=0.2)
+    assert u.amplitude_m == pytest.approx(2e-6, rel=0.15)
+    assert "x1" in u.channels
 
 
 @pytest.mark.skipif(not EXAMPLE.exists(), reason="shared/reference not beside the repository")
@@ -206,7 +203,7 @@ def test_a_users_own_effect_joins_the_diagnosis(tmp_path):
                      "--set", "cross_stiffness_test.k_xy=15000", "--noise-um", "0.3", "--seed", "2",
                      "--settle", "0.5", "--out", str(p)]) == 0
         rep = run(p)
-        assert rep["verdict"][:1] == ["cross_stiffness_test"]
+        assert rep.verdict[:1] == ["cross_stiffness_test"]
         assert params(rep, "cross_stiffness_test")["k_xy"] == pytest.approx(15000, rel=0.1)
     finally:
         unregister("cross_stiffness_test")

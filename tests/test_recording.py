@@ -97,8 +97,12 @@ def test_a_failed_recording_leaves_no_file(record, monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("killed half way")
     monkeypatch.setattr(recording, "log_spectrum", boom)
+    from twin.analysis.compare import compare
+    from twin.core.machine import Machine
+    meas = measurement.read(p)
+    comparison = compare(meas, Machine.reference(), [])
     with pytest.raises(RuntimeError):
-        recording.save_compare(measurement.read(p), {"model": measurement.read(p)}, {}, out)
+        recording.save_compare(meas, comparison, out)
     assert not out.exists()
     assert not list(d.glob(".broken.rrd.*"))
 

@@ -54,7 +54,7 @@ def test_spin_down_peaks_at_the_damped_critical_speeds(spin_down, tmp_path):
 def test_anisotropy_splits_x_and_y_as_the_linear_model_predicts(spin_down):
     p = spin_down("aniso", ["--effects", "anisotropy", "--set", "anisotropy.delta1=0.1",
                             "--set", "anisotropy.delta2=0.1"])
-    crit = bode(measurement.read(p))["critical_speeds_rpm"]
+    crit = bode(measurement.read(p)).critical_speeds_rpm
     m = Machine.reference().with_effects({"anisotropy": {"delta1": 0.1, "delta2": 0.1}})
     eff = build_effects(m, ["anisotropy"])
     for ch in ("x1", "y1"):

@@ -7,6 +7,8 @@ amplitude peak that stands out of its neighbourhood and comes with a phase swing
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from twin.analysis.signals import CHANNELS
@@ -37,13 +39,28 @@ def track(meas, revs: int = 4) -> dict:
     return out
 
 
+@dataclass(frozen=True)
+class CriticalSpeed:
+    """An amplitude peak with a phase swing across it."""
+    rpm: float
+    amplitude_pkpk_m: float
+    phase_swing_deg: float
+
+    def to_dict(self) -> dict:
+        return {"rpm": self.rpm, "amplitude_pkpk_m": self.amplitude_pkpk_m, "phase_swing_deg": self.phase_swing_deg}
+
+    def format(self) -> str:
+        return (f"{self.rpm:.0f} ({self.amplitude_pkpk_m * 1e6:.1f} um pk-pk, "
+                f"phase swing {self.phase_swing_deg:.0f} deg)")
+
+
 def critical_speeds(speed, amp, lag, smooth: int = 5) -> list[float]:
     """Amplitude peaks with a phase swing, rpm (parabolic refinement of the peak)."""
-    return [c["rpm"] for c in critical_peaks(speed, amp, lag, smooth)]
+    return [c.rpm for c in critical_peaks(speed, amp, lag, smooth)]
 
 
-def critical_peaks(speed, amp, lag, smooth: int = 5) -> list[dict]:
-    """Amplitude peaks with their phase swing: [{"rpm", "amplitude_pkpk_m", "phase_swing_deg"}]."""
+def critical_peaks(speed, amp, lag, smooth: int = 5) -> list[CriticalSpeed]:
+    """Amplitude peaks with their phase swing."""
     if len(amp) < 2 * smooth + 3:
         return []
     ker = np.ones(smooth) / smooth
@@ -64,32 +81,47 @@ def critical_peaks(speed, amp, lag, smooth: int = 5) -> list[dict]:
         y0, y1, y2 = a[i - 1], a[i], a[i + 1]
         den = y0 - 2 * y1 + y2
         d = 0.5 * (y0 - y2) / den if den != 0 else 0.0
-        out.append({"rpm": float(speed[i] + d * (speed[i + 1] - speed[i - 1]) / 2),
-                    "amplitude_pkpk_m": float(a[i]), "phase_swing_deg": float(lag[hi[0]] - lag[lo[-1]])})
+        out.append(CriticalSpeed(rpm=float(speed[i] + d * (speed[i + 1] - speed[i - 1]) / 2),
+                                 amplitude_pkpk_m=float(a[i]), phase_swing_deg=float(lag[hi[0]] - lag[lo[-1]])))
     return out
 
 
-def bode(meas, revs: int = 4) -> dict:
+@dataclass(frozen=True)
+class Bode:
+    """The report of ``twin bode``: the 1X track against speed and each channel's critical speeds."""
+    measurement: str | None
+    revolutions_per_point: int
+    critical_peaks: dict[str, list[CriticalSpeed]]
+    track: dict                 # "speed_rpm" and per channel the track() columns, as lists
+
+    @property
+    def critical_speeds_rpm(self) -> dict[str, list[float]]:
+        return {c: [p.rpm for p in v] for c, v in self.critical_peaks.items()}
+
+    def to_dict(self) -> dict:
+        return {"measurement": self.measurement, "revolutions_per_point": self.revolutions_per_point,
+                "critical_speeds_rpm": self.critical_speeds_rpm,
+                "critical_peaks": {c: [p.to_dict() for p in v] for c, v in self.critical_peaks.items()},
+                "bode": self.track}
+
+    def format(self) -> str:
+        sp = self.track["speed_rpm"]
+        L = [f"measurement  {self.measurement}",
+             f"1X tracked   {len(sp)} points, {min(sp):.0f} - {max(sp):.0f} rpm, {self.revolutions_per_point} rev each",
+             "critical speeds (amplitude peak with phase swing), rpm:"]
+        for c, v in self.critical_peaks.items():
+            L.append(f"  {c:<3} " + (", ".join(p.format() for p in v) if v else "none"))
+        return "\n".join(L)
+
+
+def bode(meas, revs: int = 4) -> Bode:
     """The Bode report of ``twin bode``."""
     tr = track(meas, revs)
     peaks = {c: critical_peaks(tr["speed_rpm"], tr[c]["amplitude_pkpk_m"], tr[c]["phase_lag_deg"])
              for c in CHANNELS}
-    return {"measurement": meas.meta.get("source"), "revolutions_per_point": revs,
-            "critical_speeds_rpm": {c: [p["rpm"] for p in v] for c, v in peaks.items()},
-            "critical_peaks": peaks,
-            "bode": {"speed_rpm": tr["speed_rpm"].tolist(),
-                     **{c: {k: v.tolist() for k, v in tr[c].items()} for c in CHANNELS}}}
-
-
-def format_report(rep: dict) -> str:
-    sp = rep["bode"]["speed_rpm"]
-    L = [f"measurement  {rep['measurement']}",
-         f"1X tracked   {len(sp)} points, {min(sp):.0f} - {max(sp):.0f} rpm, {rep['revolutions_per_point']} rev each",
-         "critical speeds (amplitude peak with phase swing), rpm:"]
-    for c, v in rep["critical_peaks"].items():
-        L.append(f"  {c:<3} " + (", ".join(f"{p['rpm']:.0f} ({p['amplitude_pkpk_m'] * 1e6:.1f} um pk-pk, "
-                                           f"phase swing {p['phase_swing_deg']:.0f} deg)" for p in v) if v else "none"))
-    return "\n".join(L)
+    return Bode(measurement=meas.meta.get("source"), revolutions_per_point=revs, critical_peaks=peaks,
+                track={"speed_rpm": tr["speed_rpm"].tolist(),
+                       **{c: {k: v.tolist() for k, v in tr[c].items()} for c in CHANNELS}})
 
 
 def linear_bode_peaks(machine, effects: dict, channel: str, rpm=None) -> list[float]:

@@ -1,21 +1,23 @@
 """Hold the model against a measurement: where it fails, line by line and in time."""
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from twin.analysis import signals as analysis
-from twin.analysis.signals import CHANNELS
 from twin.analysis.evaluate import evaluator_for
+from twin.analysis.signals import CHANNELS
+from twin.core.catalogue import ALWAYS_ON
 from twin.core.result import Result
 
 
 def noise_floor(meas) -> tuple[np.ndarray, float]:
     """(noise RMS per channel m, NRMSE that a perfect model would leave)."""
-    sig = analysis.noise_floor(meas.displacements(), meas.fs)
-    mask = meas.meta.get("mask")
-    m = analysis.residual(meas.displacements(), np.zeros((4, len(meas))), mask)
-    n = len(meas) if mask is None else int(np.sum(mask))
-    return sig, float(np.sqrt(n * np.sum(sig ** 2) / np.sum(m ** 2)))
+    noise_rms = analysis.noise_floor(meas.displacements(), meas.fs)
+    m = analysis.residual(meas.displacements(), np.zeros((4, len(meas))), meas.mask)
+    n = len(meas) if meas.mask is None else int(np.sum(meas.mask))
+    return noise_rms, float(np.sqrt(n * np.sum(noise_rms ** 2) / np.sum(m ** 2)))
 
 
 def frequencies(meas) -> tuple[float, float]:
@@ -63,68 +65,98 @@ def beat_of(meas, x) -> dict:
     return analysis.beat(tm, X, f_max=min(2.0, f_rot / 4))
 
 
-def compare(meas, machine, names, engine: str = "auto") -> dict:
-    """The report of ``twin compare``: errors, 1X, beats, residual lines, worst stretches."""
-    ev = evaluator_for(meas, names, engine)
-    align = ev.align(machine, names) if hasattr(ev, "align") else None
-    model = ev.signals(machine, names)
-    mdat = meas.displacements()
-    mask = meas.meta.get("mask")
-    resid = analysis.residual(mdat, model, mask)
-    sig, nf = noise_floor(meas)
+@dataclass(frozen=True)
+class Comparison:
+    """The report of ``twin compare``: errors, 1X, beats, residual lines, worst stretches,
+    and the model's signals (``model``, with the record's angle)."""
+    measurement: str | None
+    model_effects: list[str]
+    engine: str
+    speed_rpm: float
+    steady: bool
+    f_rot_hz: float
+    f_slip_hz: float
+    nrmse: float
+    nrmse_channels: dict[str, float]
+    masked_samples: int
+    noise_floor_nrmse: float
+    noise_rms_m: dict[str, float]
+    one_x: dict[str, dict]            # per channel: measured and model pk-pk (m) and lag (deg)
+    beat: dict[str, dict]             # per channel: measured and model beat
+    angle_alignment: dict | None
+    residual_lines: list[dict]
+    worst_stretches: list[dict]
+    model: Result = field(repr=False, compare=False)
+
+    def to_dict(self) -> dict:
+        return {"measurement": self.measurement, "model_effects": list(self.model_effects), "engine": self.engine,
+                "speed_rpm": self.speed_rpm, "steady": self.steady, "f_rot_hz": self.f_rot_hz,
+                "f_slip_hz": self.f_slip_hz, "nrmse": self.nrmse, "nrmse_channels": self.nrmse_channels,
+                "masked_samples": self.masked_samples, "noise_floor_nrmse": self.noise_floor_nrmse,
+                "noise_rms_m": self.noise_rms_m, "one_x": self.one_x, "beat": self.beat,
+                "angle_alignment": self.angle_alignment, "residual_lines": self.residual_lines,
+                "worst_stretches": self.worst_stretches}
+
+    def format(self) -> str:
+        um = 1e6
+        L = [f"measurement  {self.measurement}",
+             f"model        {' + '.join(self.model_effects)} ({self.engine})",
+             f"operating    {self.speed_rpm:.1f} rpm, f = {self.f_rot_hz:.3f} Hz, f_slip = {self.f_slip_hz:.4f} Hz",
+             f"NRMSE        {self.nrmse:.4f}   (noise floor {self.noise_floor_nrmse:.4f})"
+             + (f"   {self.masked_samples} samples masked" if self.masked_samples else ""),
+             "             " + "  ".join(f"{c} {v:.4f}" for c, v in self.nrmse_channels.items()),
+             "",
+             "1X (pk-pk um, lag deg)   measured          model",
+             ]
+        for c, v in self.one_x.items():
+            L.append(f"  {c:<4}                  {v['measured_pkpk_m'] * um:7.2f} {v['measured_lag_deg']:6.1f}   "
+                     f"{v['model_pkpk_m'] * um:7.2f} {v['model_lag_deg']:6.1f}")
+        L.append("")
+        L.append("beat (Hz, depth)         measured          model")
+        for c, v in self.beat.items():
+            a, b = v["measured"], v["model"]
+            fa = f"{a['frequency_hz']:.4f} {a['depth']:5.3f}" if a.get("frequency_hz") else "   -"
+            fb = f"{b['frequency_hz']:.4f} {b['depth']:5.3f}" if b.get("frequency_hz") else "   -"
+            L.append(f"  {c:<4}                  {fa:<17} {fb}")
+        L.append("")
+        L.append("residual lines (full spectrum of x + j y)")
+        for ln in self.residual_lines[:8]:
+            L.append(f"  plane {ln['plane']}  {ln['frequency_hz']:9.3f} Hz  {ln['amplitude_m'] * um:7.3f} um  "
+                     f"{ln['label'] or ''}")
+        L.append("largest residual")
+        for s in self.worst_stretches:
+            L.append(f"  {s['t_start_s']:7.2f} - {s['t_end_s']:7.2f} s   RMS {s['rms_m'] * um:.3f} um")
+        return "\n".join(L)
+
+
+def compare(meas, machine, names, engine: str = "auto") -> Comparison:
+    """Hold the model against the measurement: errors, 1X, beats, residual lines, worst stretches."""
+    evaluator = evaluator_for(meas, names, engine)
+    alignment = evaluator.align(machine, names)
+    model = evaluator.signals(machine, names)
+    measured = meas.displacements()
+    resid = analysis.residual(measured, model, meas.mask)
+    noise_rms, noise_floor_nrmse = noise_floor(meas)
     th = meas["theta"]
     f_rot, f_slip = frequencies(meas)
-    rep = {
-        "measurement": meas.meta.get("source"),
-        "model_effects": ["amb", "unbalance", *[n for n in names if n not in ("amb", "unbalance")]],
-        "engine": ev.kind,
-        "speed_rpm": float(np.mean(meas["speed_rpm"])), "steady": ev.kind == "harmonic",
-        "f_rot_hz": f_rot, "f_slip_hz": f_slip,
-        "nrmse": analysis.nrmse(mdat, model, mask),
-        "nrmse_channels": dict(zip(CHANNELS, analysis.nrmse_channels(mdat, model, mask))),
-        "masked_samples": int(meas.meta.get("masked_samples", 0)),
-        "noise_floor_nrmse": nf,
-        "noise_rms_m": dict(zip(CHANNELS, map(float, sig))),
-        "one_x": {}, "beat": {}, "angle_alignment": align,
-    }
+    one_x, beat = {}, {}
     for i, c in enumerate(CHANNELS):
-        Xm, Xy = analysis.one_x(mdat[i], th), analysis.one_x(model[i], th)
+        Xm, Xy = analysis.one_x(measured[i], th), analysis.one_x(model[i], th)
         (am, pm), (ay, py) = analysis.amplitude_phase(Xm), analysis.amplitude_phase(Xy)
-        rep["one_x"][c] = {"measured_pkpk_m": am, "measured_lag_deg": pm, "model_pkpk_m": ay, "model_lag_deg": py}
-        rep["beat"][c] = {"measured": beat_of(meas, mdat[i]), "model": beat_of(meas, model[i])}
-    rep["residual_lines"] = residual_lines(meas, resid)
-    rep["worst_stretches"] = worst_stretches(meas.t, resid)
-    model_res = Result(meas.t, {**dict(zip(CHANNELS, model)), "theta": th}, {"source": "model"})
-    return rep, model_res
-
-
-def format_report(rep: dict) -> str:
-    um = 1e6
-    L = [f"measurement  {rep['measurement']}",
-         f"model        {' + '.join(rep['model_effects'])} ({rep['engine']})",
-         f"operating    {rep['speed_rpm']:.1f} rpm, f = {rep['f_rot_hz']:.3f} Hz, f_slip = {rep['f_slip_hz']:.4f} Hz",
-         f"NRMSE        {rep['nrmse']:.4f}   (noise floor {rep['noise_floor_nrmse']:.4f})"
-         + (f"   {rep['masked_samples']} samples masked" if rep.get("masked_samples") else ""),
-         "             " + "  ".join(f"{c} {v:.4f}" for c, v in rep["nrmse_channels"].items()),
-         "",
-         "1X (pk-pk um, lag deg)   measured          model",
-         ]
-    for c, v in rep["one_x"].items():
-        L.append(f"  {c:<4}                  {v['measured_pkpk_m'] * um:7.2f} {v['measured_lag_deg']:6.1f}   "
-                 f"{v['model_pkpk_m'] * um:7.2f} {v['model_lag_deg']:6.1f}")
-    L.append("")
-    L.append("beat (Hz, depth)         measured          model")
-    for c, v in rep["beat"].items():
-        a, b = v["measured"], v["model"]
-        fa = f"{a['frequency_hz']:.4f} {a['depth']:5.3f}" if a.get("frequency_hz") else "   -"
-        fb = f"{b['frequency_hz']:.4f} {b['depth']:5.3f}" if b.get("frequency_hz") else "   -"
-        L.append(f"  {c:<4}                  {fa:<17} {fb}")
-    L.append("")
-    L.append("residual lines (full spectrum of x + j y)")
-    for ln in rep["residual_lines"][:8]:
-        L.append(f"  plane {ln['plane']}  {ln['frequency_hz']:9.3f} Hz  {ln['amplitude_m'] * um:7.3f} um  "
-                 f"{ln['label'] or ''}")
-    L.append("largest residual")
-    for s in rep["worst_stretches"]:
-        L.append(f"  {s['t_start_s']:7.2f} - {s['t_end_s']:7.2f} s   RMS {s['rms_m'] * um:.3f} um")
-    return "\n".join(L)
+        one_x[c] = {"measured_pkpk_m": am, "measured_lag_deg": pm, "model_pkpk_m": ay, "model_lag_deg": py}
+        beat[c] = {"measured": beat_of(meas, measured[i]), "model": beat_of(meas, model[i])}
+    return Comparison(
+        measurement=meas.meta.get("source"),
+        model_effects=[*ALWAYS_ON, *[n for n in names if n not in ALWAYS_ON]],
+        engine=evaluator.kind,
+        speed_rpm=float(np.mean(meas["speed_rpm"])), steady=evaluator.kind == "harmonic",
+        f_rot_hz=f_rot, f_slip_hz=f_slip,
+        nrmse=analysis.nrmse(measured, model, meas.mask),
+        nrmse_channels=dict(zip(CHANNELS, analysis.nrmse_channels(measured, model, meas.mask))),
+        masked_samples=int(meas.meta.get("masked_samples", 0)),
+        noise_floor_nrmse=noise_floor_nrmse,
+        noise_rms_m=dict(zip(CHANNELS, map(float, noise_rms))),
+        one_x=one_x, beat=beat, angle_alignment=alignment,
+        residual_lines=residual_lines(meas, resid),
+        worst_stretches=worst_stretches(meas.t, resid),
+        model=Result(meas.t, {**dict(zip(CHANNELS, model)), "theta": th}, {"source": "model"}))

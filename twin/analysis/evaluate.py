@@ -1,29 +1,23 @@
-"""Models held against one measurement: their signals and their error.
+"""Which evaluator holds a model against a record (twin.analysis.evaluator):
 
-Two evaluators with one interface:
-- ``HarmonicEvaluator`` for a steady record: the model is the harmonic steady state
-  (twin.linear.harmonic), a sum of lines at fixed frequencies nu_n that depend only on the
-  operating point. The squared error of any parameter set follows from the record's
-  projections on those lines and their Gram matrix, both computed once, so a fit's
-  trial costs milliseconds, not a simulation.
-- ``TimeDomainEvaluator`` for ramps and for effects without a harmonic form: a MuJoCo
-  run over the measurement's own speed and slip, its rotor following the measured
-  (keyphasor) angle, started in the steady state.
+- the harmonic one (twin.analysis.harmonic_evaluator) for a steady record and a model
+  whose effects all have a harmonic form: a trial costs milliseconds;
+- the time-domain one (twin.analysis.time_domain_evaluator) otherwise: MuJoCo runs.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from twin.analysis.signals import nrmse
-from twin.effects import build_effects
-from twin.linear.harmonic import M_DEFAULT, SteadyState
+from twin.analysis.evaluator import Evaluator
+from twin.analysis.harmonic_evaluator import HarmonicEvaluator
+from twin.analysis.time_domain_evaluator import TimeDomainEvaluator
+from twin.effects import lookup
 
+__all__ = ["Evaluator", "Evaluators", "HarmonicEvaluator", "TimeDomainEvaluator", "evaluator_for",
+           "has_harmonic_form", "is_steady"]
 
 
 def has_harmonic_form(names) -> bool:
-    from twin.effects import lookup
     return all(lookup(n).harmonic for n in names)
 
 
@@ -32,257 +26,7 @@ def is_steady(meas, tol: float = 2e-3) -> bool:
     return float(np.ptp(sp)) <= tol * float(np.mean(sp))
 
 
-def operating_point(meas) -> tuple[float, float, float]:
-    """(omega rad/s, theta0 rad, slip Hz) of a steady record: a line fitted to theta(t)."""
-    w, th0 = np.polyfit(meas.t, meas["theta"], 1)
-    return float(w), float(th0), float(np.mean(meas["slip_hz"]))
-
-
-def coverage_gap(pulse_idx, theta0, omega, t0, h) -> float:
-    """Largest gap (in samples, 0..1) between the sub-sample phases at which the pulses
-    sample the crossings. The period in samples P is known to about 1/revolutions; the
-    phases {c + k P} cover the sample grid in steps of 1/q, with q the smallest
-    denominator of a fraction within that tolerance of P's fractional part."""
-    if len(pulse_idx) < 3:
-        return 1.0
-    k = np.round((theta0 + omega * (t0 + h * pulse_idx)) / (2 * np.pi))
-    n_rev = float(k[-1] - k[0])
-    if n_rev < 2:
-        return 1.0
-    P = (pulse_idx[-1] - pulse_idx[0]) / n_rev
-    tol = 1.5 / n_rev
-    phi = P % 1.0
-    for q in range(1, int(n_rev) + 1):
-        if abs(q * phi - round(q * phi)) <= q * tol:
-            return 1.0 / q
-    return 1.0 / n_rev
-
-
-def _active(names):
-    return [n for n in names if n not in ("amb", "unbalance", "touchdown")]
-
-
-class HarmonicEvaluator:
-    kind = "harmonic"
-
-    def __init__(self, meas, M: int = M_DEFAULT):
-        self.meas = meas
-        self.omega, self.theta0, self.slip = operating_point(meas)
-        self.omega_kp, self.theta0_kp = self.omega, self.theta0
-        self.M = M
-        self.nodes = [(s * k, m) for k in (1, 2, 3) for s in (1, -1) for m in range(-M, M + 1)]
-        self.index = {n: i for i, n in enumerate(self.nodes)}
-        self.order = np.array([k + 2 * m for k, m in self.nodes], float)   # d nu / d omega
-        self.mask = meas.meta.get("mask")        # samples kept (False: a masked dropout)
-        w = np.ones(len(meas)) if self.mask is None else self.mask.astype(float)
-        self.w = w
-        mt = meas.displacements()
-        mt = (mt - (mt * w).sum(axis=1, keepdims=True) / w.sum()) * w
-        self.mt = mt
-        self.m2 = np.sum(mt ** 2, axis=1)
-        self.mm = float(self.m2.sum())
-        t = meas.t
-        self.tc = 0.5 * (t[0] + t[-1])
-        self.h = float(np.median(np.diff(t)))
-        self.shift = (0.0, 0.0)
-        self._bounds = None
-        self._G_masked = None
-        self._project(self.omega, expansions=True)
-
-    def _nu(self, omega):
-        Omega = omega + math.pi * self.slip
-        return np.array([k * omega + 2 * m * Omega for k, m in self.nodes])
-
-    def _project(self, omega, expansions=False):
-        """B = E^H m at spin omega; with ``expansions`` also the terms of B's expansion in
-        a small change of omega (t - t_c)^1, ^2, so that aligning costs no new projections."""
-        self.nu = self._nu(omega)
-        t, mt = self.meas.t, self.mt
-        B = np.zeros((len(self.nodes), 4), complex)
-        B1, B2 = np.zeros_like(B), np.zeros_like(B)
-        for a in range(0, len(t), 20000):
-            tt = t[a:a + 20000]
-            E = np.exp(-1j * np.outer(tt, self.nu))
-            mm = mt[:, a:a + 20000].T
-            B += E.T @ mm
-            if expansions:
-                dt = (tt - self.tc)[:, None]
-                B1 += (E * dt).T @ mm
-                B2 += (E * dt * dt).T @ mm
-        self.B, self._omega_B = B, omega
-        if expansions:
-            self._B0, self._B1, self._B2, self._omega0 = B, B1, B2, omega
-        self.G = self._gram(t)
-
-    def _shift(self, d_omega):
-        """Projections at omega0 + d_omega by the expansion (exp(-j dnu (t - t_c)) to 2nd order)."""
-        dnu = self.order[:, None] * d_omega
-        ph = np.exp(-1j * dnu * self.tc)
-        return ph * (self._B0 - 1j * dnu * self._B1 - 0.5 * dnu ** 2 * self._B2)
-
-    def shift_bounds(self) -> tuple[float, float]:
-        """What the keyphasor cannot tell: bounds on the angle at mid-record (rad) and on
-        omega (rad/s), from the pulses themselves. Their sub-sample phases, against the
-        fitted line, are usually spread over a whole sample, and the regression then
-        averages the quantisation out (bounds of 4 sigma). At speeds where a revolution
-        is a whole number of samples they are locked to one phase of the sampling, and
-        the keyphasor alone leaves up to half a sample of angle and a sample over the
-        record of drift. Without a keyphasor the angle is free."""
-        if self._bounds is not None:
-            return self._bounds
-        m, h = self.meas, float(np.median(np.diff(self.meas.t)))
-        T = float(m.t[-1] - m.t[0]) or h
-        w = self.omega_kp
-        if "keyphasor" not in m or m.meta.get("angle_from") != "keyphasor":
-            self._bounds = (math.pi, 2 * w * h / T)
-            return self._bounds
-        idx = np.nonzero(m["keyphasor"] > 0)[0]
-        gap = coverage_gap(idx, self.theta0_kp, w, m.t[0], h)
-        stat = 4 * 0.2887 / math.sqrt(max(len(idx), 1))
-        self._bounds = (w * h * (0.5 * gap + stat), w * h / T * (2 * gap + 4 * math.sqrt(12) * stat))
-        if self.mask is not None:     # masked record: the line basis stays put, only the angle moves
-            self._bounds = (self._bounds[0], 0.0)
-        return self._bounds
-
-    def set_shift(self, x) -> None:
-        """Align the model's rotor angle: x = (angle shift, omega shift) in units of
-        ``shift_bounds``, each within [-1, 1]. Costs no new projections."""
-        dth_max, dw_max = self.shift_bounds()
-        dth, dw = float(x[0]) * dth_max, float(x[1]) * dw_max
-        self.shift = (float(x[0]), float(x[1]))
-        self.B = self._shift(dw)
-        self.nu = self._nu(self._omega0 + dw)
-        self.G = self._gram(self.meas.t)
-        self.omega = self.omega_kp + dw
-        self.theta0 = self.theta0_kp + dth - dw * self.tc
-
-    def alignment(self) -> dict:
-        dth_max, dw_max = self.shift_bounds()
-        return {"angle_shift_rad": self.shift[0] * dth_max, "omega_shift_rad_s": self.shift[1] * dw_max}
-
-    def align(self, machine, names) -> dict:
-        """Fit the angle alignment alone, for this model."""
-        from scipy.optimize import minimize
-
-        eff = build_effects(machine, _active(names))
-
-        def sse(x):
-            self.set_shift(x)
-            return float(np.sum(self.sse_of(self.coefficients(
-                SteadyState(machine, eff, self.omega, self.slip, self.theta0, self.M)))))
-
-        r = minimize(sse, np.zeros(2), method="Nelder-Mead", bounds=[(-1, 1), (-1, 1)],
-                     options={"initial_simplex": [[0, 0], [0.3, 0], [0, 0.3]], "xatol": 1e-3, "fatol": 0})
-        self.set_shift(r.x)
-        return self.alignment()
-
-    def _gram(self, t):
-        """G = E~^H E~ of the de-meaned line basis: in closed form (geometric series), or,
-        with masked samples, summed over the kept ones (once: the basis then stays put)."""
-        if self.mask is not None:
-            if self._G_masked is None:
-                w = self.w
-                G = np.zeros((len(self.nu), len(self.nu)), complex)
-                mu = np.zeros(len(self.nu), complex)
-                for a in range(0, len(t), 20000):
-                    E = np.exp(1j * np.outer(t[a:a + 20000], self.nu)) * w[a:a + 20000, None]
-                    G += E.conj().T @ E
-                    mu += E.sum(axis=0)
-                n = w.sum()
-                self._G_masked = G - np.outer(mu.conj(), mu) / n
-            return self._G_masked
-        N, h, t0 = len(t), self.h, float(t[0])
-
-        def S(d):
-            d = np.asarray(d, float)
-            q = np.exp(1j * d * h)
-            num = 1 - np.exp(1j * d * h * N)
-            den = 1 - q
-            small = np.abs(den) < 1e-12
-            out = np.where(small, N + 0j, num / np.where(small, 1, den))
-            return np.exp(1j * d * t0) * out
-
-        D = self.nu[None, :] - self.nu[:, None]
-        Sn = S(self.nu)
-        return S(D) - np.outer(Sn.conj(), Sn) / N
-
-    def steady_state(self, machine, names) -> SteadyState:
-        eff = build_effects(machine, _active(names))
-        return SteadyState(machine, eff, self.omega, self.slip, self.theta0, self.M)
-
-    def coefficients(self, ss: SteadyState) -> np.ndarray:
-        Y = np.zeros((len(self.nodes), 4), complex)
-        for i, n in enumerate(ss.nodes):
-            Y[self.index[n]] += ss.Y[i]
-        return Y
-
-    def sse(self, machine, names) -> np.ndarray:
-        """Squared error of each channel, m^2 s (summed over samples)."""
-        return self.sse_of(self.coefficients(self.steady_state(machine, names)))
-
-    def sse_of(self, Y: np.ndarray) -> np.ndarray:
-        cross = np.real(np.sum(self.B.conj() * Y, axis=0))
-        quad = np.real(np.sum(Y.conj() * (self.G @ Y), axis=0))
-        return self.m2 - 2 * cross + quad
-
-    def nrmse(self, machine, names) -> float:
-        return float(math.sqrt(max(self.sse(machine, names).sum(), 0.0) / self.mm))
-
-    def signals(self, machine, names) -> np.ndarray:
-        return self.steady_state(machine, names).readings(self.meas.t)
-
-class TimeDomainEvaluator:
-    kind = "mujoco"
-
-    def __init__(self, meas, settle: float = 0.5, window: float | None = None):
-        self.meas = meas if window is None else meas.slice(meas.t[0], meas.t[0] + window)
-        self.settle = settle
-        from twin.analysis.signals import residual
-        mt = self.meas.displacements()
-        self.mm = float(np.sum(residual(mt, np.zeros_like(mt), self.meas.meta.get("mask")) ** 2))
-
-    def profile(self):
-        """The measured rotor angle as the drive's reference: knots every 5 ms (or per
-        sample for short records), speed from the keyphasor angle, slip from the record."""
-        from twin.core.profile import SpeedProfile
-
-        m = self.meas
-        step = max(1, int(round(0.005 * m.fs)))
-        idx = np.arange(0, len(m), step)
-        if idx[-1] != len(m) - 1:
-            idx = np.append(idx, len(m) - 1)
-        t, th = m.t[idx], m["theta"][idx]
-        w = np.gradient(m["theta"], m.t)[idx]
-        prof = SpeedProfile.from_record(t, w * 30 / math.pi, m["slip_hz"][idx], settle=self.settle)
-        prof.shift_angle(float(th[0]))
-        return prof
-
-    def signals(self, machine, names) -> np.ndarray:
-        from twin.sim.engine import Options, Simulation
-
-        sim = Simulation(machine, _active(names), Options(fs=self.meas.fs, progress=False, record_forces=False))
-        res = sim.run(self.profile(), t_record=0.0)
-        n = min(len(res), len(self.meas))
-        out = np.zeros((4, len(self.meas)))
-        out[:, :n] = res.displacements()[:, :n]
-        return out
-
-    def nrmse(self, machine, names) -> float:
-        return nrmse(self.meas.displacements(), self.signals(machine, names), self.meas.meta.get("mask"))
-
-    def sse(self, machine, names) -> np.ndarray:
-        """Squared error per channel; a trial that cannot run (it diverges or touches
-        down) counts as a very bad fit (NRMSE 10), not as an error."""
-        from twin.analysis.signals import residual
-        from twin.sim.engine import SimulationError
-        try:
-            y = self.signals(machine, names)
-        except SimulationError:
-            return np.full(4, 100.0 * self.mm / 4)
-        d = residual(self.meas.displacements(), y, self.meas.meta.get("mask"))
-        return np.sum(d ** 2, axis=1)
-
-def evaluator_for(meas, names=(), engine: str = "auto"):
+def evaluator_for(meas, names=(), engine: str = "auto") -> Evaluator:
     """The fastest evaluator that is right for this record and these effects."""
     if engine == "mujoco":
         return TimeDomainEvaluator(meas)
@@ -293,3 +37,53 @@ def evaluator_for(meas, names=(), engine: str = "auto"):
     if is_steady(meas) and has_harmonic_form(names):
         return HarmonicEvaluator(meas)
     return TimeDomainEvaluator(meas)
+
+
+class Evaluators:
+    """The evaluators of one record, each made once and reused.
+
+    For a model with a harmonic form on a steady record, the harmonic evaluator; else a
+    time-domain one, which on a steady record (with ``window``, s) holds the model
+    against the record's first stretch only: a steady record repeats itself, and each
+    trial is a run."""
+
+    def __init__(self, meas, window: float | None = None):
+        self.meas = meas
+        self.steady = is_steady(meas)
+        self.window = window if self.steady else None
+        self._harmonic = HarmonicEvaluator(meas) if self.steady else None
+        self._time_domain = None if self.steady else TimeDomainEvaluator(meas)
+        self._whole_record_time_domain = None
+
+    @property
+    def engine(self) -> str:
+        """The engine of the record's main evaluator (harmonic for a steady record)."""
+        return (HarmonicEvaluator if self.steady else TimeDomainEvaluator).kind
+
+    @property
+    def measured_power(self) -> float:
+        """The record's power, as its main evaluator sums it."""
+        main = self._harmonic if self._harmonic is not None else self._time_domain
+        return main.measured_power
+
+    def for_names(self, names) -> Evaluator:
+        """The evaluator a fit of a model with these effects uses."""
+        if self._harmonic is not None and has_harmonic_form(names):
+            return self._harmonic
+        if self._time_domain is None:
+            self._time_domain = TimeDomainEvaluator(self.meas, window=self.window)
+        return self._time_domain
+
+    def covers_record(self, evaluator: Evaluator) -> bool:
+        """Whether ``evaluator`` holds its model against the whole record (not a stretch)."""
+        return evaluator.meas is self.meas
+
+    def whole_record(self, names) -> Evaluator:
+        """An evaluator of the whole record for these effects: the fits' own, or else a
+        time-domain one of all of it."""
+        evaluator = self.for_names(names)
+        if self.covers_record(evaluator):
+            return evaluator
+        if self._whole_record_time_domain is None:
+            self._whole_record_time_domain = TimeDomainEvaluator(self.meas)
+        return self._whole_record_time_domain

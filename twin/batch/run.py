@@ -33,18 +33,18 @@ SWEEP_INDEX = "index.csv"
 def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None) -> dict:
     """Diagnose one file: its row of DIAGNOSE_COLUMNS."""
     from twin.analysis import measurement
-    from twin.analysis.diagnosis.diagnose import diagnose
+    from twin.analysis.diagnosis import diagnose
 
     row = dict.fromkeys(DIAGNOSE_COLUMNS, "")
     row["file"] = path
     try:
         meas = measurement.read(path, machine)
-        rep = diagnose(meas, machine, names)
-        row.update(verdict=";".join(rep["verdict"]), nrmse_before=_num(rep["nrmse"]),
-                   nrmse_after=_num(rep["nrmse_after"]), params=_params(rep["fitted"]))
+        diagnosis = diagnose(meas, machine, names)
+        row.update(verdict=";".join(diagnosis.verdict), nrmse_before=_num(diagnosis.nrmse),
+                   nrmse_after=_num(diagnosis.nrmse_after), params=_params(diagnosis.fitted))
         if rrd_dir:
             from twin.io import recording
-            recording.save_diagnosis(meas, rep, Path(rrd_dir) / (_stem(path) + ".rrd"))
+            recording.save_diagnosis(meas, diagnosis, Path(rrd_dir) / (_stem(path) + ".rrd"))
     except Exception as e:   # a row, not a stop: the others go on
         row.update(verdict="", nrmse_before="", nrmse_after="", params="", error=_one_line(e))
     return row

@@ -1,7 +1,7 @@
 """twin bode: keyphasor-referenced 1X against speed, and the critical speeds."""
 from __future__ import annotations
 
-from twin.analysis.bode import bode, format_report
+from twin.analysis.bode import bode
 from twin.cli.options import read_measurement
 from twin.core.machine import Machine
 from twin.io.output import refuse_overwrite, write_json
@@ -24,12 +24,12 @@ def run(args) -> int:
     for out in (args.json, args.rrd):
         refuse_overwrite(out, args.measurement)
     meas = read_measurement(args, Machine.load(args.machine))
-    rep = bode(meas, revs=args.revs)
-    print(format_report(rep))
+    report = bode(meas, revs=args.revs)
+    print(report.format())
     if args.json:
-        write_json(args.json, rep)
+        write_json(args.json, report)
     if args.rrd:
         from twin.io import recording
-        recording.save_bode(rep, args.rrd)
+        recording.save_bode(report, args.rrd)
         print(f"wrote {args.rrd}")
     return 0

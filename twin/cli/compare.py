@@ -1,7 +1,7 @@
 """twin compare: hold the model against a measurement."""
 from __future__ import annotations
 
-from twin.analysis.compare import compare, format_report
+from twin.analysis.compare import compare
 from twin.cli.options import allow_gaps_opt, machine_from_args, machine_opts, measurement_opts, read_measurement
 from twin.io.output import refuse_overwrite, write_json
 
@@ -25,12 +25,12 @@ def run(args) -> int:
         refuse_overwrite(out, args.measurement, args.machine)
     machine, names = machine_from_args(args)
     meas = read_measurement(args, machine)
-    rep, model = compare(meas, machine, names, engine=args.engine)
-    print(format_report(rep))
+    comparison = compare(meas, machine, names, engine=args.engine)
+    print(comparison.format())
     if args.json:
-        write_json(args.json, rep)
+        write_json(args.json, comparison)
     if args.rrd:
         from twin.io import recording
-        recording.save_compare(meas, {"model": model}, rep, args.rrd)
+        recording.save_compare(meas, comparison, args.rrd)
         print(f"wrote {args.rrd}")
     return 0

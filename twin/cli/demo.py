@@ -5,8 +5,8 @@ import time
 from pathlib import Path
 
 from twin.analysis import measurement
-from twin.analysis.compare import compare, format_report as format_comparison
-from twin.analysis.diagnosis.diagnose import applied_machine, diagnose, format_report
+from twin.analysis.compare import compare
+from twin.analysis.diagnosis import applied_machine, diagnose
 from twin.core.machine import Machine
 from twin.sim.engine import Options, simulate
 from twin.sim.sensors import add_sensor_errors
@@ -31,25 +31,25 @@ def run(args) -> int:
     meas_path = simulate_hidden_pull(ref, args.rpm, args.duration, out / "demo_measurement.csv.gz")
     meas = measurement.read(meas_path, ref)
     print("2/4 comparing with the plain model (amb + unbalance)")
-    before, _ = compare(meas, ref, [])
-    print("    " + format_comparison(before).replace("\n", "\n    "))
+    before = compare(meas, ref, [])
+    print("    " + before.format().replace("\n", "\n    "))
     print("3/4 diagnosing")
     t0 = time.monotonic()
-    rep = diagnose(meas, ref, [])
-    print("    " + format_report(rep).replace("\n", "\n    "))
+    diagnosis = diagnose(meas, ref, [])
+    print("    " + diagnosis.format().replace("\n", "\n    "))
     print(f"    ({time.monotonic() - t0:.1f} s)")
-    fitted = applied_machine(rep, ref)
+    fitted = applied_machine(diagnosis, ref)
     if fitted is not None:
         (out / "demo_fitted.toml").write_text(fitted.to_toml())
-        after, _ = compare(meas, fitted, list(fitted.effects))
-        print(f"4/4 with {rep['verdict'][0]} added: NRMSE {before['nrmse']:.4f} -> {after['nrmse']:.4f} "
-              f"(noise floor {after['noise_floor_nrmse']:.4f}); fitted machine in {out / 'demo_fitted.toml'}")
+        after = compare(meas, fitted, list(fitted.effects))
+        print(f"4/4 with {diagnosis.verdict[0]} added: NRMSE {before.nrmse:.4f} -> {after.nrmse:.4f} "
+              f"(noise floor {after.noise_floor_nrmse:.4f}); fitted machine in {out / 'demo_fitted.toml'}")
     else:
         print("4/4 nothing significant found")
     from twin.io import recording   # imports Rerun only when it records
     if recording.available():
         path = out / "demo.rrd"
-        recording.save_diagnosis(meas, rep, path)
+        recording.save_diagnosis(meas, diagnosis, path)
         print(f"    recording: {path} (open it with: twin view {path})")
     return 0
 

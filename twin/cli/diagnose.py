@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 import time
 
-from twin.analysis.diagnosis.diagnose import applied_machine, diagnose, format_report
+from twin.analysis.diagnosis import applied_machine, diagnose
 from twin.cli.options import allow_gaps_opt, machine_from_args, machine_opts, measurement_opts, read_measurement
 from twin.core.files import atomic_write_bytes
 from twin.io.output import refuse_overwrite, write_json
@@ -30,20 +30,20 @@ def run(args) -> int:
     meas = read_measurement(args, machine)
     t0 = time.monotonic()
     progress = (lambda s: print(f"  {s}", file=sys.stderr)) if sys.stderr.isatty() else None
-    rep = diagnose(meas, machine, names, progress=progress)
-    print(format_report(rep))
+    diagnosis = diagnose(meas, machine, names, progress=progress)
+    print(diagnosis.format())
     print(f"({time.monotonic() - t0:.1f} s)")
     if args.json:
-        write_json(args.json, rep)
+        write_json(args.json, diagnosis)
     if args.apply:
-        fitted = applied_machine(rep, machine)
+        fitted = applied_machine(diagnosis, machine)
         if fitted is None:
             print(f"nothing significant to apply; {args.apply} not written")
         else:
             atomic_write_bytes(args.apply, fitted.to_toml().encode())
-            print(f"wrote {args.apply} with {rep['verdict'][0]} fitted")
+            print(f"wrote {args.apply} with {diagnosis.verdict[0]} fitted")
     if args.rrd:
         from twin.io import recording
-        recording.save_diagnosis(meas, rep, args.rrd)
+        recording.save_diagnosis(meas, diagnosis, args.rrd)
         print(f"wrote {args.rrd}")
     return 0

@@ -44,6 +44,11 @@ class Result:
         return 1.0 / float(np.median(np.diff(self.t))) if len(self.t) > 1 else float("nan")
 
     @property
+    def mask(self) -> np.ndarray | None:
+        """The samples kept (a boolean array, False at a masked dropout), or None when all are kept."""
+        return self.meta.get("mask")
+
+    @property
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0]) + 1.0 / self.fs if len(self.t) > 1 else 0.0
 

@@ -30,7 +30,7 @@ def write_json(path, obj) -> None:
 def plain(value):
     """JSON-ready copy: numpy scalars and arrays as Python numbers and lists."""
     if isinstance(value, dict):
-        return {str(k): plain(v) for k, v in value.items() if not str(k).startswith("_")}
+        return {str(k): plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [plain(v) for v in value]
     if isinstance(value, (np.floating, np.integer)):

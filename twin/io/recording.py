@@ -247,11 +247,12 @@ class Streamer:
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 
 
-def save_compare(meas, models: dict, rep: dict, path, url=None):
-    """Measured against model: signals with residual, orbits, envelopes, spectra."""
+def save_compare(meas, comparison, path, url=None):
+    """Measured against the model of a twin.analysis.compare.Comparison: signals with
+    residual, orbits, envelopes, spectra."""
     R = Recording("compare", path, url)
     try:
-        _write_compare(R, meas, models["model"].displacements())
+        _write_compare(R, meas, comparison.model.displacements())
         R.close(blueprint())
     except BaseException:
         R.abort()
@@ -280,25 +281,25 @@ def _write_compare(R, meas, model):
     log_operating(R, t, meas)
 
 
-def save_diagnosis(meas, rep: dict, path, url=None):
-    """Measured against each model variant (baseline, then each candidate), with
-    /error/nrmse by variant: scrubbing the ``variant`` timeline shows the error falling."""
-    from twin.analysis.diagnosis.diagnose import variant_signals
+def save_diagnosis(meas, diagnosis, path, url=None):
+    """Measured against each model variant of a twin.analysis.diagnosis.Diagnosis (baseline,
+    then each candidate), with /error/nrmse by variant: scrubbing the ``variant`` timeline
+    shows the error falling."""
+    from twin.analysis.diagnosis import variant_signals
 
     rr = _rr()[0]
     R = Recording("diagnose", path, url)
     try:
-        variants = variant_signals(meas, rep)
+        variants = variant_signals(diagnosis)
         t = meas.t + meas.meta.get("t0", 0.0)
-        best_name = rep["verdict"][0] if rep["verdict"] else "baseline"
+        best_name = diagnosis.verdict[0] if diagnosis.verdict else "baseline"
         best = dict(variants)[best_name]
         _write_compare(R, meas, best)
         for k, (name, sig) in enumerate(variants):
             col = VARIANT_COLOURS[k % len(VARIANT_COLOURS)]
             for i, c in enumerate(CHANNELS):
                 R.scalars(f"/signals/{c}/variants/{name}", t, sig[i] * UM, col, f"{c} model: {name} (um)")
-        nr = [rep["nrmse"]] + [next(c["nrmse"] for c in rep["candidates"] if c["effect"] == n)
-                               for n, _ in variants[1:]]
+        nr = [diagnosis.nrmse] + [diagnosis.candidate(n).nrmse for n, _ in variants[1:]]
         R.rec.log("/error/nrmse", rr.SeriesLines(colors=[(214, 39, 40)], names=["NRMSE"]), static=True)
         R.rec.send_columns("/error/nrmse", indexes=[rr.TimeColumn("variant", sequence=np.arange(len(nr)))],
                            columns=rr.Scalars.columns(scalars=np.array(nr)))
@@ -328,13 +329,14 @@ def screenshot(rrd_path, png_path, port: int = 9877, settle_s: float = 3.0) -> N
         v.quit()
 
 
-def save_bode(rep: dict, path):
-    """Bode plots: /bode/{ch}/amplitude_pkpk_um and /bode/{ch}/phase_lag_deg on the
-    timeline ``speed_rpm`` (whole rpm), and /bode/{ch}/polar (the 1X phasor's path, um)."""
+def save_bode(report, path):
+    """Bode plots of a twin.analysis.bode.Bode: /bode/{ch}/amplitude_pkpk_um and
+    /bode/{ch}/phase_lag_deg on the timeline ``speed_rpm`` (whole rpm), and /bode/{ch}/polar
+    (the 1X phasor's path, um)."""
     rr, rrb = _rr()
     R = Recording("bode", path)
     try:
-        b = rep["bode"]
+        b = report.track
         sp = np.round(np.asarray(b["speed_rpm"])).astype(np.int64)
         for i, c in enumerate(CHANNELS):
             col = VARIANT_COLOURS[i % len(VARIANT_COLOURS)]

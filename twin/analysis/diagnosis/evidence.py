@@ -1,0 +1,121 @@
+"""The evidence for a candidate in words, and the lines the final model leaves unexplained."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.analysis import signals as analysis
+from twin.analysis.compare import frequencies
+from twin.analysis.diagnosis.fitting import Fit
+from twin.analysis.diagnosis.problem import Problem
+from twin.analysis.signals import CHANNELS
+from twin.effects import lookup
+
+MAX_LINES = 6        # lines compared for the evidence, at most,
+LINE_SHARE = 0.1     # each at least this share of the largest change,
+LINE_MIN_M = 1e-9    # and above this, m
+SAID_LINES = 3       # lines named in the evidence
+
+
+def evidence(problem: Problem, base_extra: dict, fit: Fit) -> str:
+    """The lines the effect changes most (against the model with ``base_extra``), in words."""
+    cls = lookup(fit.effect)
+    what = cls.signature or (cls.__doc__ or fit.effect).strip().splitlines()[0]
+    evaluator = problem.evaluator(fit.names)
+    evaluator.set_shift(fit.shift)
+    before = evaluator.lines(problem.machine_with(base_extra), problem.names_with(base_extra))
+    if before is None:      # a model known only in time
+        return f"fitted by MuJoCo runs over {evaluator.meas.duration:.1f} s: {what}"
+    after = evaluator.lines(problem.machine_with(fit.params), fit.names)
+    lines = changed_lines(problem, before, after)
+    return f"{describe_changes(fit.effect, lines, *frequencies(problem.meas))}: {what}"
+
+
+def changed_lines(problem: Problem, before, after) -> list[tuple[str, float]]:
+    """(label, amplitude m) of the lines that change most between two models' lines, largest
+    first, one per label: the change of the line's full-spectrum amplitude in either plane."""
+    f_rot, f_slip = frequencies(problem.meas)
+    frequency_hz, Yb = before
+    _, Yc = after
+    dY = Yc - Yb
+    z = np.abs(np.column_stack([dY[:, 0] + 1j * dY[:, 1], dY[:, 2] + 1j * dY[:, 3]])).max(axis=1)
+    order = np.argsort(-z)
+    lines = []
+    for i in order[:MAX_LINES]:
+        fr = frequency_hz[i]
+        if z[i] < LINE_SHARE * z[order[0]] or z[i] < LINE_MIN_M:
+            break
+        label = analysis.label_frequency(fr, f_rot, f_slip, 0.01) or f"{fr:.3f} Hz"
+        if label not in [l for l, _ in lines]:
+            lines.append((label, z[i]))
+    return lines
+
+
+def describe_changes(effect: str, lines: list[tuple[str, float]], f_rot: float, f_slip: float) -> str:
+    """The changed lines in a vibration engineer's words: the pull's beat, a backward
+    line, lines locked to the keyphasor."""
+    said = lines[:SAID_LINES]
+    parts = [f"{label} ({amp * 1e6:.2f} um)" for label, amp in said]
+    beat = any(l.startswith(("f + f_slip", "-(f + f_slip)")) for l, _ in said)
+    s = "changes the lines at " + ", ".join(parts) if parts else "changes nothing measurable"
+    if beat:
+        s = f"a line at f + f_slip ({f_rot + f_slip:.3f} Hz) and a beat at f_slip ({f_slip:.4f} Hz); " + s
+    if any(l.startswith("-1X") for l, _ in said) and not beat:
+        s = "a backward -1X line (elliptic orbits, x and y 1X unequal); " + s
+    if any(l in ("2X", "3X", "-2X", "-3X") for l, _ in said) and effect == "runout":
+        s = "lines at 2X and 3X locked to the keyphasor; " + s
+    return s
+
+
+# what the final model leaves ------------------------------------------------------------
+@dataclass(frozen=True)
+class UnexplainedLine:
+    """A residual line above the noise."""
+    frequency_hz: float
+    amplitude_m: float
+    channels: tuple[str, ...]     # where it shows, largest first
+    label: str | None             # the machine frequency it falls on, if any
+
+    def to_dict(self) -> dict:
+        out = {"frequency_hz": self.frequency_hz, "amplitude_m": self.amplitude_m, "channels": list(self.channels)}
+        return out | ({"label": self.label} if self.label else {})
+
+    def format(self) -> str:
+        return (f"{self.frequency_hz:.3f} Hz {self.amplitude_m * 1e6:.2f} um ({','.join(self.channels)})"
+                + (f" [{self.label}]" if self.label else ""))
+
+
+def unexplained_lines(problem: Problem, model_signals: np.ndarray, n: int = 8) -> list[UnexplainedLine]:
+    """Residual lines above the noise that the final model leaves, per channel, merged
+    across channels within a few bins."""
+    meas = problem.meas
+    r = analysis.residual(meas.displacements(), model_signals, meas.mask)
+    fs = meas.fs
+    N = r.shape[1]
+    w = np.hanning(N)
+    nfft = int(2 ** np.ceil(np.log2(N * 2)))
+    f = np.fft.rfftfreq(nfft, 1 / fs)
+    A = 2 * np.abs(np.fft.rfft(r * w, nfft, axis=1)) / np.sum(w)
+    noise_rms = problem.noise_rms[:, None]
+    noise_line = 2 * noise_rms * np.sqrt(np.sum(w ** 2)) / np.sum(w)
+    threshold = np.maximum(8 * noise_line, 0.5 * noise_rms)
+    f_rot, f_slip = frequencies(meas)
+    found = []
+    resolution = 2 * fs / nfft * 4
+    for c in range(4):
+        a = A[c]
+        pk = np.nonzero((a[1:-1] > a[:-2]) & (a[1:-1] >= a[2:]) & (a[1:-1] > threshold[c, 0]))[0] + 1
+        for i in pk[np.argsort(-a[pk])][:n]:
+            found.append((float(f[i]), float(a[i]), CHANNELS[c]))
+    merged: list[tuple[float, float, list[str]]] = []
+    for fr, amp, ch in sorted(found, key=lambda x: -x[1]):
+        for f0, _, channels in merged:
+            if abs(f0 - fr) < resolution:
+                if ch not in channels:
+                    channels.append(ch)
+                break
+        else:
+            merged.append((fr, amp, [ch]))
+    return [UnexplainedLine(fr, amp, tuple(channels), analysis.label_frequency(fr, f_rot, f_slip, resolution))
+            for fr, amp, channels in merged[:n]]

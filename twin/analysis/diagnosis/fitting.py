@@ -1,0 +1,201 @@
+"""Fitting a candidate effect: its parameters, those of the effects already in the model,
+and the rotor-angle alignment, jointly.
+
+The variables split in two. Complex amplitudes c = a e^{j psi} that the model is linear
+in (an effect's ``complex_pairs``) are solved by least squares at every trial; the others
+are searched: every combination of their starting grids is scored, and the best few are
+refined by a bounded simplex (Nelder-Mead), together with the evaluator's alignment shifts.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from twin.analysis.diagnosis.problem import Problem
+from twin.analysis.evaluator import Evaluator
+from twin.effects import ALWAYS_ON, lookup
+
+AMPLITUDE_STEP = 1e-6     # finite-difference step of the linear amplitudes, m
+SHIFT_STEP = 0.3          # initial simplex step of an alignment shift (units of its bound)
+
+Variable = tuple[str, str]    # (effect, parameter)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """One fitted model: an effect (None: the model as it is) on top of the base model."""
+    effect: str | None
+    fitted: dict[str, dict[str, float]]   # the parameters of the effect and of the effects it needs
+    params: dict[str, dict[str, float]]   # every added effect's parameters in the fitted model
+    sse: float                            # squared error, m^2 (summed over channels and samples)
+    n_params: int                         # parameters the effect adds
+    names: list[str]                      # the effects the model runs
+    shift: tuple[float, ...]              # the alignment (units of the evaluator's bounds; () if none)
+
+
+# parameters of a fit -----------------------------------------------------------------
+def fit_variables(effect: str) -> list[Variable]:
+    """(effect, parameter) pairs a candidate fits: its own and those of the effects it needs."""
+    out = []
+    for r in lookup(effect).requires:
+        if r not in ALWAYS_ON:
+            out += fit_variables(r)
+    out += [(effect, k) for k, p in lookup(effect).params.items() if p.fit]
+    return list(dict.fromkeys(out))
+
+
+def _wrap(effect, key, value):
+    p = lookup(effect).params[key]
+    return value % p.period if p.angle else value
+
+
+def normalise(effect_params: dict[str, dict]) -> dict[str, dict]:
+    """Canonical values: angles wrapped to their period, runout amplitudes positive."""
+    out = {}
+    for e, ps in effect_params.items():
+        ps = dict(ps)
+        for a, psi in lookup(e).complex_pairs:
+            if ps.get(a, 0.0) < 0:
+                ps[a], ps[psi] = -ps[a], ps.get(psi, 0.0) + math.pi
+        out[e] = {k: _wrap(e, k, v) for k, v in ps.items()}
+    return out
+
+
+class FitSpace:
+    """The variables of one fit on top of fixed values: the searched (nonlinear) ones, and
+    the amplitudes a of complex pairs (a, psi), solved as c = a e^{j psi}."""
+
+    def __init__(self, variables: list[Variable], fixed: dict[str, dict]):
+        self.fixed = fixed
+        self.phase_of = {(e, a): psi for e, _ in variables for a, psi in lookup(e).complex_pairs}
+        self.linear = [v for v in variables if v in self.phase_of]
+        phases = {(e, self.phase_of[(e, a)]) for (e, a) in self.linear}
+        self.nonlinear = [v for v in variables if v not in self.linear and v not in phases]
+
+    def params(self, x, amplitudes=None) -> dict[str, dict]:
+        """The parameters at searched values ``x`` (and solved complex ``amplitudes``)."""
+        out = {e: dict(p) for e, p in self.fixed.items()}
+        for (e, k), v in zip(self.nonlinear, x):
+            out.setdefault(e, {})[k] = float(v)
+        for (e, a) in self.linear:
+            out.setdefault(e, {})
+        if amplitudes is not None:
+            for (e, a), c in zip(self.linear, amplitudes):
+                out[e][a], out[e][self.phase_of[(e, a)]] = float(abs(c)), float(np.angle(c))
+        return out
+
+    def with_amplitudes(self, params: dict[str, dict], amplitudes) -> dict[str, dict]:
+        """``params`` with the complex amplitudes set (magnitude and phase)."""
+        p = {e: dict(v) for e, v in params.items()}
+        for (e, a), c in zip(self.linear, amplitudes):
+            p[e][a], p[e][self.phase_of[(e, a)]] = abs(c), float(np.angle(c))
+        return p
+
+    def bounds(self, n_shift: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(initial simplex steps, lower, upper bounds) of the searched values and the shifts."""
+        spec = [lookup(e).params[k] for e, k in self.nonlinear]
+        return (np.array([p.step for p in spec] + [SHIFT_STEP] * n_shift),
+                np.array([p.lo for p in spec] + [-1.0] * n_shift),
+                np.array([p.hi for p in spec] + [1.0] * n_shift))
+
+
+# the fit ---------------------------------------------------------------------------------
+def fit_candidate(problem: Problem, effect: str | None, fixed: dict[str, dict]) -> Fit:
+    """Fit ``effect`` on top of the base model plus ``fixed`` (already chosen effects).
+
+    The parameters of the effects already in the model (and of ``fixed``) are fitted
+    with it, from their present values, so that an effect fitted earlier without this
+    one can settle. ``effect=None`` refits the model as it is (the fair baseline)."""
+    own = fit_variables(effect) if effect is not None else []
+    refit = [v for e in [*problem.base, *fixed] for v in fit_variables(e) if v not in own]
+    variables = list(dict.fromkeys([*refit, *own]))
+    names = problem.names_with([*fixed, *[e for e, _ in variables]])
+    evaluator = problem.evaluator(names)
+    space = FitSpace(variables, {**{e: dict(problem.machine.effects.get(e, {})) for e in problem.base}, **fixed})
+    objective = Objective(problem, evaluator, names, space)
+    x = search(objective, starting_points(space, set(refit)), space)
+    sse, amplitudes = objective(x)
+    fitted = normalise(space.params(objective.searched(x), amplitudes))
+    return Fit(effect=effect, fitted={e: fitted[e] for e in dict.fromkeys(e for e, _ in own)},
+               params=fitted, sse=sse, n_params=len(own), names=names, shift=tuple(x[len(x) - objective.n_shift:]))
+
+
+class Objective:
+    """The squared error at searched values followed by the alignment shifts; the linear
+    amplitudes solved at each trial. Returns (sse, amplitudes or None)."""
+
+    def __init__(self, problem: Problem, evaluator: Evaluator, names, space: FitSpace):
+        self.problem, self.evaluator, self.names, self.space = problem, evaluator, names, space
+        self.n_shift = evaluator.n_shift
+
+    def searched(self, x):
+        return x[:len(x) - self.n_shift]
+
+    def __call__(self, x):
+        self.evaluator.set_shift(x[len(x) - self.n_shift:])
+        params = self.space.params(self.searched(x))
+        if self.space.linear:
+            amplitudes, sse = linear_solve(self.problem, self.evaluator, self.names, params, self.space)
+            return sse, amplitudes
+        return float(np.sum(self.evaluator.sse(self.problem.machine_with(params), self.names))), None
+
+
+def starting_points(space: FitSpace, refit: set[Variable]) -> list[np.ndarray]:
+    """Starting points of the searched values: for a new effect its grid (or default),
+    for a refitted one its present value."""
+    grids = []
+    for e, k in space.nonlinear:
+        p = lookup(e).params[k]
+        cur = space.fixed.get(e, {}).get(k)
+        if (e, k) in refit:
+            g = (cur if cur is not None else p.default,)
+        else:
+            g = lookup(e).fit_grid.get(k) or (p.default,)
+            if cur is not None:
+                g = (cur, *g)
+        grids.append(tuple(dict.fromkeys(g)))
+    return [np.array(x, float) for x in itertools.product(*grids)] if grids else [np.zeros(0)]
+
+
+def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> np.ndarray:
+    """The best searched values and shifts: every start scored (shifts at zero), the best
+    ``refine_starts`` of them refined by a bounded simplex."""
+    n_shift = objective.n_shift
+    start = [np.concatenate([x, np.zeros(n_shift)]) for x in starts]
+    if not space.nonlinear and not n_shift:
+        return np.zeros(0)
+    scored = sorted(((objective(x)[0], tuple(x)) for x in start), key=lambda s: s[0])
+    best_x, best_f = np.array(scored[0][1]), scored[0][0]
+    steps, lo, hi = space.bounds(n_shift)
+    evaluator = objective.evaluator
+    for f0, x0 in scored[:evaluator.refine_starts]:
+        x0 = np.array(x0)
+        simplex = np.vstack([x0] + [x0 + np.eye(len(x0))[i] * steps[i] for i in range(len(x0))])
+        simplex = np.clip(simplex, lo, hi)
+        r = minimize(lambda x: objective(np.clip(x, lo, hi))[0], x0, method="Nelder-Mead",
+                     options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-9 * max(f0, 1e-30),
+                              "maxfev": evaluator.max_trials})
+        if r.fun < best_f:
+            best_x, best_f = np.clip(r.x, lo, hi), r.fun
+    return best_x
+
+
+def linear_solve(problem: Problem, evaluator: Evaluator, names, params, space: FitSpace):
+    """Least squares over the complex amplitudes c = a e^{j psi} that the model is linear
+    in, from the evaluator's normal equations in (Re c, Im c): (c, squared error)."""
+    def at(amplitudes):
+        return problem.machine_with(space.with_amplitudes(params, amplitudes))
+
+    n = len(space.linear)
+    equations = evaluator.normal_equations(lambda x: at(x[0::2] + 1j * x[1::2]), names, 2 * n, AMPLITUDE_STEP)
+    if equations is None:      # the model cannot run without the amplitudes
+        zero = np.zeros(n, complex)
+        return zero, float(np.sum(evaluator.sse(at(zero), names)))
+    H, g = equations
+    x = np.linalg.lstsq(H, g, rcond=None)[0]
+    c = x[0::2] + 1j * x[1::2]
+    return c, float(np.sum(evaluator.sse(at(c), names)))

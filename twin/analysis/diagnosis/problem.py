@@ -1,0 +1,120 @@
+"""The problem a diagnosis solves: one measurement, one base model, the noise statistics
+of the record, and the candidate effects the record is long enough to hold."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.analysis.compare import frequencies, noise_floor
+from twin.analysis.evaluate import Evaluators
+from twin.analysis.evaluator import Evaluator
+from twin.core.errors import RecordTooShort
+from twin.effects import ALWAYS_ON, REGISTRY, Effect, lookup
+
+#: a time-domain fit on a steady record runs over this first stretch of it, s
+TIME_DOMAIN_WINDOW_S = 2.0
+
+
+@dataclass(frozen=True)
+class NoiseStatistics:
+    """The record's noise as the squared errors see it."""
+    n_samples: int        # samples an error is summed over (the kept ones)
+    noise_sse: float      # squared error a perfect model would leave, m^2
+    noise_var: float      # noise variance per sample and channel, m^2
+
+    @classmethod
+    def of(cls, noise_rms: np.ndarray, n_samples: int) -> "NoiseStatistics":
+        noise_sse = float(n_samples * np.sum(noise_rms ** 2))
+        return cls(n_samples, noise_sse, noise_sse / (4 * n_samples))
+
+    def over(self, n_samples: int) -> "NoiseStatistics":
+        """The same noise over a stretch of ``n_samples``."""
+        return NoiseStatistics(n_samples, self.noise_sse * n_samples / self.n_samples, self.noise_var)
+
+
+class Problem:
+    """One measurement, one base model; the error of any added effects."""
+
+    def __init__(self, meas, machine, model_names):
+        self.meas, self.machine = meas, machine
+        self.base = [n for n in model_names if n not in (*ALWAYS_ON, "touchdown")]
+        self.noise_rms, self.noise_floor_nrmse = noise_floor(meas)
+        n_kept = len(meas) if meas.mask is None else int(np.sum(meas.mask))
+        self.noise = NoiseStatistics.of(self.noise_rms, n_kept)
+        self.evaluators = Evaluators(meas, window=TIME_DOMAIN_WINDOW_S)
+        self.engine = self.evaluators.engine
+        self.measured_power = self.evaluators.measured_power
+
+    # evaluators -------------------------------------------------------------------------
+    def evaluator(self, names) -> Evaluator:
+        """The evaluator the fit of a model with these effects uses."""
+        return self.evaluators.for_names(names)
+
+    def covers_record(self, evaluator: Evaluator) -> bool:
+        return self.evaluators.covers_record(evaluator)
+
+    def noise_seen_by(self, evaluator: Evaluator) -> NoiseStatistics:
+        """The noise statistics of the stretch of record ``evaluator`` holds its model against."""
+        return self.noise if self.covers_record(evaluator) else self.noise.over(len(evaluator.meas))
+
+    # models -----------------------------------------------------------------------------
+    def machine_with(self, extra: dict[str, dict]):
+        """The machine with the base model's effects, the unbalance, and ``extra``'s parameters."""
+        eff = {n: dict(self.machine.effects.get(n, {})) for n in self.base}
+        for n, p in self.machine.effects.items():
+            if n in ("unbalance",):
+                eff[n] = dict(p)
+        for n, p in extra.items():
+            eff.setdefault(n, {}).update(p)
+        return self.machine.with_effects(eff)
+
+    def names_with(self, extra) -> list[str]:
+        return list(dict.fromkeys([*self.base, *extra]))
+
+    def sse(self, extra: dict[str, dict], names=None) -> float:
+        names = names or self.names_with(extra)
+        return float(np.sum(self.evaluator(names).sse(self.machine_with(extra), names)))
+
+
+# the candidates ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SkippedEffect:
+    """A candidate the record is too short for."""
+    effect: str
+    needs_s: float
+    why: str
+
+    def to_dict(self) -> dict:
+        return {"effect": self.effect, "needs_s": self.needs_s, "why": self.why}
+
+    def format(self) -> str:
+        return f"not fitted    {self.effect}: {self.why}"
+
+
+def candidates_for(model_names) -> list[str]:
+    """The catalogue effects with fitted parameters that the model lacks."""
+    have = set(model_names) | set(ALWAYS_ON)
+    return [n for n, cls in REGISTRY.items() if n not in have and cls.kind != "contact"
+            and any(p.fit for p in cls.params.values())]
+
+
+def long_enough(meas, candidates) -> tuple[list[str], list[SkippedEffect]]:
+    """Split candidates into those the record can hold and those it cannot (with why)."""
+    f_rot, f_slip = frequencies(meas)
+    T = meas.duration
+    keep, skipped = [], []
+    for c in candidates:
+        need = lookup(c).min_record_s(f_rot, f_slip)
+        if T >= need:
+            keep.append(c)
+        else:
+            skipped.append(SkippedEffect(c, need, f"the record ({T:.1f} s) is shorter than {c} needs ({need:.1f} s"
+                                         + (f", one beat period 1/f_slip at f_slip = {f_slip:.4f} Hz)"
+                                            if lookup(c).min_record_s is not Effect.min_record_s else ")")))
+    if candidates and not keep:
+        need = min(sk.needs_s for sk in skipped)
+        each = ", ".join(f"{sk.effect} {sk.needs_s:.1f} s" for sk in skipped)
+        raise RecordTooShort(f"{meas.meta.get('source', 'record')}: the record lasts {T:.2f} s, too short to fit "
+                             f"any effect; it needs at least {need:.2f} s ({each})")
+    return keep, skipped

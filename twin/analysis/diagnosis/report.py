@@ -1,0 +1,146 @@
+"""The diagnosis as a result: the candidates as fitted and judged, the verdict, and the
+model variants a recording shows (with what it takes to compute their signals)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twin.analysis.diagnosis.evidence import UnexplainedLine
+from twin.analysis.diagnosis.fitting import Fit
+from twin.analysis.diagnosis.problem import SkippedEffect
+from twin.analysis.evaluate import Evaluators
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A candidate effect, fitted on top of the model and judged."""
+    effect: str
+    fit: Fit
+    nrmse: float
+    significant: bool
+    score: float        # BIC change per sample (twin.analysis.diagnosis.judging); lower ranks higher
+    evidence: str
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The effect's own fitted parameters."""
+        return self.fit.fitted.get(self.effect, {})
+
+    @property
+    def others(self) -> dict[str, dict[str, float]]:
+        """The fitted parameters of the effects it needs."""
+        return {e: p for e, p in self.fit.fitted.items() if e != self.effect}
+
+    def to_dict(self) -> dict:
+        out = {"effect": self.effect, "params": self.params, "nrmse": self.nrmse, "significant": self.significant,
+               "evidence": self.evidence, "n_params": self.fit.n_params}
+        if self.others:
+            out["with"] = self.others
+        return out
+
+    def format(self) -> str:
+        """Its row of the candidates' table."""
+        ps = ", ".join(f"{k}={_fmt(v)}" for k, v in self.params.items() if not _runout_phase(self.effect, k))
+        if self.others:
+            ps += "; with " + "; ".join(f"{e}: " + ", ".join(f"{k}={_fmt(v)}" for k, v in p.items())
+                                         for e, p in self.others.items())
+        return f"{self.effect:<12} {self.nrmse:8.4f}  {'yes' if self.significant else 'no':<7}  {ps}"
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A model variant as fitted: its machine, the effects it runs, and its rotor-angle
+    alignment (shifts in units of the evaluator's bounds; () when it needs none)."""
+    name: str
+    machine: object
+    names: list[str]
+    shift: tuple[float, ...]
+
+
+def model_signals(evaluators: Evaluators, variant: Variant) -> np.ndarray:
+    """The variant's model signals (4, N) over the whole record."""
+    evaluator = evaluators.whole_record(variant.names)
+    evaluator.set_shift(variant.shift)
+    return evaluator.signals(variant.machine, variant.names)
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """The report of ``twin diagnose``."""
+    measurement: str | None
+    model_effects: list[str]
+    masked_samples: int
+    nrmse: float                      # the model as given (only the alignment fitted)
+    noise_floor_nrmse: float
+    candidates: list[Candidate]       # the first round, best first
+    unexplained: list[UnexplainedLine]
+    verdict: list[str]
+    nrmse_after: float
+    fitted: dict[str, dict[str, float]]          # the chosen effects' parameters (and the model's refitted ones)
+    engine: str
+    angle_alignment: dict | None
+    applied: dict[str, dict[str, float]] | None  # what --apply writes: the best effect and the model's refits
+    notes: list[str]
+    skipped: list[SkippedEffect]
+    # for the recordings: the baseline, then each candidate as fitted, and the record's evaluators
+    variants: list[Variant] = field(default_factory=list, repr=False, compare=False)
+    evaluators: Evaluators | None = field(default=None, repr=False, compare=False)
+
+    def candidate(self, effect: str) -> Candidate:
+        return next(c for c in self.candidates if c.effect == effect)
+
+    def to_dict(self) -> dict:
+        return {"measurement": self.measurement, "model_effects": list(self.model_effects),
+                "masked_samples": self.masked_samples, "nrmse": self.nrmse,
+                "noise_floor_nrmse": self.noise_floor_nrmse,
+                "candidates": [c.to_dict() for c in self.candidates],
+                "unexplained": [u.to_dict() for u in self.unexplained],
+                "verdict": list(self.verdict), "nrmse_after": self.nrmse_after, "fitted": self.fitted,
+                "engine": self.engine, "angle_alignment": self.angle_alignment, "applied": self.applied,
+                "notes": list(self.notes), "skipped": [s.to_dict() for s in self.skipped]}
+
+    def format(self) -> str:
+        L = [f"measurement   {self.measurement}",
+             f"model         {' + '.join(self.model_effects)}",
+             f"NRMSE         {self.nrmse:.4f}   noise floor {self.noise_floor_nrmse:.4f}"
+             + (f"   {self.masked_samples} samples masked" if self.masked_samples else ""),
+             "",
+             f"{'candidate':<12} {'NRMSE':>8}  {'signif.':<7}  parameters",
+             *[c.format() for c in self.candidates],
+             ""]
+        if self.verdict:
+            L.append(f"verdict       {', '.join(self.verdict)}   (NRMSE {self.nrmse:.4f} -> {self.nrmse_after:.4f})")
+            L.append(f"evidence      {self.candidate(self.verdict[0]).evidence}")
+        else:
+            L.append("verdict       nothing significant is missing: the model explains the record down to the noise"
+                     if self.nrmse < 2 * self.noise_floor_nrmse else
+                     "verdict       no catalogue effect explains the residual")
+        L += [s.format() for s in self.skipped]
+        if self.unexplained:
+            L.append("unexplained   " + "; ".join(u.format() for u in self.unexplained[:5]))
+        return "\n".join(L)
+
+
+def variant_signals(diagnosis: Diagnosis) -> list[tuple[str, np.ndarray]]:
+    """Model signals (4, N) of each variant: the baseline, then each candidate as fitted."""
+    return [(v.name, model_signals(diagnosis.evaluators, v)) for v in diagnosis.variants]
+
+
+def applied_machine(diagnosis: Diagnosis, machine):
+    """The machine file with the best significant effect added and fitted."""
+    if not diagnosis.verdict:
+        return None
+    eff = {n: dict(p) for n, p in machine.effects.items()}
+    for e, p in diagnosis.applied.items():   # the best effect, and the model's refitted ones
+        eff.setdefault(e, {}).update(p)
+    return machine.with_effects(eff)
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def _runout_phase(effect: str, key: str) -> bool:
+    """Runout phases stay out of the terminal table (the JSON keeps them)."""
+    return effect == "runout" and key.startswith("psi")

@@ -1,0 +1,157 @@
+"""The whole diagnosis: a fair baseline, then a greedy search over the candidates.
+
+Each round fits every candidate still out of the model on top of the effects chosen so
+far, judges and ranks them; the best significant one joins the model and everything
+chosen is refitted jointly (polished) before the next round. The first round is the
+table of the report; later rounds only try the effects significant in the first.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from twin.analysis.diagnosis.evidence import evidence, unexplained_lines
+from twin.analysis.diagnosis.fitting import Fit, fit_candidate
+from twin.analysis.diagnosis.judging import judge, ranked
+from twin.analysis.diagnosis.problem import Problem, candidates_for, long_enough
+from twin.analysis.diagnosis.report import Candidate, Diagnosis, Variant, model_signals
+from twin.effects import ALWAYS_ON
+
+
+def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=None) -> Diagnosis:
+    """Find, name and fit the effects the model lacks (``model_names``: the model's
+    effects, by default the machine's)."""
+    model_names = list(machine.effects) if model_names is None else list(model_names)
+    model_names = [n for n in model_names if n not in ALWAYS_ON]
+    problem = Problem(meas, machine, model_names)
+    baseline = fit_candidate(problem, None, {})
+    sse_given = given_sse(problem)
+    candidates, skipped = long_enough(meas, candidates_for(model_names))
+    found = search(problem, baseline, candidates, max_effects, progress or (lambda s: None))
+    final = Variant("final", problem.machine_with(found.chosen), problem.names_with(found.chosen), found.shift)
+    final_signals = model_signals(problem.evaluators, final)
+    power = problem.measured_power
+    return Diagnosis(
+        measurement=meas.meta.get("source"),
+        model_effects=[*ALWAYS_ON, *model_names],
+        masked_samples=int(meas.meta.get("masked_samples", 0)),
+        nrmse=math.sqrt(max(sse_given, 0) / power),
+        noise_floor_nrmse=problem.noise_floor_nrmse,
+        candidates=found.first_round,
+        unexplained=unexplained_lines(problem, final_signals),
+        verdict=found.verdict,
+        nrmse_after=math.sqrt(max(found.sse, 0) / power),
+        fitted=found.chosen,
+        engine=problem.engine,
+        angle_alignment=problem.evaluators.whole_record(final.names).alignment(),
+        applied=found.applied,
+        notes=found.notes,
+        skipped=skipped,
+        variants=variants(problem, baseline, found.first_round),
+        evaluators=problem.evaluators)
+
+
+def given_sse(problem: Problem) -> float:
+    """The squared error of the model exactly as given (only the rotor-angle alignment fitted)."""
+    names = problem.names_with({})
+    evaluator = problem.evaluator(names)
+    machine = problem.machine_with({})
+    evaluator.align(machine, names)
+    return float(np.sum(evaluator.sse(machine, names)))
+
+
+def variants(problem: Problem, baseline: Fit, candidates: list[Candidate]) -> list[Variant]:
+    """The model as given with the baseline's alignment, then each candidate as fitted."""
+    return [Variant("baseline", problem.machine_with({}), problem.names_with({}), baseline.shift),
+            *[Variant(c.effect, problem.machine_with(c.fit.params), c.fit.names, c.fit.shift) for c in candidates]]
+
+
+# the greedy search ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Found:
+    """What the search found."""
+    verdict: list[str]                 # the chosen effects, in order
+    chosen: dict[str, dict]            # their parameters, and the model's refitted ones
+    sse: float                         # squared error of the model with them
+    shift: tuple[float, ...]           # its alignment
+    first_round: list[Candidate]       # every candidate on top of the model alone, best first
+    applied: dict[str, dict] | None    # the first round's best, polished, with the model's refits
+    notes: list[str]
+
+
+def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: int, say) -> Found:
+    verdict: list[str] = []
+    chosen: dict[str, dict] = {}
+    sse, shift = baseline.sse, baseline.shift
+    first_round: list[Candidate] = []
+    applied, notes = None, []
+    base_sse_of_stretch: dict[tuple, float] = {}
+    for round_ in range(max_effects):
+        todo = [c for c in candidates if c not in verdict and c not in chosen]   # not yet in the model
+        results = fit_round(problem, todo, chosen, verdict, sse, base_sse_of_stretch, say)
+        if round_ == 0:
+            first_round = results
+            candidates = [r.effect for r in results if r.significant]
+        significant = [r for r in results if r.significant]
+        if not significant:
+            break
+        best = significant[0]
+        verdict.append(best.effect)
+        best, chosen, shift, sse = adopt(problem, best, chosen)
+        if round_ == 0:
+            first_round = [best if r.effect == best.effect else r for r in first_round]
+            applied = best.fit.params
+        if not problem.evaluator(best.fit.names).fast:
+            notes.append(f"{best.effect} has no harmonic form: no further effects were searched on top "
+                         "of it (each would need MuJoCo runs)")
+            break
+    return Found(verdict, chosen, sse, shift, first_round, applied, notes)
+
+
+def fit_round(problem: Problem, effects: list[str], chosen: dict, verdict: list[str], sse: float,
+              base_sse_of_stretch: dict, say) -> list[Candidate]:
+    """Each effect fitted on top of the chosen ones and judged; best first."""
+    out = []
+    for effect in effects:
+        say(f"fitting {effect}" + (f" on top of {', '.join(verdict)}" if verdict else ""))
+        fit = fit_candidate(problem, effect, chosen)
+        out.append(assess(problem, fit, chosen, sse, base_sse_of_stretch))
+    return ranked(out)
+
+
+def assess(problem: Problem, fit: Fit, chosen: dict, sse: float, base_sse_of_stretch: dict) -> Candidate:
+    """Judge a fit against the model with the chosen effects (squared error ``sse``), on
+    the stretch of record it was fitted on; its NRMSE there, and the evidence."""
+    evaluator = problem.evaluator(fit.names)
+    base_sse = sse
+    if not problem.covers_record(evaluator):     # judged on the same stretch as its fit
+        key = tuple(sorted(chosen))
+        if key not in base_sse_of_stretch:
+            base_sse_of_stretch[key] = float(np.sum(evaluator.sse(problem.machine_with(chosen),
+                                                                  problem.names_with(chosen))))
+        base_sse = base_sse_of_stretch[key]
+    judgement = judge(problem.noise_seen_by(evaluator), base_sse, fit.sse, fit.n_params)
+    return Candidate(effect=fit.effect, fit=fit, nrmse=math.sqrt(max(fit.sse, 0) / evaluator.measured_power),
+                     significant=judgement.significant, score=judgement.score,
+                     evidence=evidence(problem, chosen, fit))
+
+
+def adopt(problem: Problem, best: Candidate, chosen: dict) -> tuple[Candidate, dict, tuple, float]:
+    """Add the best candidate to the chosen effects and, where fits are fast, refit
+    everything chosen jointly from there (the polish): (best as polished, chosen,
+    alignment, squared error of the model with them)."""
+    chosen = {**chosen, **best.fit.params}
+    shift = best.fit.shift
+    evaluator = problem.evaluator(best.fit.names)
+    sse = best.fit.sse if problem.covers_record(evaluator) else problem.sse(chosen)
+    if not evaluator.fast:
+        return best, chosen, shift, sse
+    polish = fit_candidate(problem, None, chosen)
+    if polish.sse >= best.fit.sse:
+        return best, chosen, shift, sse
+    fit = replace(best.fit, sse=polish.sse, shift=polish.shift, params={**best.fit.params, **polish.params},
+                  fitted={e: polish.params[e] for e in best.fit.fitted})
+    best = replace(best, fit=fit, nrmse=math.sqrt(max(polish.sse, 0) / problem.measured_power))
+    return best, {**chosen, **polish.params}, polish.shift, polish.sse
