@@ -78,16 +78,16 @@ class Simulation:
             names.append("touchdown")   # geometry is always there; see studies_touchdown
         self.effects = build_effects(machine, names, always_on=())
         self.state_layout = []          # (effect name, number of states)
-        names_states = []
+        state_names = []
         for n, e in self.effects.items():
             if e.state_names:
                 self.state_layout.append((n, len(e.state_names)))
-                names_states += [f"{n}.{s}" for s in e.state_names]
-        names_states.append("rotor.angle")
-        self.xml = mjcf.generate(machine, names_states, backup_rings=self.studies_touchdown)
+                state_names += [f"{n}.{s}" for s in e.state_names]
+        state_names.append("rotor.angle")
+        self.xml = mjcf.generate(machine, state_names, backup_rings=self.studies_touchdown)
         m = self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(m)
-        self._lookup(names_states)
+        self._lookup(state_names)
         dt_max = min(self.opt.dt, self.stable_step())
         if self.opt.controller == "digital":
             n_ctrl = max(1, math.ceil((1.0 / self.opt.controller_hz) / dt_max * (1 - 1e-9)))
@@ -113,10 +113,10 @@ class Simulation:
         self._tau_max = None if self.opt.drive == "follow" else self.opt.drive_torque_max
         self._J_p = machine["rotor"]["J_polar"]   # kg m^2, for the drive torque
         self._kernel = None
-        fr = self.effects["touchdown"].p["friction"]
-        for g in range(m.ngeom):   # MuJoCo takes the larger friction of a pair: set both sides
-            if m.geom_contype[g] or m.geom_conaffinity[g]:
-                m.geom_friction[g, 0] = fr
+        friction = self.effects["touchdown"].p["friction"]
+        for geom in range(m.ngeom):   # MuJoCo takes the larger friction of a pair: set both sides
+            if m.geom_contype[geom] or m.geom_conaffinity[geom]:
+                m.geom_friction[geom, 0] = friction
 
     def stable_step(self) -> float:
         """Largest RK4 step, s, that keeps |lambda| dt <= 2.5 for the fastest pole of the
@@ -131,17 +131,17 @@ class Simulation:
         return 2.5 / lam
 
     # set-up ------------------------------------------------------------------------
-    def _lookup(self, names_states):
+    def _lookup(self, state_names):
         m = self.model
         self.body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "rotor")
-        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "rotor")
-        self.qadr, self.vadr = m.jnt_qposadr[jid], m.jnt_dofadr[jid]
-        self.act_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"state_{n}") for n in names_states]
+        joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "rotor")
+        self.qadr, self.vadr = m.jnt_qposadr[joint], m.jnt_dofadr[joint]
+        self.act_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"state_{n}") for n in state_names]
         if -1 in self.act_ids or self.act_ids != list(range(self.act_ids[0], self.act_ids[0] + len(self.act_ids))):
             raise RuntimeError("state actuators are missing or out of order in the MJCF")
         self.act0 = m.actuator_actadr[self.act_ids[0]]
         self.ctrl0 = self.act_ids[0]
-        self.n_states = len(names_states)
+        self.n_states = len(state_names)
         site = lambda n: m.site_pos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n)]
         self.z_sensor = (float(site("sensor1")[2]), float(site("sensor2")[2]))
         self.z_backup = (float(site("bearing1")[2]), float(site("bearing2")[2]))
@@ -196,11 +196,11 @@ class Simulation:
         qvel = np.array([0, 0, 0, 0, 0, w0], float)
         act = np.zeros(self.n_states)
         act[-1] = th0
-        lin_eff = {k: v for k, v in self.effects.items() if k != "touchdown"}
+        linear_effects = {k: v for k, v in self.effects.items() if k != "touchdown"}
         self.start_note = "levitated"
         if w0 > 0 and steady:
-            ss = SteadyState(self.machine, lin_eff, w0, f0, theta0=th0 - w0 * t0)
-            orbit = ss.states(t0 + np.linspace(0, 2 * np.pi / w0, 64))
+            steady_state = SteadyState(self.machine, linear_effects, w0, f0, theta0=th0 - w0 * t0)
+            orbit = steady_state.states(t0 + np.linspace(0, 2 * np.pi / w0, 64))
             reach = max(np.max(np.hypot(orbit[0] + z * orbit[2], orbit[1] + z * orbit[3])) for z in self.z_backup)
             if reach > 0.8 * self.clearance:
                 self.start_note = (f"levitated: the steady orbit ({reach * 1e6:.0f} um) would reach "
@@ -208,9 +208,9 @@ class Simulation:
                 steady = False
         if w0 > 0 and steady:
             self.start_note = "steady state"
-            X = ss.states([t0])[:, 0]
-            x, y, px, py = X[0:4]
-            vx, vy, vpx, vpy = X[4:8]
+            linear = steady_state.states([t0])[:, 0]   # the linear model's 16 states at t0
+            x, y, px, py = linear[0:4]
+            vx, vy, vpx, vpy = linear[4:8]
             # slopes p_x = r02, p_y = r12: small rotation about y by p_x and about x by -p_y
             qrot = np.zeros(4)
             mujoco.mju_euler2Quat(qrot, np.array([-py, px, 0.0]), "XYZ")
@@ -224,7 +224,7 @@ class Simulation:
             R = R.reshape(3, 3)
             w_world = np.array([-vpy, vpx, 0.0]) + w0 * R[:, 2]
             qvel[:2], qvel[3:6] = (vx, vy), R.T @ w_world
-            amb_states = np.column_stack([X[8:12], X[12:16]]).ravel()  # int, filt per radial axis
+            amb_states = np.column_stack([linear[8:12], linear[12:16]]).ravel()  # int, filt per radial axis
             act[0:8] = amb_states
         act[:self.n_states - 1] += self._preload(profile)
         return qpos, qvel, act
@@ -232,12 +232,12 @@ class Simulation:
     def _preload(self, profile) -> np.ndarray:
         """Controller states that carry gravity at the centred rotor (integrators preloaded)."""
         m = self.model
-        g = np.array(m.opt.gravity) * self.machine["rotor"]["mass"]
+        weight = np.array(m.opt.gravity) * self.machine["rotor"]["mass"]   # N
         kern = self.kernel
         at_rest = SpeedProfile(np.array([0.0, 1.0]), [0.0, 0.0], [profile.at(profile.t_start)[4]] * 2)
         kern.load_profile(at_rest)
         n_ctrl = self.n_states - 1
-        int_idx = [i for i in range(n_ctrl) if self._state_name(i) in self._preloadable]
+        integrators = [i for i in range(n_ctrl) if self._state_name(i) in self._preloadable]
         d = self.data
 
         def wrench(states):
@@ -250,15 +250,14 @@ class Simulation:
             return d.xfrc_applied[self.body, :5].copy()
 
         base = np.zeros(n_ctrl)
-        w0 = wrench(base)
-        J = np.empty((5, len(int_idx)))
-        for k, i in enumerate(int_idx):
+        wrench0 = wrench(base)
+        J = np.empty((5, len(integrators)))   # the wrench's Jacobian in the integrators
+        for k, i in enumerate(integrators):
             a = base.copy()
             a[i] = 1.0
-            J[:, k] = wrench(a) - w0
-        target = -np.array([g[0], g[1], g[2], 0.0, 0.0]) - w0
-        sol = np.linalg.lstsq(J, target, rcond=None)[0]
-        base[int_idx] = sol
+            J[:, k] = wrench(a) - wrench0
+        target = -np.array([weight[0], weight[1], weight[2], 0.0, 0.0]) - wrench0
+        base[integrators] = np.linalg.lstsq(J, target, rcond=None)[0]
         return base
 
     @property
@@ -291,7 +290,7 @@ class Simulation:
         recorder = _Recorder(self, n_samples, t_record)
         kern = self.kernel
         kern.load_profile(profile)
-        kern.start_run(recorder.buffer, n_skip, n_samples, recorder.n_rows)
+        kern.start_run(recorder.buffer, n_skip, n_samples, recorder.n_force_rows)
         blocks = _Blocks(on_block, max(1, int(round(block_s * self.opt.fs))), n_samples)
         with _RUN_LOCK:   # the control callback is global: one run at a time in a process
             try:
@@ -326,7 +325,7 @@ class Simulation:
                 n_steps = min(chunk, n_total - step)
                 mujoco.mj_step(m, d, n_steps)
                 step += n_steps
-                recorder.i = kern.samples_recorded
+                recorder.filled = kern.samples_recorded
                 self._check_stable(d)   # MuJoCo resets silently on instability: look every chunk
                 self._check_calls(step)
                 contact_on = self._watch_touchdown(recorder, contact_on)
@@ -363,7 +362,8 @@ class Simulation:
     def _stop_at_touchdown(self, recorder, event: TouchdownEvent):
         """A run that does not study touchdown ends at the first contact, its record cut there."""
         t = event.time_s
-        recorder.i = min(recorder.i, int(np.searchsorted(recorder.t[:recorder.i], t, side="right")))
+        kept = int(np.searchsorted(recorder.t[:recorder.filled], t, side="right"))   # the samples up to t
+        recorder.filled = min(recorder.filled, kept)
         raise SimulationError(
             f"touchdown at t = {t:.4f} s on backup bearing {event.bearing} at {event.angle_deg:.0f} deg (radius "
             f"{event.radius_m * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um); add the effect "
@@ -394,7 +394,7 @@ class _Recorder:
     """The record's channels: one buffer the kernel fills at each sample instant."""
 
     def __init__(self, sim: Simulation, n: int, t_record: float):
-        self.sim, self.n, self.i = sim, n, 0
+        self.sim, self.n_samples, self.filled = sim, n, 0   # samples wanted, and filled so far
         self.t = t_record + np.arange(n) / sim.opt.fs
         self.force_columns = {}
         rows = 0
@@ -404,16 +404,16 @@ class _Recorder:
                     for a in ("x", "y") if p != "axial" else ("z",):
                         self.force_columns[f"force.{e.name}.{p}.{a}"] = len(REC_FIXED) + 3 * rows + "xyz".index(a)
                     rows += 1
-        self.n_rows = rows
+        self.n_force_rows = rows
         self.buffer = np.zeros((len(REC_FIXED) + 3 * rows, n))
         self.events: list[TouchdownEvent] = []
         self.touched = [False, False]
 
     def result(self) -> Result:
-        n = self.i
-        ch = {k: self.buffer[r, :n] for r, k in enumerate(REC_FIXED)}
-        ch.update({k: self.buffer[r, :n] for k, r in self.force_columns.items()})
-        ch["keyphasor"] = keyphasor_from_angle(ch["theta"])
+        n = self.filled
+        channels = {k: self.buffer[r, :n] for r, k in enumerate(REC_FIXED)}
+        channels.update({k: self.buffer[r, :n] for k, r in self.force_columns.items()})
+        channels["keyphasor"] = keyphasor_from_angle(channels["theta"])
         sim = self.sim
         meta = {"machine": sim.machine.source,
                 "effects": {k: dict(v.p) for k, v in sim.effects.items()
@@ -421,8 +421,8 @@ class _Recorder:
                 "fs": sim.opt.fs, "dt": sim.model.opt.timestep, "controller": sim.opt.controller,
                 "start": sim.start_note, "compiled": sim.kernel.compiled,
                 "interpreted_because": sim.kernel.why_interpreted,
-                "complete": n == self.n}
-        return Result(self.t[:n], ch, meta, list(self.events))
+                "complete": n == self.n_samples}
+        return Result(self.t[:n], channels, meta, list(self.events))
 
 
 class _Blocks:
@@ -433,7 +433,7 @@ class _Blocks:
         self.on_block, self.size, self.n_samples, self.sent = on_block, size, n_samples, 0
 
     def send(self, recorder: _Recorder):
-        i = recorder.i
+        i = recorder.filled
         if self.on_block is not None and (i - self.sent >= self.size or (i == self.n_samples and self.sent < i)):
             self.on_block(recorder.result(), self.sent, i)
             self.sent = i

@@ -53,9 +53,16 @@ except ImportError:   # the interpreted path still works
 #   P   floats: the common ones at P_* below, then each law's parameters;
 #   I   integers: the common ones at I_* below (indices, counters, switches).
 # common float block P -------------------------------------------------------------
+# z of probes 1, 2 and backup bearings 1, 2 m, backup clearance m, J_polar kg m^2, drive
+# bandwidth rad/s and torque limit N m, the profile's start and step s, the largest radius at
+# the backup bearings since Python last looked m, the digital tick s, its K_t V/m and tau_d s
 P_ZS1, P_ZS2, P_ZB1, P_ZB2, P_CLEAR, P_JP, P_BW, P_TAUMAX, P_T0, P_H, P_WORST, P_TICK, P_KT, P_TAUD = range(14)
 P_COMMON = 16
 # common int block I ---------------------------------------------------------------
+# qpos/qvel address of the rotor's joint, first state activation and ctrl, rotor body, states;
+# AMB states' offset in x, digital?, in a run?, calls so far, steps per tick and per sample,
+# steps before the record, samples wanted and taken, hold filled?, force rows recorded, no
+# reading laws (set-up)?
 (I_QADR, I_VADR, I_ACT0, I_CTRL0, I_BODY, I_NSTATES, I_AMB, I_DIGITAL, I_RUN, I_CALL,
  I_TICK, I_SAMPLE, I_SKIP, I_NREC, I_IREC, I_HELD, I_NROWS, I_NOREAD) = range(18)
 N_I = 20
@@ -257,10 +264,10 @@ def _tick(x, P, I, held):
     I_n = I_n-1 + T/2 (e_n-1 + e_n), w_n = ((1 - h) w_n-1 + h (e_n-1 + e_n))/(1 + h), h = T/(2 tau_d).
     T (P_TICK) s, K_t V/m, tau_d s; held = (readings m, then I V s and w V per axis)."""
     T_s, K_t, tau_d = P[P_TICK], P[P_KT], P[P_TAUD]
-    o = I[I_AMB]
+    amb0 = I[I_AMB]
     if I[I_HELD] == 0:
         for k in range(AMB_STATES):
-            held[5 + k] = x[o + k]
+            held[5 + k] = x[amb0 + k]
     else:
         h = T_s / (2 * tau_d)
         for a in range(5):
@@ -316,23 +323,24 @@ if numba is not None:
 
 
 # The C callback of a composition: ``d`` is the mjData*; its array pointers sit at the
-# word offsets O_* (see data_offsets), and userdata holds the addresses of the blocks.
+# word offsets O_* (see data_offsets), and userdata holds the sizes of MuJoCo's arrays and
+# the addresses and sizes of the blocks (the slots: Kernel._write_userdata).
 _CALLBACK_SOURCE = """
 def callback(m, d):
-    w = carray(d, N_W, np.int64)
+    words = carray(d, N_W, np.int64)
     t = carray(d, N_W, np.float64)[O_TIME]
-    u = carray(_as_pointer(w[O_USERDATA]), N_USERDATA, np.int64)
+    u = carray(_as_pointer(words[O_USERDATA]), N_USERDATA, np.int64)   # the userdata words
     if u[5] == 0:   # userdata cleared: MuJoCo reset the data after an instability
         return
     f64, i64 = np.float64, np.int64
-    stage(t, carray(_as_pointer(w[O_QPOS]), u[0], f64), carray(_as_pointer(w[O_QVEL]), u[1], f64),
-          carray(_as_pointer(w[O_ACT]), u[2], f64), carray(_as_pointer(w[O_CTRL]), u[3], f64),
-          carray(_as_pointer(w[O_XFRC_APPLIED]), 6 * u[4], f64),
+    stage(t, carray(_as_pointer(words[O_QPOS]), u[0], f64), carray(_as_pointer(words[O_QVEL]), u[1], f64),
+          carray(_as_pointer(words[O_ACT]), u[2], f64), carray(_as_pointer(words[O_CTRL]), u[3], f64),
+          carray(_as_pointer(words[O_XFRC_APPLIED]), 6 * u[4], f64),
           carray(_as_pointer(u[5]), u[6], f64), carray(_as_pointer(u[7]), (u[8], 4), f64),
           carray(_as_pointer(u[9]), u[6], f64), carray(_as_pointer(u[10]), u[11], f64),
           carray(_as_pointer(u[12]), N_I, i64), carray(_as_pointer(u[13]), (7, u[14]), f64),
-          carray(_as_pointer(u[15]), 5 + AMB_STATES, f64), carray(_as_pointer(u[16]), (u[17], u[18]), f64),
-          carray(_as_pointer(u[19]), (2, 4), f64))
+          carray(_as_pointer(u[15]), N_PROBES + AMB_STATES, f64),
+          carray(_as_pointer(u[16]), (u[17], u[18]), f64), carray(_as_pointer(u[19]), (2, 4), f64))
 """
 
 
@@ -342,7 +350,7 @@ def composition_source(calls, laws, compiled: bool, offsets: dict | None, cache:
     is imported by name, others must be put in the namespace as law_k before running it."""
     stage_src = _STAGE_SOURCE
     head = "def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record, touchdown, laws):"
-    assert stage_src.startswith(head), "twin.kernel.stage's signature changed: update composition_source"
+    assert stage_src.startswith(head), "twin.sim.kernel.stage's signature changed: update composition_source"
     stage_src = head.replace(", laws):", "):") + stage_src[len(head):]
     g = globals()
     names = sorted(n for n in stage.__code__.co_names if n in g and n not in ("np", "math"))
@@ -355,7 +363,7 @@ def composition_source(calls, laws, compiled: bool, offsets: dict | None, cache:
     lines += ["", compose(calls), "", stage_src]
     if compiled:
         lines += ["from numba import carray, cfunc, njit, types",
-                  "from twin.sim.kernel import AMB_STATES, N_I, N_USERDATA, _as_pointer", ""]
+                  "from twin.sim.kernel import AMB_STATES, N_I, N_PROBES, N_USERDATA, _as_pointer", ""]
         lines += [f"O_{k.upper()} = {v}" for k, v in sorted(offsets.items())]
         lines += [f"N_W = {max(offsets.values()) + 1}", ""]
         lines += [f'law_{k} = njit(error_model="numpy")(law_{k})' for k in range(len(laws))]
@@ -591,6 +599,9 @@ class Kernel:
         return callback
 
     def _write_userdata(self, m, d):
+        """userdata: 0-4 the sizes of qpos, qvel, act, ctrl and the bodies; then address (and
+        size) of x 5-6, F 7-8, DX 9, P 10-11, I 12, profile 13-14, held 15, record 16-18,
+        touchdown 19 (read by _CALLBACK_SOURCE)."""
         u = d.userdata.view(np.int64)
         u[:] = 0
         u[0:5] = m.nq, m.nv, m.na, m.nu, m.nbody

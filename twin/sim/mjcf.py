@@ -71,8 +71,9 @@ def _stator(machine) -> list[str]:
     parts = [("amb1_stator", g["bearing1_z"], R + machine["amb"]["gap"], 0.02),
              ("amb2_stator", g["bearing2_z"], R + machine["amb"]["gap"], 0.02),
              ("motor_stator", g["motor_z"], mo["stator_bore"] / 2, mo["length"] / 2)]
-    return [f'      <geom name="{name}" type="cylinder" pos="0 0 {_num(z)}" size="{_num(bore + 0.02)} {_num(half_length)}" '
-            'rgba="0.3 0.35 0.5 0.25" group="2"/>' for name, z, bore, half_length in parts]
+    return [f'      <geom name="{name}" type="cylinder" pos="0 0 {_num(z)}" '
+            f'size="{_num(bore + 0.02)} {_num(half_length)}" rgba="0.3 0.35 0.5 0.25" group="2"/>'
+            for name, z, bore, half_length in parts]
 
 
 def _backup_rings(machine) -> list[str]:
@@ -87,8 +88,9 @@ def _backup_rings(machine) -> list[str]:
             phi = 2 * math.pi * k / SEGMENTS
             x, y = r_centre * math.cos(phi), r_centre * math.sin(phi)
             lines.append(
-                f'      <geom name="backup{j}_{k}" type="box" pos="{_num(x)} {_num(y)} {_num(z)}" euler="0 0 {_num(phi)}" '
-                f'size="{_num(RING_THICKNESS / 2)} {_num(half_tangential)} {_num(RING_HALF_WIDTH_AXIAL)}" '
+                f'      <geom name="backup{j}_{k}" type="box" pos="{_num(x)} {_num(y)} {_num(z)}" '
+                f'euler="0 0 {_num(phi)}" size="{_num(RING_THICKNESS / 2)} {_num(half_tangential)} '
+                f'{_num(RING_HALF_WIDTH_AXIAL)}" '
                 f'contype="0" conaffinity="1" friction="0.1 0.005 0.0001" solref="{CONTACT_SOLREF}" '
                 'rgba="0.8 0.5 0.2 1" group="3"/>')
     return lines
