@@ -121,3 +121,30 @@ def test_compositions_are_cached_across_processes_and_an_edited_law_is_recompile
     assert len(files1) == 1 and files2 == files1          # the second process reused it
     assert len(files3) == 2                                 # the edited law is a new composition
     assert any((tmp_path / "cache" / "__pycache__").glob(files1[0][:-3] + ".callback-*.nbi"))
+
+
+CALLS = r"""
+import re
+from twin.core.machine import Machine
+from twin.sim.engine import Options, Simulation
+ir = Simulation(Machine.reference(), ["ump", "anisotropy"], Options(progress=False)).kernel.callback.inspect_llvm()
+functions = re.findall(r"\ndefine [^@]*@([^(]+)\(.*?\n}\n", ir, re.S)
+bodies = re.findall(r"\ndefine [^@]*@[^(]+\(.*?\n}\n", ir, re.S)
+stage = next(body for name, body in zip(functions, bodies) if re.search(r"\d+stageB", name))
+print(sorted({name[:int(n)] for n, name in re.findall(r"call [^@]*@_ZN4twin3sim6kernel(\d+)(\w+)", stage)}))
+"""
+
+
+@pytest.mark.slow
+def test_the_compiled_stage_calls_none_of_its_steps(tmp_path):
+    # the steps of stage are inlined (a call in every stage cost ~3% of a step); only the
+    # work of a sample instant that is not done every step stays out of line
+    import os
+    import subprocess
+    import sys
+
+    not_a_folder = tmp_path / "file"
+    not_a_folder.write_text("")   # no cache: numba keeps the IR of what it compiles
+    out = subprocess.run([sys.executable, "-c", CALLS], env=dict(os.environ, TWIN_CACHE_DIR=str(not_a_folder)),
+                         capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "['_record', '_tick']"

@@ -74,9 +74,10 @@ N_PROBES = 5           # readings x1, y1, x2, y2, z
 
 # the law of one stage (numba-compiled or interpreted) --------------------------------
 def _inlined(fn):
-    """A step of ``stage``, compiled into it (numba's inline="always"): LLVM leaves calls
-    that pass arrays out of line, and a call with its reference counting in every stage
-    costs a few per cent of a step."""
+    """A step of ``stage`` compiled into it (numba's inline="always"). LLVM inlines the small
+    steps (plain ``helper``s) by itself but left these out of line, and a call in every
+    stage cost ~3% of a step. Compiled, stage calls only the laws,
+    _tick and _record (tests/test_kernel.py checks it)."""
     if numba is None:
         return fn
     return numba.njit(error_model="numpy", inline="always")(fn)
@@ -108,7 +109,7 @@ def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record,
 _STAGE_SOURCE = inspect.getsource(stage)   # read now, while the file is the one loaded
 
 
-@_inlined
+@helper
 def _count_call(I):
     """Count the call during a run; (first stage of a step?, step number)."""
     if I[I_RUN] != 1:
@@ -150,7 +151,7 @@ def profile_at(table, t0, h, t):
             table[6, i] + math.pi * (f * tau + 0.5 * df * tau * tau), f + df * tau)
 
 
-@_inlined
+@helper
 def _follow_profile(profile, P, t, x):
     """The profile's acceleration and slip into x; (reference angle, reference speed)."""
     theta_ref, omega_ref, alpha, slip_angle, slip = profile_at(profile, P[P_T0], P[P_H], t)
@@ -158,7 +159,7 @@ def _follow_profile(profile, P, t, x):
     return theta_ref, omega_ref
 
 
-@_inlined
+@helper
 def _read_probes(x, P):
     """What the probes see of the rotor (the reading laws then add to it)."""
     x[READ], x[READ + 1] = station(x, P[P_ZS1])
@@ -177,7 +178,7 @@ def _sample_instant(x, DX, P, I, held, touchdown, step):
         DX[READ + r] = x[READ + r]
 
 
-@_inlined
+@helper
 def _hold_controller_view(x, I, held):
     """Zero-order hold: a digital controller sees the readings and states of its last tick."""
     if I[I_DIGITAL] == 1 and I[I_HELD] == 1:
@@ -187,7 +188,7 @@ def _hold_controller_view(x, I, held):
             x[I[I_AMB] + k] = held[N_PROBES + k]
 
 
-@_inlined
+@helper
 def _clear_forces(F):
     for r in range(F.shape[0]):
         F[r, 0] = F[r, 1] = F[r, 2] = F[r, 3] = 0.0
@@ -210,7 +211,7 @@ def _net_wrench(x, F):
     return Fx, Fy, Fz, Tx, Ty, Tz
 
 
-@_inlined
+@helper
 def _drive_torque(x, P, theta_ref, omega_ref):
     """The drive about the spin axis, N m: J_p (alpha_ref + 2 bw dw + bw^2 dtheta), a critically
     damped follower of bandwidth bw rad/s (twin.sim.engine), torque-limited for the speed drive."""
@@ -482,6 +483,7 @@ class Kernel:
         self.compiled = self._composition.compiled
         self.why_interpreted = self._composition.why_interpreted
         self.stage = self._composition.stage
+        self.callback = self._composition.callback   # the numba cfunc (None: interpreted)
 
     # the engine's settings, by name ---------------------------------------------------
     def set_layout(self, qadr: int, vadr: int, act0: int, ctrl0: int, body: int, n_states: int,
@@ -588,7 +590,7 @@ class Kernel:
             off = data_offsets(d)
             if off == data_offsets(None) and m.nuserdata >= N_USERDATA:
                 self._write_userdata(m, d)
-                return self._composition.callback.ctypes
+                return self.callback.ctypes
             warnings.warn("twin: unexpected mjData layout; the laws run interpreted (slow)")
             self.compiled, self.why_interpreted = False, "unexpected mjData layout"
         arrays = (self.x, self.F, self.DX, self.P, self.I, self.profile, self.held, self.record, self.touchdown)
