@@ -207,3 +207,24 @@ def test_a_users_own_effect_joins_the_diagnosis(tmp_path):
         assert params(rep, "cross_stiffness_test")["k_xy"] == pytest.approx(15000, rel=0.1)
     finally:
         unregister("cross_stiffness_test")
+
+
+def test_the_diagnosis_never_asks_which_evaluator_it_has():
+    """No isinstance/hasattr in the diagnosis, and no private attribute of another object."""
+    import ast
+    import twin.analysis.diagnosis as package
+    for path in Path(package.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        asked = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+        assert not asked & {"isinstance", "hasattr", "getattr"}, path.name
+        private = [n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr.startswith("_")
+                   and not n.attr.startswith("__") and not (isinstance(n.value, ast.Name) and n.value.id == "self")]
+        assert not private, (path.name, private)
+
+
+def test_both_evaluators_implement_the_interface():
+    from twin.analysis.evaluator import Evaluator
+    from twin.analysis.harmonic_evaluator import HarmonicEvaluator
+    from twin.analysis.time_domain_evaluator import TimeDomainEvaluator
+    for cls in (HarmonicEvaluator, TimeDomainEvaluator):
+        assert issubclass(cls, Evaluator) and not cls.__abstractmethods__, cls

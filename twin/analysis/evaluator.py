@@ -20,6 +20,7 @@ from typing import Callable, ClassVar
 import numpy as np
 
 from twin.core.catalogue import ALWAYS_ON
+from twin.core.result import Result
 
 #: effects a model never builds as added effects: the always-on ones (each evaluator's
 #: model has them anyway) and the backup bearings' contact
@@ -44,7 +45,7 @@ class Evaluator(ABC):
     refine_starts: ClassVar[int]
     max_trials: ClassVar[int]
 
-    meas: object                     # the record (a twin.core.result.Result) or the stretch held against
+    meas: Result                     # the record, or the stretch of it, the model is held against
     measured_power: float            # sum of the de-meaned record's squares over channels and kept samples, m^2
 
     # the model and its error -------------------------------------------------------

@@ -64,12 +64,11 @@ class HarmonicEvaluator(Evaluator):
         self.order = np.array([k + 2 * m for k, m in self.nodes], float)   # d nu / d omega
         self.mask = meas.mask        # samples kept (False: a masked dropout)
         w = np.ones(len(meas)) if self.mask is None else self.mask.astype(float)
-        self.w = w
-        mt = meas.displacements()
-        mt = (mt - (mt * w).sum(axis=1, keepdims=True) / w.sum()) * w
-        self.mt = mt
-        self.m2 = np.sum(mt ** 2, axis=1)
-        self.measured_power = float(self.m2.sum())
+        self.weights = w
+        measured = meas.displacements()
+        self.measured = (measured - (measured * w).sum(axis=1, keepdims=True) / w.sum()) * w   # de-meaned, kept
+        self.measured_power_channels = np.sum(self.measured ** 2, axis=1)
+        self.measured_power = float(self.measured_power_channels.sum())
         t = meas.t
         self.tc = 0.5 * (t[0] + t[-1])
         self.h = float(np.median(np.diff(t)))
@@ -87,19 +86,19 @@ class HarmonicEvaluator(Evaluator):
         """B = E^H m at spin omega; with ``expansions`` also the terms of B's expansion in
         a small change of omega (t - t_c)^1, ^2, so that aligning costs no new projections."""
         self.nu = self._nu(omega)
-        t, mt = self.meas.t, self.mt
+        t, measured = self.meas.t, self.measured
         B = np.zeros((len(self.nodes), 4), complex)
         B1, B2 = np.zeros_like(B), np.zeros_like(B)
         for a in range(0, len(t), CHUNK):
             tt = t[a:a + CHUNK]
             E = np.exp(-1j * np.outer(tt, self.nu))
-            block = mt[:, a:a + CHUNK].T
+            block = measured[:, a:a + CHUNK].T
             B += E.T @ block
             if expansions:
                 dt = (tt - self.tc)[:, None]
                 B1 += (E * dt).T @ block
                 B2 += (E * dt * dt).T @ block
-        self.B, self._omega_B = B, omega
+        self.B = B
         if expansions:
             self._B0, self._B1, self._B2, self._omega0 = B, B1, B2, omega
         self.G = self._gram(t)
@@ -115,7 +114,7 @@ class HarmonicEvaluator(Evaluator):
         with masked samples, summed over the kept ones (once: the basis then stays put)."""
         if self.mask is not None:
             if self._G_masked is None:
-                w = self.w
+                w = self.weights
                 G = np.zeros((len(self.nu), len(self.nu)), complex)
                 mu = np.zeros(len(self.nu), complex)
                 for a in range(0, len(t), CHUNK):
@@ -216,7 +215,7 @@ class HarmonicEvaluator(Evaluator):
     def sse_of(self, Y: np.ndarray) -> np.ndarray:
         cross = np.real(np.sum(self.B.conj() * Y, axis=0))
         quad = np.real(np.sum(Y.conj() * (self.G @ Y), axis=0))
-        return self.m2 - 2 * cross + quad
+        return self.measured_power_channels - 2 * cross + quad
 
     def signals(self, machine, names) -> np.ndarray:
         return self.steady_state(machine, names).readings(self.meas.t)

@@ -113,21 +113,21 @@ def _revolution_windows(theta, revs=ORBIT_REVS):
     return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b - a > 3]
 
 
-def log_signals(R: Recording, t, sig: np.ndarray, kind: str):
+def log_signals(R: Recording, t, signals: np.ndarray, kind: str):
     for i, c in enumerate(CHANNELS):
-        R.scalars(f"/signals/{c}/{kind}", t, sig[i] * UM, COLOURS.get(kind), f"{c} {kind} (um)")
+        R.scalars(f"/signals/{c}/{kind}", t, signals[i] * UM, COLOURS.get(kind), f"{c} {kind} (um)")
 
 
-def log_orbits(R: Recording, t, sig: np.ndarray, theta, kind: str):
+def log_orbits(R: Recording, t, signals: np.ndarray, theta, kind: str):
     """Raw and 1X-filtered orbits per revolution window, with the keyphasor dot."""
     wins = _revolution_windows(theta)
     if not wins:
         return
     colour = COLOURS.get(kind, (100, 100, 100))
-    X1 = [analysis.one_x(sig[i], theta) for i in range(4)]
+    X1 = [analysis.one_x(signals[i], theta) for i in range(4)]
     for p, (a, b) in ((1, (0, 1)), (2, (2, 3))):
         tm = [t[s] for s, _ in wins]
-        raw = [np.column_stack([sig[a][s:e], -sig[b][s:e]]) * UM for s, e in wins]
+        raw = [np.column_stack([signals[a][s:e], -signals[b][s:e]]) * UM for s, e in wins]
         fx = [np.column_stack([np.real(X1[a] * np.exp(1j * theta[s:e])),
                                -np.real(X1[b] * np.exp(1j * theta[s:e]))]) * UM for s, e in wins]
         R.strips(f"/orbit/plane{p}/{kind}", tm, raw, colour)
@@ -136,21 +136,21 @@ def log_orbits(R: Recording, t, sig: np.ndarray, theta, kind: str):
         R.points(f"/orbit/plane{p}/{kind}_keyphasor", tm, np.array([r[0] for r in raw]), colour, radius=1.2)
 
 
-def log_envelope(R: Recording, t, sig: np.ndarray, theta, kind: str):
+def log_envelope(R: Recording, t, signals: np.ndarray, theta, kind: str):
     wins = _revolution_windows(theta, revs=1)
     if not wins:
         return
     tm = np.array([0.5 * (t[s] + t[e - 1]) for s, e in wins])
     for i, c in enumerate(CHANNELS):
-        pp = np.array([np.ptp(sig[i][s:e]) for s, e in wins]) * UM
+        pp = np.array([np.ptp(signals[i][s:e]) for s, e in wins]) * UM
         R.scalars(f"/envelope/{c}/{kind}", tm, pp, COLOURS.get(kind), f"{c} {kind} pk-pk (um)")
 
 
-def log_spectrum(R: Recording, sig: np.ndarray, fs: float, f_rot: float, f_slip: float, kind: str, peaks=False):
+def log_spectrum(R: Recording, signals: np.ndarray, fs: float, f_rot: float, f_slip: float, kind: str, peaks=False):
     rr = R.rr
     span = SPECTRUM_SPAN * f_rot
     for p, (a, b) in ((1, (0, 1)), (2, (2, 3))):
-        f, A = analysis.full_spectrum(sig[a], sig[b], fs, pad=2)
+        f, A = analysis.full_spectrum(signals[a], signals[b], fs, pad=2)
         m = np.abs(f) <= span
         f, A = f[m], A[m] * UM
         step = max(1, len(f) // 20000)
@@ -217,11 +217,11 @@ def save_simulation(res, path, machine=None, url=None):
 
 
 def write_simulation(R, res, t_offset: float = 0.0):
-    sig = res.displacements()
+    signals = res.displacements()
     t = res.t + t_offset
-    log_signals(R, t, sig, "model")
-    log_orbits(R, t, sig, res["theta"], "model")
-    log_envelope(R, t, sig, res["theta"], "model")
+    log_signals(R, t, signals, "model")
+    log_orbits(R, t, signals, res["theta"], "model")
+    log_envelope(R, t, signals, res["theta"], "model")
     log_operating(R, t, res)
 
 
@@ -295,17 +295,17 @@ def save_diagnosis(meas, diagnosis, path, url=None):
         best_name = diagnosis.verdict[0] if diagnosis.verdict else "baseline"
         best = dict(variants)[best_name]
         _write_compare(R, meas, best)
-        for k, (name, sig) in enumerate(variants):
+        for k, (name, signals) in enumerate(variants):
             col = VARIANT_COLOURS[k % len(VARIANT_COLOURS)]
             for i, c in enumerate(CHANNELS):
-                R.scalars(f"/signals/{c}/variants/{name}", t, sig[i] * UM, col, f"{c} model: {name} (um)")
-        nr = [diagnosis.nrmse] + [diagnosis.candidate(n).nrmse for n, _ in variants[1:]]
+                R.scalars(f"/signals/{c}/variants/{name}", t, signals[i] * UM, col, f"{c} model: {name} (um)")
+        nrmse = [diagnosis.nrmse] + [diagnosis.candidate(n).nrmse for n, _ in variants[1:]]
         R.rec.log("/error/nrmse", rr.SeriesLines(colors=[(214, 39, 40)], names=["NRMSE"]), static=True)
-        R.rec.send_columns("/error/nrmse", indexes=[rr.TimeColumn("variant", sequence=np.arange(len(nr)))],
-                           columns=rr.Scalars.columns(scalars=np.array(nr)))
-        R.static("/error/nrmse_by_variant", rr.BarChart(np.array(nr)))
+        R.rec.send_columns("/error/nrmse", indexes=[rr.TimeColumn("variant", sequence=np.arange(len(nrmse)))],
+                           columns=rr.Scalars.columns(scalars=np.array(nrmse)))
+        R.static("/error/nrmse_by_variant", rr.BarChart(np.array(nrmse)))
         R.static("/error/variants", rr.TextDocument(
-            "\n".join(f"{k}: {n}  NRMSE {v:.4f}" for k, ((n, _), v) in enumerate(zip(variants, nr)))))
+            "\n".join(f"{k}: {n}  NRMSE {v:.4f}" for k, ((n, _), v) in enumerate(zip(variants, nrmse)))))
         R.close(blueprint(with_error=True))
     except BaseException:
         R.abort()

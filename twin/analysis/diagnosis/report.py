@@ -10,6 +10,7 @@ from twin.analysis.diagnosis.evidence import UnexplainedLine
 from twin.analysis.diagnosis.fitting import Fit
 from twin.analysis.diagnosis.problem import SkippedEffect
 from twin.analysis.evaluate import Evaluators
+from twin.core.machine import Machine
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ class Variant:
     """A model variant as fitted: its machine, the effects it runs, and its rotor-angle
     alignment (shifts in units of the evaluator's bounds; () when it needs none)."""
     name: str
-    machine: object
+    machine: Machine
     names: list[str]
     shift: tuple[float, ...]
 
