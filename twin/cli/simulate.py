@@ -5,7 +5,7 @@ from twin.cli.options import machine_from_args, machine_opts, run_output_opts
 from twin.cli.running import effect_values, run_to_outputs
 from twin.core.errors import UsageError
 from twin.io.output import refuse_overwrite
-from twin.sim.engine import Options
+from twin.sim.engine import DEFAULT_CONTROLLER_HZ, Options, controller_options
 
 NAME = "simulate"
 
@@ -17,8 +17,12 @@ def add_parser(sub) -> None:
     s.add_argument("--rpm-end", type=float, help="end speed of a linear ramp, rpm")
     s.add_argument("--duration", type=float, default=4.0, help="recorded time, s (default 4)")
     s.add_argument("--fs", type=float, default=5000.0, help="sampling rate, Hz (default 5000)")
-    s.add_argument("--controller", choices=("continuous", "digital"), default="continuous")
-    s.add_argument("--controller-hz", type=float, default=20000.0, help="digital controller rate, Hz (>= 10000)")
+    s.add_argument("--controller", choices=("continuous", "digital"),
+                   help="the control law (default: the machine's: digital when its controller.sample_rate_hz "
+                        "is set, else continuous)")
+    s.add_argument("--controller-hz", type=float,
+                   help="digital controller rate, Hz (>= 10000; default: the machine's "
+                        f"controller.sample_rate_hz, else {DEFAULT_CONTROLLER_HZ:g})")
     s.add_argument("--dt", type=float, default=1e-4, help="largest integration step, s")
     run_output_opts(s, settle=3.0)
     s.set_defaults(func=run)
@@ -30,17 +34,21 @@ def run(args) -> int:
     machine, names = machine_from_args(args)
     if args.duration <= 0 or args.fs <= 0 or args.rpm <= 0:
         raise UsageError("--rpm, --duration and --fs must be above zero")
-    opts = Options(fs=args.fs, controller=args.controller, controller_hz=args.controller_hz, dt=args.dt)
+    opts = controller_options(machine, Options(fs=args.fs, controller=args.controller,
+                                               controller_hz=args.controller_hz, dt=args.dt))
     return run_to_outputs(args, machine, names, NAME, rpm=args.rpm, rpm_end=args.rpm_end,
-                          duration=args.duration, options=opts, sidecar=describe_run(args, machine, names))
+                          duration=args.duration, options=opts, sidecar=describe_run(args, machine, names, opts))
 
 
-def describe_run(args, machine, names) -> dict:
+def describe_run(args, machine, names, opts) -> dict:
     """The sidecar of a simulated measurement: how it was made."""
     effects = effect_values(machine, names)
     speed = f"{args.rpm:g} rpm" if args.rpm_end is None else f"a ramp {args.rpm:g} -> {args.rpm_end:g} rpm"
+    digital = opts.controller == "digital"
+    law = f"a digital controller at {opts.controller_hz:g} Hz" if digital else "the continuous controller"
     return {"description": f"twin simulate: {speed}, {args.duration:g} s at {args.fs:g} Hz, "
-                           f"effects {', '.join(effects)}; sensor noise {args.noise_um:g} um RMS.",
+                           f"effects {', '.join(effects)}, {law}; sensor noise {args.noise_um:g} um RMS.",
             "speed_rpm": args.rpm, "speed_rpm_end": args.rpm_end, "sampling_hz": args.fs,
-            "machine": machine.source, "effects": effects, "noise_um_rms": args.noise_um,
+            "machine": machine.source, "effects": effects, "controller": opts.controller,
+            "controller_hz": opts.controller_hz if digital else None, "noise_um_rms": args.noise_um,
             "offset_um_max": args.offset_um, "seed": args.seed, "settle_s": args.settle}

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
@@ -23,8 +23,12 @@ class Key:
     hi: float | None = None
     lo_open: bool = True  # lo excluded when True
     hi_open: bool = False
+    optional: bool = False  # may be left out (the section's table then lacks it)
+    or_zero: bool = False   # 0 is allowed besides the range (0 = "off")
 
     def describe(self) -> str:
+        if self.or_zero:
+            return f"0 or {replace(self, or_zero=False).describe()}"
         if self.lo is None and self.hi is None:
             return "any value"
         lo = "-inf" if self.lo is None else f"{self.lo:g}"
@@ -34,6 +38,8 @@ class Key:
     def ok(self, v: float) -> bool:
         if not math.isfinite(v):
             return False
+        if self.or_zero and v == 0:
+            return True
         if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
             return False
         if self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi):
@@ -43,6 +49,8 @@ class Key:
 
 POS = Key("float", 0.0)
 ANY = Key("float")
+# PHYSICS.md: a digital form of the controller must run at 10 kHz or faster
+MIN_CONTROLLER_HZ = 10000.0
 SCHEMA: dict[str, dict[str, Key]] = {
     "rotor": {"mass": POS, "J_transverse": POS, "J_polar": POS, "length": POS, "radius": POS},
     "geometry": {
@@ -53,6 +61,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "controller": {
         "gain": POS, "reset_time": POS, "prediction_time": Key("float", 0.0, lo_open=False),
         "derivative_time_constant": POS, "sensor_gain": POS, "amplifier_gain": POS,
+        # the digital controller's sampling rate, Hz; absent or 0: the continuous law
+        "sample_rate_hz": Key("float", MIN_CONTROLLER_HZ, lo_open=False, optional=True, or_zero=True),
     },
     "motor": {
         "pole_pairs": Key("int", 1, lo_open=False), "parallel_paths": Key("int", 1, lo_open=False),
@@ -110,6 +120,8 @@ def validate(raw: dict) -> dict:
         out[section] = {}
         for k, spec in keys.items():
             if k not in table:
+                if spec.optional:
+                    continue
                 raise MachineError(f"missing key {section}.{k}")
             out[section][k] = _check_value(f"{section}.{k}", spec, table[k])
     g = out["geometry"]
@@ -215,6 +227,12 @@ class Machine:
         mo = self["motor"]
         R = mo["rotor_diameter"] / 2
         return mo["flux_ratio"] * MU0 * math.pi * R * self.M0 ** 2 * mo["length"] / (2 * mo["air_gap"] ** 3)
+
+    @property
+    def controller_hz(self) -> float:
+        """Sampling rate of the digital controller, Hz (controller.sample_rate_hz); 0.0 when
+        the machine's controller is the continuous law (the key absent or 0)."""
+        return self["controller"].get("sample_rate_hz", 0.0)
 
     def unbalance_kgm(self, plane: int) -> complex:
         """Rotor-fixed unbalance of plane 1 or 2 as U_x + j U_y, kg m (1 g mm = 1e-6 kg m)."""

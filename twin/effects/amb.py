@@ -4,6 +4,8 @@ F = k_s X_b + k_i i_c  (paper eq12, linearised about the centred, biased state)
 i_c = -K_a K_c [e + (1/T_i) int e dt + T_d e_f'],  e = K_t x_s,  e_f' = s/(1 + tau_d s) e
 Internal states per axis: the integral I = int e dt (V s) and the filter state w (V)
 with dw/dt = (e - w)/tau_d, so that e_f' = (e - w)/tau_d.
+The law is continuous; a machine whose controller.sample_rate_hz is set runs it digitally
+(twin.sim.kernel's ``_tick``), and the linear part says so.
 Axes: x1, y1, x2, y2 (radial, bearings 1 and 2) and z (the axial bearing, an assumed
 PID with the same gains at the centre of gravity).
 """
@@ -57,9 +59,11 @@ class AMB(Effect):
         self.z_b = (g["bearing1_z"], g["bearing2_z"])
         self.k_s, self.k_i = machine.k_s, machine.k_i
         self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d = pid_constants(machine)
+        self.sample_rate_hz = machine.controller_hz   # 0: continuous
 
     def law_params(self, at):
         return [*self.z_b, self.k_s, self.k_i, self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d, at["amb"]]
 
     def linear_part(self):
-        return [Suspension(self.z_b, self.k_s, self.k_i, self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d)]
+        return [Suspension(self.z_b, self.k_s, self.k_i, self.K_t, self.K_ac, self.inv_ti, self.t_d, self.tau_d,
+                           self.sample_rate_hz)]

@@ -18,7 +18,12 @@ class Suspension:
     F = k_s X_b + k_i i_c at the two bearing stations z_b (m), with the PID current
     i_c = -K_a K_c [e + I/T_i + T_d (e - w)/tau_d] on the probe reading e = K_t x_s
     (twin.effects.amb). Units: k_s N/m, k_i N/A, K_t V/m, K_ac = K_a K_c A/V,
-    inv_ti = 1/T_i 1/s, t_d = T_d s, tau_d s."""
+    inv_ti = 1/T_i 1/s, t_d = T_d s, tau_d s.
+
+    ``sample_rate_hz`` > 0: the controller is digital, as twin.sim.kernel's ``_tick`` runs
+    it: every T = 1/sample_rate_hz the reading is sampled, I and w are stepped by Tustin's
+    rule and the current is held until the next sample (zero-order hold). 0: the
+    continuous law."""
     z_b: tuple[float, float]
     k_s: float
     k_i: float
@@ -27,6 +32,7 @@ class Suspension:
     inv_ti: float
     t_d: float
     tau_d: float
+    sample_rate_hz: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,17 @@ Unbalance and runout drive the orders k at m = 0. The turning part of the pull,
 F = P(t) d, P(t) = P+ e^{2 j Omega_s t} + P- e^{-2 j Omega_s t}, moves energy from node
 (k, m) to (k, m +- 1): unbalance at 1X gives the field frequency f + f_slip (k = -1, m = 1),
 which beats against 1X at f_slip.
+
+A digital controller (the Suspension's sample_rate_hz; twin.sim.kernel's ``_tick``)
+samples the readings every T, steps its PID by Tustin's rule and holds the current. The
+rotor then sees, at each line nu, the discrete PID's response C_d(e^{j nu T}) times the
+hold (1 - e^{-j nu T})/(j nu T) = e^{-j nu T/2} sin(nu T/2)/(nu T/2): the model's
+``loop_matrix`` at nu. The hold also puts the line's current at nu + 2 pi k/T (k != 0), smaller by
+nu/|nu + 2 pi k/T| (1.7e-3 for 33 Hz at 20 kHz), and the rotor answers a force there
+as a bare mass: a displacement 7e-9 of the line's on the reference machine at 2000 rpm
+and 20 kHz (3e-8 at 6000 rpm; it grows as T^3, 3e-7 at 10 kHz and 6000 rpm), which the
+samples fold back onto nu and which is left out. The controller states I, w of
+``states`` are then their values just after a sample at t.
 """
 from __future__ import annotations
 
@@ -64,11 +75,12 @@ class SteadyState:
             readings[self.index[(t.order, 0)]] += c
             readings[self.index[(-t.order, 0)]] += np.conj(c)
         if added:    # the controller acts on the reading
-            inputs += readings @ model.B_reading.T
+            inputs += model.reading_inputs(self.nu, readings)
         return inputs, readings
 
     def _solve_at_nodes(self, inputs, pulls):
-        """The resolvent (j nu I - A)^-1 at every node in one batched solve, applied to the
+        """The resolvent (j nu I - A)^-1 (the model's ``loop_matrix``, a digital controller's
+        when it is digital) at every node in one batched solve, applied to the
         direct inputs and to a unit force (F_x, F_y) at each pull's station: (states of
         the direct response (nodes, 16), states per pull force (nodes, 16, 2 pulls) or None)."""
         nn = len(self.nodes)
@@ -76,7 +88,7 @@ class SteadyState:
         if pulls:
             B_pulls = np.hstack([self.model.B_force(t.z) for t in pulls])
             rhs = np.concatenate([rhs, np.broadcast_to(B_pulls, (nn, NS, B_pulls.shape[1]))], axis=2)
-        sol = np.linalg.solve(1j * self.nu[:, None, None] * np.eye(NS)[None] - self.model.A[None], rhs)
+        sol = np.linalg.solve(self.model.loop_matrix(self.nu), rhs)
         return sol[:, :, 0], (sol[:, :, 1:] if pulls else None)
 
     def _pull_coupling(self, pulls, X_direct, X_per_pull_force) -> np.ndarray:

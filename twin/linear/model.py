@@ -10,6 +10,16 @@ with Q = sum over stations of (F_x, F_y, z F_x, z F_y).
 State: (q, q', I_a, w_a) with the PID integral I and filter state w of the four
 radial axes a = x1, y1, x2, y2 (see twin.effects.amb). 16 states.
 
+A digital controller (the Suspension's sample_rate_hz > 0, as twin.sim.kernel's ``_tick``
+runs it: sample every T, Tustin's rule on I and w, zero-order hold of the current) has
+two descriptions here: ``loop_matrix`` at a frequency nu (Tustin's s_T = (2j/T) tan(nu T/2)
+for j nu in the controller's rows, the hold's (1 - e^{-j nu T})/(j nu T) on the current),
+exact but for the hold's aliases (twin.linear.harmonic), which the harmonic steady state
+solves; and ``sampled_map``, the loop from one sample to the next with the rotor under
+the held current integrated exactly, whose eigenvalues mu give the modes,
+lambda = ln(mu)/T (Floquet exponents, exact). The two agree on the rotor modes to 4e-11
+at 20 kHz (tests/test_digital_controller.py). ``A`` stays the continuous law's.
+
 A turning pull (the motor's) F = k_c (u . d) u splits (complex coordinates,
 u = e^{j theta_s}) into an isotropic part k_c d / 2, which is time-invariant and belongs
 here, and a turning part k_c conj(d) e^{2 j theta_s} / 2, which twin.linear.harmonic
@@ -21,6 +31,7 @@ from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
+from scipy.linalg import expm
 
 from twin.effects.linear_terms import GainFactors, PullFactor, Stiffness, Suspension, TurningPull
 
@@ -59,6 +70,8 @@ class LinearModel:
             raise ValueError(f"the linear model needs exactly one Suspension term (the magnetic bearings), "
                              f"got {len(suspensions)}")
         self.suspension = suspensions[0]
+        rate = self.suspension.sample_rate_hz
+        self.T = 1.0 / rate if rate > 0 else 0.0   # the digital controller's sample period s; 0: continuous
         self.gains = np.ones(4)           # controller gain factors of x1, y1, x2, y2
         for t in self.declared(GainFactors):
             self.gains = self.gains * np.asarray(t.factors, float)
@@ -118,6 +131,84 @@ class LinearModel:
         Br[12:16] = a.K_t * np.eye(4) / a.tau_d
         self.B_reading = Br
         self._Minv = Minv
+        # the part of A through the control current (all of the controller states' columns of
+        # the rotor rows, and the current's share of the q columns), which a hold delays
+        Ac = np.zeros((NS, NS))
+        Ac[4:8, 0:4] = Minv @ Tb.T @ (a.k_i * Ki_q)
+        Ac[4:8, 8:16] = A[4:8, 8:16]
+        self._A_current, self._A_rest = Ac, A - Ac
+        self._B_current = Minv @ Tb.T * a.k_i            # 4x4: q'' per ampere of the axes' currents
+        self._Ki = (Ki_q, Ki_I, Ki_w)
+
+    @property
+    def sampled(self) -> bool:
+        """Whether the controller is digital (the Suspension's sample_rate_hz > 0)."""
+        return self.T > 0
+
+    def _tustin_and_hold(self, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(s_T = (2j/T) tan(nu T/2), hold (1 - e^{-j nu T})/(j nu T)) at the frequencies nu."""
+        half = 0.5 * nu * self.T
+        s_T = 2j / self.T * np.tan(half)
+        hold = np.exp(-1j * half) * np.sinc(half / np.pi)   # sinc(x) = sin(pi x)/(pi x)
+        return s_T, hold
+
+    def loop_matrix(self, nu) -> np.ndarray:
+        """The loop at each frequency nu (rad/s), (len(nu), 16, 16): the steady response to
+        an input b e^{j nu t} is the solution X of loop_matrix X = b.
+
+        Continuous: j nu I - A. Digital: the controller's rows with Tustin's s_T for j nu
+        (its states are then their values at the samples) and the current scaled by the
+        hold; the lines the hold adds at nu + 2 pi k/T (k != 0) are left out
+        (twin.linear.harmonic says how small they are). A complex nu = -j s evaluates the
+        loop at s (the Laplace variable: zero determinant at a pole)."""
+        nu = np.asarray(nu)
+        if not self.sampled:
+            return 1j * nu[:, None, None] * np.eye(NS)[None] - self.A[None]
+        s_T, hold = self._tustin_and_hold(nu)
+        diag = np.concatenate([np.broadcast_to(1j * nu[:, None], (len(nu), 8)),
+                               np.broadcast_to(s_T[:, None], (len(nu), 8))], axis=1)
+        out = -self._A_rest[None] - hold[:, None, None] * self._A_current[None]
+        out[:, np.arange(NS), np.arange(NS)] += diag
+        return out
+
+    def reading_inputs(self, nu, readings: np.ndarray) -> np.ndarray:
+        """The inputs (len(nu), 16) of additions to the probe readings (len(nu), 4) at the
+        frequencies nu: the controller acts on them (through the hold when digital)."""
+        if not self.sampled:
+            return readings @ self.B_reading.T
+        _, hold = self._tustin_and_hold(np.asarray(nu))
+        B = np.broadcast_to(self.B_reading, (len(hold), NS, 4)).astype(complex)
+        B[:, 4:8] *= hold[:, None, None]
+        return np.einsum("nsr,nr->ns", B, readings)
+
+    def sampled_map(self) -> np.ndarray:
+        """The digital loop from one sample to the next, 16x16: (q, q', I, w) just after
+        sample n (I and w stepped on the reading of sample n) to the same just after n + 1.
+
+        The rotor under the held current is integrated exactly (the zero-order hold's
+        matrix exponential); the controller steps as twin.sim.kernel's ``_tick``:
+        I_n+1 = I_n + T/2 (e_n + e_n+1), w_n+1 = ((1 - h) w_n + h (e_n + e_n+1))/(1 + h),
+        h = T/(2 tau_d), e = K_t x_s."""
+        a, T = self.suspension, self.T
+        Ki_q, Ki_I, Ki_w = self._Ki
+        aug = np.zeros((12, 12))                         # (q, q', current) with the current held
+        aug[0:8, 0:8] = self._A_rest[0:8, 0:8]
+        aug[4:8, 8:12] = self._B_current
+        E = expm(aug * T)
+        Phi, Gamma = E[0:8, 0:8], E[0:8, 8:12]
+        U = np.hstack([Ki_q, np.zeros((4, 4)), Ki_I, Ki_w])   # the current after the sample, from the state
+        mech = np.hstack([Phi, np.zeros((8, 8))]) + Gamma @ U  # rotor states at the next sample
+        e_now = np.zeros((4, NS))
+        e_now[:, 0:4] = a.K_t * self.Ts
+        e_sum = e_now + a.K_t * self.Ts @ mech[0:4]      # e_n + e_n+1 from the state after sample n
+        h = T / (2 * a.tau_d)
+        out = np.zeros((NS, NS))
+        out[0:8] = mech
+        out[8:12] = T / 2 * e_sum
+        out[8:12, 8:12] += np.eye(4)
+        out[12:16] = h * e_sum / (1 + h)
+        out[12:16, 12:16] += (1 - h) / (1 + h) * np.eye(4)
+        return out
 
     def B_force(self, zeta: float) -> np.ndarray:
         """16x2 input matrix of a force (F_x, F_y) at station zeta, N."""
@@ -139,22 +230,39 @@ class LinearModel:
         return C
 
     def resolvent(self, nu: float, B: np.ndarray) -> np.ndarray:
-        """(j nu I - A)^-1 B."""
-        return np.linalg.solve(1j * nu * np.eye(NS) - self.A, B)
+        """The steady response to B e^{j nu t}: (j nu I - A)^-1 B, or the digital loop's (``loop_matrix``)."""
+        if not self.sampled:
+            return np.linalg.solve(1j * nu * np.eye(NS) - self.A, B)
+        return np.linalg.solve(self.loop_matrix([nu])[0], B)
 
     # modes ------------------------------------------------------------------------
     def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of A, the continuous law's state matrix (the stiffness the RK4 step
+        must resolve; a digital controller's states do not move between its samples)."""
         return np.linalg.eigvals(self.A)
+
+    def poles(self) -> tuple[np.ndarray, np.ndarray]:
+        """(poles 1/s, eigenvectors as columns over (q, q', I, w)) of the loop: A's, or for a
+        digital controller the sampled map's, lambda = ln(mu)/T (exact at the samples;
+        |Im lambda| < pi/T; a pole the map sends to 0 comes out at -inf)."""
+        if not self.sampled:
+            return np.linalg.eig(self.A)
+        mu, vec = np.linalg.eig(self.sampled_map())
+        with np.errstate(divide="ignore"):
+            return np.log(mu) / self.T, vec
 
     def rotor_modes(self, f_max_hz: float = 300.0, zeta_max: float = 0.7):
         """Rotor modes: [Mode(freq_hz, zeta, whirl)] sorted by frequency.
 
         The damped natural frequency is Im(lambda)/2 pi. The controller's own poles
         (real, overdamped, or above f_max_hz) are left out. Whirl is "forward" when
-        the mode's x + j y turns with the spin, from its eigenvector at the CG."""
-        lam, vec = np.linalg.eig(self.A)
+        the mode's x + j y turns with the spin, from its eigenvector at the CG. With a
+        digital controller these are the sampled loop's modes (``poles``)."""
+        lam, vec = self.poles()
         out = []
         for l, v in zip(lam, vec.T):
+            if not np.isfinite(l):
+                continue
             f = l.imag / (2 * np.pi)
             z = -l.real / abs(l) if abs(l) > 0 else 1.0
             if l.imag > 1e-6 and f < f_max_hz and z < zeta_max and f > 0.5:

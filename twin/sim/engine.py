@@ -16,7 +16,7 @@ import math
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -46,8 +46,8 @@ class SimulationError(RuntimeError):
 class Options:
     dt: float = 1e-4                 # s, RK4 step at most; reduced for stability, adjusted to divide 1/fs
     fs: float = 5000.0               # Hz, sampling rate of the record
-    controller: str = "continuous"   # or "digital"
-    controller_hz: float = 20000.0   # Hz, sampling rate of the digital controller (>= 10 kHz)
+    controller: str | None = None    # "continuous" or "digital"; None: the machine's (controller_options)
+    controller_hz: float | None = None   # Hz, the digital controller's rate (>= 10 kHz); None: the machine's
     gravity: bool = True
     record_forces: bool = True
     progress: bool | None = None     # None: a bar when stderr is a terminal
@@ -55,6 +55,19 @@ class Options:
                                      # "speed": a speed-controlled drive applies torque
     drive_torque_max: float = 0.5    # N m, torque limit of the speed-controlled drive
     compiled: bool = True            # False: the laws run as Python (slow; to debug a law)
+
+
+DEFAULT_CONTROLLER_HZ = 20000.0   # Hz, a digital run's rate when neither the options nor the machine say
+
+
+def controller_options(machine, options: Options) -> Options:
+    """``options`` with the controller the machine file gives where they leave it open (None):
+    digital at controller.sample_rate_hz when the machine sets it, else the continuous law
+    (and DEFAULT_CONTROLLER_HZ for a digital run the options ask for without a rate)."""
+    rate = machine.controller_hz
+    controller = options.controller if options.controller is not None else ("digital" if rate > 0 else "continuous")
+    hz = options.controller_hz if options.controller_hz is not None else (rate if rate > 0 else DEFAULT_CONTROLLER_HZ)
+    return replace(options, controller=controller, controller_hz=float(hz))
 
 
 class Simulation:
@@ -67,7 +80,7 @@ class Simulation:
 
     def __init__(self, machine, effects=(), options: Options | None = None, always_on=ALWAYS_ON):
         self.machine = machine
-        self.opt = options or Options()
+        self.opt = controller_options(machine, options or Options())
         if self.opt.controller not in ("continuous", "digital"):
             raise ValueError(f"controller must be 'continuous' or 'digital', not {self.opt.controller!r}")
         if self.opt.controller == "digital" and self.opt.controller_hz < 10000:
