@@ -9,6 +9,8 @@
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 CHANNELS = ("x1", "y1", "x2", "y2")
@@ -46,14 +48,40 @@ def nrmse_channels(measured: np.ndarray, model: np.ndarray, mask=None) -> list[f
 
 def noise_floor(signals: np.ndarray, fs: float) -> np.ndarray:
     """White-noise RMS of each channel, m: from the median of a Welch spectrum, which
-    the few narrow rotor lines do not move."""
+    the few narrow rotor lines do not move, divided by the median's own bias.
+
+    The bins of a Welch spectrum of white noise scatter about their mean (as chi-square
+    with about 2K degrees of freedom for K segments), so their median lies below the mean:
+    ln 2 of it for one segment (a unit white noise would read sigma 0.83 on a record of a
+    few thousand samples), approaching it as K grows. ``median_bias`` measures that ratio
+    on unit white noise of the same length through the same estimate, and the level is
+    divided by it, so the noise RMS is unbiased for every record length."""
+    nper = int(min(WELCH_SEGMENT, signals.shape[-1]))
+    level = median_level(signals, fs, nper)              # one-sided density, m^2/Hz
+    return np.sqrt(level / median_bias(signals.shape[-1], nper) * fs / 2)
+
+
+WELCH_SEGMENT = 4096          # samples per Welch segment of the noise floor
+ABOVE_ORDERS = 0.02           # the noise floor reads the spectrum above this fraction of fs
+
+
+def median_level(signals: np.ndarray, fs: float, nper: int) -> np.ndarray:
+    """Median over the bins above the rotor's orders of a median-averaged Welch spectrum."""
     from scipy.signal import welch
 
-    nper = int(min(4096, signals.shape[-1]))
     f, p = welch(signals, fs=fs, nperseg=nper, average="median", axis=-1)
-    keep = f > 0.02 * fs                      # above the rotor's orders
-    level = np.median(p[..., keep], axis=-1)  # one-sided density, m^2/Hz
-    return np.sqrt(level * fs / 2)
+    return np.median(p[..., f > ABOVE_ORDERS * fs], axis=-1)
+
+
+@functools.lru_cache(maxsize=64)
+def median_bias(n_samples: int, nper: int, repeats: int = 16) -> float:
+    """Mean of ``median_level`` over unit white noise of n_samples (fs = 2, so a unit
+    variance is a unit density): the bias of the median as an estimate of the level.
+    Deterministic (a fixed seed); records longer than 64 segments are measured on 64
+    (the bias there is within 0.3% of 1 and changes by less than 0.1%)."""
+    n = int(min(n_samples, 64 * nper))
+    white = np.random.default_rng(20261216).normal(size=(repeats, n))
+    return float(np.mean(median_level(white, 2.0, nper)))
 
 
 def one_x(x: np.ndarray, theta: np.ndarray) -> complex:
@@ -153,3 +181,39 @@ def label_frequency(fr: float, f_rot: float, f_slip: float, tol: float) -> str |
         if abs(fr - v) <= best:
             name, best = k, abs(fr - v)
     return name
+
+
+LOCAL_BINS = 15               # half-width, in bins, of the running median of the local noise level
+
+
+def local_noise_rms(residual: np.ndarray, fs: float, freqs_hz) -> np.ndarray:
+    """White-equivalent noise RMS of each channel, m, as it is near the frequencies
+    ``freqs_hz``: the largest there of a running median (over 2 LOCAL_BINS + 1 bins, so the
+    narrow lines of the residual do not move it) of a median-averaged Welch spectrum with
+    a Blackman-Harris window (its sidelobes leave no leakage of a line beyond a few bins).
+    Coloured noise (1/f, or a band near the rotor's orders) reads as it is where the model's
+    lines are, rather than as the white level above the orders. Unbiased like noise_floor."""
+    from scipy.ndimage import median_filter
+    from scipy.signal import welch
+
+    n = residual.shape[-1]
+    nper = int(min(WELCH_SEGMENT, 2 ** int(np.log2(max(n // 2, 256)))))
+    f, p = welch(residual, fs=fs, window="blackmanharris", nperseg=nper, average="median", axis=-1)
+    smooth = median_filter(p, size=(1, 2 * LOCAL_BINS + 1), mode="nearest")
+    bins = np.unique(np.clip(np.round(np.abs(np.asarray(freqs_hz, float)) / (f[1] - f[0])).astype(int),
+                             1, len(f) - 1))
+    level = smooth[:, bins].max(axis=1)
+    return np.sqrt(level / local_median_bias(n, nper) * fs / 2)
+
+
+@functools.lru_cache(maxsize=64)
+def local_median_bias(n_samples: int, nper: int, repeats: int = 16) -> float:
+    """The running median's mean level on unit white noise (fs = 2): its bias."""
+    from scipy.ndimage import median_filter
+    from scipy.signal import welch
+
+    n = int(min(n_samples, 64 * nper))
+    white = np.random.default_rng(20261217).normal(size=(repeats, n))
+    _, p = welch(white, fs=2.0, window="blackmanharris", nperseg=nper, average="median", axis=-1)
+    smooth = median_filter(p, size=(1, 2 * LOCAL_BINS + 1), mode="nearest")
+    return float(np.mean(smooth[:, LOCAL_BINS:-LOCAL_BINS]))

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.analysis import signals as analysis
 from twin.analysis.compare import frequencies, noise_floor
 from twin.analysis.evaluate import Evaluators
 from twin.analysis.evaluator import Evaluator
@@ -14,6 +15,14 @@ from twin.effects import ALWAYS_ON, REGISTRY, Effect, lookup
 
 #: a time-domain fit on a steady record runs over this first stretch of it, s
 TIME_DOMAIN_WINDOW_S = 2.0
+#: the model's own floor, as a fraction of each channel's RMS: the twin's error against the
+#: continuous law (the harmonic steady state agrees with MuJoCo and with an independent
+#: plant to ~2e-5; the truncation of the pull's side lines and the hold of a digital
+#: controller stay below ~1e-3), counted as noise in every gate so that a clean probe
+#: gives no claim from the model's own error
+MODEL_FLOOR = 1e-3
+#: shaft orders near which the gates read the noise (the lines the candidates change)
+GATE_ORDERS = (1, 2, 3)
 
 
 @dataclass(frozen=True)
@@ -33,18 +42,49 @@ class NoiseStatistics:
         return NoiseStatistics(n_samples, self.noise_sse * n_samples / self.n_samples, self.noise_var)
 
 
+def model_floor_rms(meas) -> np.ndarray:
+    """The model's floor per channel, m: MODEL_FLOOR of each channel's RMS, and the
+    keyphasor's timing (a crossing is known to a sample, h/sqrt(12) RMS, averaged over the
+    pulses) times the channel's rate of change with the angle (~ its RMS for 1X)."""
+    measured = meas.displacements()
+    rms = np.sqrt(np.mean((measured - measured.mean(axis=1, keepdims=True)) ** 2, axis=1))
+    pulses = int(np.sum(meas["keyphasor"] > 0)) if "keyphasor" in meas else 0
+    omega_h = 2 * np.pi * float(np.mean(meas["speed_rpm"])) / 60 / meas.fs
+    timing = omega_h / np.sqrt(12 * max(pulses, 1))
+    return rms * np.hypot(MODEL_FLOOR, timing)
+
+
 class Problem:
-    """One measurement, one base model; the error of any added effects."""
+    """One measurement, one base model; the error of any added effects.
+
+    ``noise_rms`` is the noise the gates count, per channel: the probe noise (the white
+    level, or the level near the shaft orders where it is higher: coloured noise) and the
+    model's own floor. ``noise_floor_nrmse`` is the probe noise alone, as the report gives it."""
 
     def __init__(self, meas, machine, model_names):
         self.meas, self.machine = meas, machine
         self.base = [n for n in model_names if n not in (*ALWAYS_ON, "touchdown")]
-        self.noise_rms, self.noise_floor_nrmse = noise_floor(meas)
-        n_kept = len(meas) if meas.mask is None else int(np.sum(meas.mask))
-        self.noise = NoiseStatistics.of(self.noise_rms, n_kept)
+        self.probe_noise_rms, self.noise_floor_nrmse = noise_floor(meas)
+        self.floor_rms = model_floor_rms(meas)
+        self.n_kept = len(meas) if meas.mask is None else int(np.sum(meas.mask))
+        self.hear_noise(self.probe_noise_rms)
         self.evaluators = Evaluators(meas, window=TIME_DOMAIN_WINDOW_S)
         self.engine = self.evaluators.engine
         self.measured_power = self.evaluators.measured_power
+
+    def hear_noise(self, probe_noise_rms: np.ndarray) -> None:
+        """Set the gates' noise from a probe noise RMS per channel, m, and the model's floor."""
+        self.noise_rms = np.hypot(probe_noise_rms, self.floor_rms)
+        self.noise = NoiseStatistics.of(self.noise_rms, self.n_kept)
+
+    def hear_residual(self, model: np.ndarray) -> None:
+        """Read the probe noise also near the shaft orders, in the residual of ``model``
+        (4, N): where it is higher there than the white level (coloured noise), the gates
+        count that."""
+        f_rot, _ = frequencies(self.meas)
+        residual = analysis.residual(self.meas.displacements(), model, self.meas.mask)
+        near_orders = analysis.local_noise_rms(residual, self.meas.fs, [k * f_rot for k in GATE_ORDERS])
+        self.hear_noise(np.maximum(self.probe_noise_rms, near_orders))
 
     # evaluators -------------------------------------------------------------------------
     def evaluator(self, names) -> Evaluator:
@@ -60,10 +100,12 @@ class Problem:
 
     # models -----------------------------------------------------------------------------
     def machine_with(self, extra: dict[str, dict]):
-        """The machine with the base model's effects, the unbalance, and ``extra``'s parameters."""
+        """The machine with the base model's effects, the always-on ones' settings (the
+        unbalance's scale or balance state), and ``extra``'s parameters (a fitted balance
+        state: the total unbalance per plane)."""
         eff = {n: dict(self.machine.effects.get(n, {})) for n in self.base}
         for n, p in self.machine.effects.items():
-            if n in ("unbalance",):
+            if n in ALWAYS_ON:
                 eff[n] = dict(p)
         for n, p in extra.items():
             eff.setdefault(n, {}).update(p)
@@ -93,8 +135,10 @@ class SkippedEffect:
 
 
 def candidates_for(model_names) -> list[str]:
-    """The catalogue effects with fitted parameters that the model lacks."""
-    have = set(model_names) | set(ALWAYS_ON)
+    """The catalogue effects with fitted parameters that the model lacks, and the always-on
+    ones that have fitted parameters (the unbalance: the model has it, but only at the
+    machine file's balance state, the least-known number of any machine)."""
+    have = set(model_names) - set(ALWAYS_ON)
     return [n for n, cls in REGISTRY.items() if n not in have and cls.kind != "contact"
             and any(p.fit for p in cls.params.values())]
 

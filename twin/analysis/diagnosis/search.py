@@ -12,14 +12,16 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from twin.analysis.diagnosis.evidence import evidence, unexplained_lines
+from twin.analysis.diagnosis.evidence import alternatives, evidence, unexplained_lines
 from twin.analysis.diagnosis.fitting import Fit, fit_candidate
-from twin.analysis.diagnosis.judging import judge, ranked
+from twin.analysis.diagnosis.judging import judge, nested, ranked
 from twin.analysis.diagnosis.problem import Problem, candidates_for, long_enough
 from twin.analysis.diagnosis.report import Candidate, Diagnosis, Variant, model_signals
+from twin.core.threads import one_blas_thread
 from twin.effects import ALWAYS_ON
 
 
+@one_blas_thread
 def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=None) -> Diagnosis:
     """Find, name and fit the effects the model lacks (``model_names``: the model's
     effects, by default the machine's)."""
@@ -47,7 +49,7 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         engine=problem.engine,
         angle_alignment=problem.evaluators.whole_record(final.names).alignment(),
         applied=found.applied,
-        notes=found.notes,
+        notes=[*found.notes, *alternatives(problem, found.verdict, found.chosen, found.sse, found.first_round)],
         skipped=skipped,
         variants=variants(problem, baseline, found.first_round),
         evaluators=problem.evaluators)
@@ -82,10 +84,18 @@ class Found:
 
 
 def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: int, say) -> Found:
+    """Grow the verdict greedily: each round's best significant candidate joins the model.
+    A first-round candidate other than the best stays flagged significant only if it also
+    holds on top of the best (the next round's test): effects that merely overlap the
+    true one are not claimed. The gates first read the noise near the shaft orders in the
+    baseline's residual."""
+    problem.hear_residual(model_signals(problem.evaluators, Variant(
+        "baseline", problem.machine_with({}), baseline.names, baseline.shift)))
     verdict: list[str] = []
     chosen: dict[str, dict] = {}
     sse, shift = baseline.sse, baseline.shift
     first_round: list[Candidate] = []
+    held_on_top: set[str] | None = None      # first-round candidates still significant on top of the best
     applied, notes = None, []
     base_sse_of_stretch: dict[tuple, float] = {}
     for round_ in range(max_effects):
@@ -94,6 +104,8 @@ def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: 
         if round_ == 0:
             first_round = results
             candidates = [r.effect for r in results if r.significant]
+        elif round_ == 1:
+            held_on_top = {r.effect for r in results if r.significant}
         significant = [r for r in results if r.significant]
         if not significant:
             break
@@ -107,6 +119,9 @@ def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: 
             notes.append(f"{best.effect} has no harmonic form: no further effects were searched on top "
                          "of it (each would need MuJoCo runs)")
             break
+    first_round = [replace(r, significant=r.significant and (not verdict or r.effect == verdict[0]
+                                                             or r.effect in (held_on_top or ())))
+                   for r in first_round]
     return Found(verdict, chosen, sse, shift, first_round, applied, notes)
 
 
@@ -118,7 +133,7 @@ def fit_round(problem: Problem, effects: list[str], chosen: dict, verdict: list[
         say(f"fitting {effect}" + (f" on top of {', '.join(verdict)}" if verdict else ""))
         fit = fit_candidate(problem, effect, chosen)
         out.append(assess(problem, fit, chosen, sse, base_sse_of_stretch))
-    return ranked(out)
+    return ranked(nested(out, lambda c: problem.noise_seen_by(problem.evaluator(c.fit.names))))
 
 
 def assess(problem: Problem, fit: Fit, chosen: dict, sse: float, base_sse_of_stretch: dict) -> Candidate:
@@ -145,7 +160,13 @@ def adopt(problem: Problem, best: Candidate, chosen: dict) -> tuple[Candidate, d
     chosen = {**chosen, **best.fit.params}
     shift = best.fit.shift
     evaluator = problem.evaluator(best.fit.names)
-    sse = best.fit.sse if problem.covers_record(evaluator) else problem.sse(chosen)
+    sse = best.fit.sse
+    if not problem.covers_record(evaluator):   # fitted on a stretch: the model with it over the whole record
+        whole, machine = problem.evaluators.whole_record(best.fit.names), problem.machine_with(chosen)
+        whole.set_shift(shift)
+        whole.align(machine, best.fit.names)
+        sse, shift = float(np.sum(whole.sse(machine, best.fit.names))), whole.shift
+        best = replace(best, nrmse=math.sqrt(max(sse, 0) / problem.measured_power))
     if not evaluator.fast:
         return best, chosen, shift, sse
     polish = fit_candidate(problem, None, chosen)
