@@ -79,3 +79,41 @@ def test_bad_file_names_the_file(tmp_path):
     p.write_text("[rotor]\nmass = ")
     with pytest.raises(MachineError, match="bad.toml: not valid TOML"):
         Machine.load(p)
+
+
+@pytest.mark.skipif(not REF.exists(), reason="shared/reference not beside the repository")
+def test_packaged_reference_is_the_shared_file_byte_for_byte():
+    packaged = Path(__file__).resolve().parents[1] / "twin" / "data" / "reference.toml"
+    assert packaged.read_bytes() == REF.read_bytes()
+
+
+def test_the_controller_is_continuous_unless_the_machine_gives_a_sample_rate(machine):
+    assert "sample_rate_hz" not in machine["controller"] and machine.controller_hz == 0.0
+    for hz in (0, 10000, 20000.0):
+        d = raw(machine)
+        d["controller"]["sample_rate_hz"] = hz
+        assert Machine(d).controller_hz == float(hz)
+
+
+@pytest.mark.parametrize("value,words", [
+    (5000.0, "controller.sample_rate_hz = 5000.0: out of range, allowed 0 or [10000, inf)"),
+    (-1.0, "controller.sample_rate_hz = -1.0: out of range, allowed 0 or [10000, inf)"),
+    ("20 kHz", "controller.sample_rate_hz = '20 kHz': expected a number in 0 or [10000, inf)"),
+])
+def test_a_digital_controller_below_10_khz_is_refused(machine, value, words):
+    # PHYSICS.md: a digital form of the controller must run at 10 kHz or faster
+    d = raw(machine)
+    d["controller"]["sample_rate_hz"] = value
+    with pytest.raises(MachineError) as e:
+        Machine(d)
+    assert words in str(e.value)
+
+
+def test_a_digital_machine_file_round_trips(tmp_path, machine):
+    d = raw(machine)
+    d["controller"]["sample_rate_hz"] = 25000.0
+    p = tmp_path / "digital.toml"
+    p.write_text(Machine(d).to_toml())
+    assert Machine.load(p).controller_hz == 25000.0
+    p.write_text(machine.to_toml())       # and a continuous one stays without the key
+    assert "sample_rate_hz" not in p.read_text()

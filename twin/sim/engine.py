@@ -26,6 +26,7 @@ from twin.sim.kernel import REC_FIXED, STAGES_PER_STEP, Kernel
 from twin.sim.events import TouchdownEvent
 from twin.effects import ALWAYS_ON, build_effects
 from twin.effects.base import N_COMMON
+from twin.core.errors import MachineError, UsageError
 from twin.core.profile import SpeedProfile
 from twin.core.result import Result, keyphasor_from_angle
 
@@ -81,6 +82,7 @@ class Simulation:
     def __init__(self, machine, effects=(), options: Options | None = None, always_on=ALWAYS_ON):
         self.machine = machine
         self.opt = controller_options(machine, options or Options())
+        rate_from_machine = (options or Options()).controller_hz is None and machine.controller_hz > 0
         if self.opt.controller not in ("continuous", "digital"):
             raise ValueError(f"controller must be 'continuous' or 'digital', not {self.opt.controller!r}")
         if self.opt.controller == "digital" and self.opt.controller_hz < 10000:
@@ -107,8 +109,11 @@ class Simulation:
             dt = 1.0 / (self.opt.controller_hz * n_ctrl)
             n_sample = round((1.0 / self.opt.fs) / dt)
             if n_sample < 1 or abs(n_sample * dt * self.opt.fs - 1) > 1e-9:
-                raise ValueError(f"the digital controller rate {self.opt.controller_hz:g} Hz must be a whole "
-                                 f"multiple of the sampling rate {self.opt.fs:g} Hz")
+                rate = (f"{machine.source}: controller.sample_rate_hz = {self.opt.controller_hz:g}"
+                        if rate_from_machine else f"the digital controller rate {self.opt.controller_hz:g} Hz")
+                raise (MachineError if rate_from_machine else UsageError)(
+                    f"{rate} must be a whole multiple of the sampling rate {self.opt.fs:g} Hz "
+                    f"(the run samples the rotor at the controller's ticks)")
             self.steps_per_tick = n_ctrl
         else:
             n_sample = max(1, math.ceil((1.0 / self.opt.fs) / dt_max * (1 - 1e-9)))
