@@ -163,6 +163,16 @@ def test_a_digital_machine_runs_its_digital_controller_from_its_steady_state():
     assert nrmse(res.displacements(), steady(m, [], 2304, 0.0).readings(res.t)) < 1e-5
 
 
+def test_a_controller_rate_the_sampling_does_not_divide_is_refused_by_name():
+    # the run samples the rotor at the controller's ticks: 25 kHz cannot be sampled at 10 kHz
+    from twin.core.errors import MachineError, UsageError
+    from twin.sim.engine import Simulation
+    with pytest.raises(MachineError, match=r"controller\.sample_rate_hz = 25000 must be a whole multiple"):
+        Simulation(digital(Machine.reference(), 25000.0), [], Options(fs=10000.0))
+    with pytest.raises(UsageError, match="the digital controller rate 25000 Hz"):
+        Simulation(Machine.reference(), [], Options(fs=10000.0, controller="digital", controller_hz=25000.0))
+
+
 def test_simulate_takes_the_machines_controller_unless_told(tmp_path):
     f = tmp_path / "digital.toml"
     f.write_text(digital(Machine.reference(), 40000.0).to_toml())
