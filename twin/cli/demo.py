@@ -42,7 +42,7 @@ def run(args) -> int:
     if fitted is not None:
         (out / "demo_fitted.toml").write_text(fitted.to_toml())
         after = compare(meas, fitted, list(fitted.effects))
-        print(f"4/4 with {diagnosis.verdict[0]} added: NRMSE {before.nrmse:.4f} -> {after.nrmse:.4f} "
+        print(f"4/4 with {', '.join(diagnosis.verdict)} added: NRMSE {before.nrmse:.4f} -> {after.nrmse:.4f} "
               f"(noise floor {after.noise_floor_nrmse:.4f}); fitted machine in {out / 'demo_fitted.toml'}")
     else:
         print("4/4 nothing significant found")

@@ -17,7 +17,8 @@ def add_parser(sub) -> None:
     measurement_opts(s)
     machine_opts(s)
     s.add_argument("--json", metavar="OUT", help="write the diagnosis as JSON")
-    s.add_argument("--apply", metavar="FITTED.toml", help="write the machine file with the best effect fitted")
+    s.add_argument("--apply", metavar="FITTED.toml", help="write the machine file with every effect of the verdict, jointly fitted "
+                        "(a fitted unbalance goes into [unbalance])")
     s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording")
     allow_gaps_opt(s)
     s.set_defaults(func=run)
@@ -41,7 +42,7 @@ def run(args) -> int:
             print(f"nothing significant to apply; {args.apply} not written")
         else:
             atomic_write_bytes(args.apply, fitted.to_toml().encode())
-            print(f"wrote {args.apply} with {diagnosis.verdict[0]} fitted")
+            print(f"wrote {args.apply} with {', '.join(diagnosis.verdict)} fitted (jointly)")
     if args.rrd:
         from twin.io import recording
         recording.save_diagnosis(meas, diagnosis, args.rrd)

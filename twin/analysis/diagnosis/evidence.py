@@ -1,13 +1,16 @@
-"""The evidence for a candidate in words, and the lines the final model leaves unexplained."""
+"""The evidence for a candidate in words, what else would explain the record as well as
+the verdict does, and the lines the final model leaves unexplained."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from twin.analysis import signals as analysis
 from twin.analysis.compare import frequencies
-from twin.analysis.diagnosis.fitting import Fit
+from twin.analysis.diagnosis.fitting import Fit, fit_candidate
+from twin.analysis.diagnosis.judging import judge
 from twin.analysis.diagnosis.problem import Problem
 from twin.analysis.signals import CHANNELS
 from twin.effects import lookup
@@ -66,6 +69,45 @@ def describe_changes(effect: str, lines: list[tuple[str, float]], f_rot: float, 
     if any(l in ("2X", "3X", "-2X", "-3X") for l, _ in said) and effect == "runout":
         s = "lines at 2X and 3X locked to the keyphasor; " + s
     return s
+
+
+# what else explains the record -----------------------------------------------------------
+BALANCE, PROBE_TRACK = "unbalance", "runout"
+
+
+def alternatives(problem: Problem, verdict: list[str], chosen: dict[str, dict], sse: float,
+                 first_round=()) -> list[str]:
+    """Notes on a verdict that another effect explains equally well.
+
+    At one speed a change of the 1X response alone is as well a change of the balance
+    state as a 1X runout of the probe tracks: in an isotropic machine both add the same
+    forward 1X line at each plane. The verdict names the unbalance (the least-known
+    number of any machine); when runout in its place, with the rest of the verdict
+    refitted, leaves an error the unbalance does not significantly beat, the note says so
+    and what would tell them apart. ``chosen``: the verdict's fitted parameters (and the
+    model's refits); ``sse``: the squared error of the model with them; ``first_round``:
+    the candidates fitted on top of the model alone (a runout among them is the rival of
+    a verdict that is the unbalance alone)."""
+    if BALANCE not in verdict or PROBE_TRACK in verdict or PROBE_TRACK in problem.base:
+        return []
+    fitted_alone = [c.fit for c in first_round if c.effect == PROBE_TRACK]
+    if verdict == [BALANCE] and fitted_alone:
+        rival = fitted_alone[0]
+    else:
+        rival = fit_candidate(problem, PROBE_TRACK, {e: p for e, p in chosen.items() if e != BALANCE})
+    evaluator = problem.evaluator(rival.names)
+    if not problem.covers_record(evaluator):     # fitted on a stretch: no like-for-like comparison
+        return []
+    n_balance = len([k for k, p in lookup(BALANCE).params.items() if p.fit])
+    if judge(problem.noise_seen_by(evaluator), rival.sse, sse, n_balance).significant:
+        return []
+    power = problem.measured_power
+    return [f"1X runout of the probe tracks explains the record equally (NRMSE {math.sqrt(max(rival.sse, 0) / power):.4f}"
+            f" with runout in place of unbalance, {math.sqrt(max(sse, 0) / power):.4f} with it): at one speed a "
+            "change of the 1X response cannot be told from 1X runout. The verdict names the unbalance, the "
+            "least-known number of any machine. A second speed would separate the two (the unbalance response "
+            "follows the speed squared through the bearings' response, runout stays the same), and so would a "
+            "slow-roll record (runout reads at a few hundred rpm, unbalance does not)"]
 
 
 # what the final model leaves ------------------------------------------------------------

@@ -1,10 +1,12 @@
 """Fitting a candidate effect: its parameters, those of the effects already in the model,
 and the rotor-angle alignment, jointly.
 
-The variables split in two. Complex amplitudes c = a e^{j psi} that the model is linear
-in (an effect's ``complex_pairs``) are solved by least squares at every trial; the others
-are searched: every combination of their starting grids is scored, and the best few are
-refined by a bounded simplex (Nelder-Mead), together with the evaluator's alignment shifts.
+The variables split in two. Complex amplitudes that the model is linear in (an effect's
+``complex_pairs``: (a, psi) with psi an angle is c = a e^{j psi}, a runout's; (x, y) with
+neither an angle is c = x + j y, the unbalance's) are solved by least squares at every
+trial; the others are searched: every combination of their starting grids is scored, and
+the best few are refined by a bounded simplex (Nelder-Mead), together with the
+evaluator's alignment shifts.
 """
 from __future__ import annotations
 
@@ -19,7 +21,9 @@ from twin.analysis.diagnosis.problem import Problem
 from twin.analysis.evaluator import Evaluator
 from twin.effects import ALWAYS_ON, lookup
 
-AMPLITUDE_STEP = 1e-6     # finite-difference step of the linear amplitudes, m
+#: directions of the equilibrated normal equations weaker than this (relative) are left
+#: out of a linear solve: the record cannot tell their unknowns apart
+RCOND = 1e-10
 SHIFT_STEP = 0.3          # initial simplex step of an alignment shift (units of its bound)
 
 Variable = tuple[str, str]    # (effect, parameter)
@@ -53,21 +57,32 @@ def _wrap(effect, key, value):
     return value % p.period if p.angle else value
 
 
+def polar(effect: str, pair: tuple[str, str]) -> bool:
+    """Whether a complex pair is (amplitude, phase), c = a e^{j psi}, rather than (x, y), c = x + j y."""
+    return lookup(effect).params[pair[1]].angle
+
+
 def normalise(effect_params: dict[str, dict]) -> dict[str, dict]:
-    """Canonical values: angles wrapped to their period, runout amplitudes positive."""
+    """Canonical values: angles wrapped to their period, polar amplitudes positive."""
     out = {}
     for e, ps in effect_params.items():
         ps = dict(ps)
         for a, psi in lookup(e).complex_pairs:
-            if ps.get(a, 0.0) < 0:
+            if polar(e, (a, psi)) and ps.get(a, 0.0) < 0:
                 ps[a], ps[psi] = -ps[a], ps.get(psi, 0.0) + math.pi
         out[e] = {k: _wrap(e, k, v) for k, v in ps.items()}
     return out
 
 
+def complex_value(effect: str, pair: tuple[str, str], params: dict[str, float]) -> complex:
+    """The complex amplitude a pair of ``params`` holds."""
+    a, b = params.get(pair[0], 0.0), params.get(pair[1], 0.0)
+    return a * complex(math.cos(b), math.sin(b)) if polar(effect, pair) else complex(a, b)
+
+
 class FitSpace:
     """The variables of one fit on top of fixed values: the searched (nonlinear) ones, and
-    the amplitudes a of complex pairs (a, psi), solved as c = a e^{j psi}."""
+    the first members of complex pairs, solved as c = a e^{j psi} or c = x + j y."""
 
     def __init__(self, variables: list[Variable], fixed: dict[str, dict]):
         self.fixed = fixed
@@ -75,6 +90,18 @@ class FitSpace:
         self.linear = [v for v in variables if v in self.phase_of]
         phases = {(e, self.phase_of[(e, a)]) for (e, a) in self.linear}
         self.nonlinear = [v for v in variables if v not in self.linear and v not in phases]
+        self.polar = [polar(e, (a, self.phase_of[(e, a)])) for e, a in self.linear]
+        #: finite-difference step of each linear amplitude, in its unit (its Param's step)
+        self.steps = np.array([lookup(e).params[a].step for e, a in self.linear])
+
+    def set_amplitude(self, p: dict[str, dict], i: int, c: complex) -> None:
+        """Write linear amplitude ``i`` (complex ``c``) into the parameters ``p``."""
+        e, a = self.linear[i]
+        second = self.phase_of[(e, a)]
+        if self.polar[i]:
+            p[e][a], p[e][second] = float(abs(c)), float(np.angle(c))
+        else:
+            p[e][a], p[e][second] = float(c.real), float(c.imag)
 
     def params(self, x, amplitudes=None) -> dict[str, dict]:
         """The parameters at searched values ``x`` (and solved complex ``amplitudes``)."""
@@ -84,15 +111,16 @@ class FitSpace:
         for (e, a) in self.linear:
             out.setdefault(e, {})
         if amplitudes is not None:
-            for (e, a), c in zip(self.linear, amplitudes):
-                out[e][a], out[e][self.phase_of[(e, a)]] = float(abs(c)), float(np.angle(c))
+            for i, c in enumerate(amplitudes):
+                self.set_amplitude(out, i, complex(c))
         return out
 
     def with_amplitudes(self, params: dict[str, dict], amplitudes) -> dict[str, dict]:
-        """``params`` with the complex amplitudes set (magnitude and phase)."""
+        """``params`` with the complex amplitudes set."""
         p = {e: dict(v) for e, v in params.items()}
-        for (e, a), c in zip(self.linear, amplitudes):
-            p[e][a], p[e][self.phase_of[(e, a)]] = abs(c), float(np.angle(c))
+        for i, c in enumerate(amplitudes):
+            p.setdefault(self.linear[i][0], {})
+            self.set_amplitude(p, i, complex(c))
         return p
 
     def bounds(self, n_shift: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -185,17 +213,31 @@ def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> n
 
 
 def linear_solve(problem: Problem, evaluator: Evaluator, names, params, space: FitSpace):
-    """Least squares over the complex amplitudes c = a e^{j psi} that the model is linear
-    in, from the evaluator's normal equations in (Re c, Im c): (c, squared error)."""
+    """Least squares over the complex amplitudes that the model is linear in, from the
+    evaluator's normal equations in (Re c, Im c): (c, squared error).
+
+    The unknowns are scaled by each one's finite-difference step (the typical size of its
+    unit: m for a runout, g mm for an unbalance) and the normal equations equilibrated,
+    so that a direction two unknowns share (1X runout and unbalance at one speed) is
+    split by the minimum-norm solution instead of by their units."""
     def at(amplitudes):
         return problem.machine_with(space.with_amplitudes(params, amplitudes))
 
     n = len(space.linear)
-    equations = evaluator.normal_equations(lambda x: at(x[0::2] + 1j * x[1::2]), names, 2 * n, AMPLITUDE_STEP)
+    scale = np.repeat(space.steps, 2)    # x = scale * u: u is in steps of each unknown
+
+    def model(u):
+        x = scale * u
+        return at(x[0::2] + 1j * x[1::2])
+
+    equations = evaluator.normal_equations(model, names, 2 * n, 1.0)
     if equations is None:      # the model cannot run without the amplitudes
         zero = np.zeros(n, complex)
         return zero, float(np.sum(evaluator.sse(at(zero), names)))
     H, g = equations
-    x = np.linalg.lstsq(H, g, rcond=None)[0]
+    d = np.sqrt(np.abs(np.diag(H)))
+    d = np.where(d > 0, d, 1.0)
+    u = np.linalg.lstsq(H / np.outer(d, d), g / d, rcond=RCOND)[0] / d
+    x = scale * u
     c = x[0::2] + 1j * x[1::2]
     return c, float(np.sum(evaluator.sse(at(c), names)))

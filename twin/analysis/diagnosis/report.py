@@ -81,7 +81,7 @@ class Diagnosis:
     fitted: dict[str, dict[str, float]]          # the chosen effects' parameters (and the model's refitted ones)
     engine: str
     angle_alignment: dict | None
-    applied: dict[str, dict[str, float]] | None  # what --apply writes: the best effect and the model's refits
+    applied: dict[str, dict[str, float]] | None  # the first round's best as polished, with the model's refits
     notes: list[str]
     skipped: list[SkippedEffect]
     # for the recordings: the baseline, then each candidate as fitted, and the record's evaluators
@@ -91,6 +91,20 @@ class Diagnosis:
     def candidate(self, effect: str) -> Candidate:
         return next(c for c in self.candidates if c.effect == effect)
 
+    @property
+    def written(self) -> dict[str, dict[str, float]] | None:
+        """What --apply writes: every effect of the verdict with its jointly fitted values
+        (``fitted``, the model's refitted effects included); None when nothing is missing."""
+        return self.fitted if self.verdict else None
+
+    @property
+    def balancing(self) -> list[BalancingPlane] | None:
+        """The balancing answer when the verdict names the unbalance: per plane, the
+        correction that cancels the fitted unbalance; None otherwise."""
+        if BALANCE not in self.verdict or BALANCE not in self.fitted:
+            return None
+        return [BalancingPlane.cancelling(j, self.fitted[BALANCE]) for j in BALANCE_PLANES]
+
     def to_dict(self) -> dict:
         return {"measurement": self.measurement, "model_effects": list(self.model_effects),
                 "masked_samples": self.masked_samples, "nrmse": self.nrmse,
@@ -98,8 +112,10 @@ class Diagnosis:
                 "candidates": [c.to_dict() for c in self.candidates],
                 "unexplained": [u.to_dict() for u in self.unexplained],
                 "verdict": list(self.verdict), "nrmse_after": self.nrmse_after, "fitted": self.fitted,
-                "engine": self.engine, "angle_alignment": self.angle_alignment, "applied": self.applied,
-                "notes": list(self.notes), "skipped": [s.to_dict() for s in self.skipped]}
+                "engine": self.engine, "angle_alignment": self.angle_alignment, "applied": self.written,
+                "notes": list(self.notes), "skipped": [s.to_dict() for s in self.skipped],
+                "balancing": None if self.balancing is None else {f"plane{b.plane}": b.to_dict()
+                                                                  for b in self.balancing}}
 
     def format(self) -> str:
         L = [f"measurement   {self.measurement}",
@@ -113,6 +129,10 @@ class Diagnosis:
         if self.verdict:
             L.append(f"verdict       {', '.join(self.verdict)}   (NRMSE {self.nrmse:.4f} -> {self.nrmse_after:.4f})")
             L.append(f"evidence      {self.candidate(self.verdict[0]).evidence}")
+            if self.balancing is not None:
+                L.append("balancing     " + ", ".join(b.format() for b in self.balancing)
+                         + ": angles from the keyphasor mark, with rotation; cancels the fitted unbalance"
+                         + ("; see the notes" if self.notes else ""))
         else:
             L.append("verdict       nothing significant is missing: the model explains the record down to the noise"
                      if self.nrmse < 2 * self.noise_floor_nrmse else
@@ -120,6 +140,7 @@ class Diagnosis:
         L += [s.format() for s in self.skipped]
         if self.unexplained:
             L.append("unexplained   " + "; ".join(u.format() for u in self.unexplained[:5]))
+        L += [f"note          {n}" for n in self.notes]
         return "\n".join(L)
 
 
@@ -129,13 +150,66 @@ def variant_signals(diagnosis: Diagnosis) -> list[tuple[str, np.ndarray]]:
 
 
 def applied_machine(diagnosis: Diagnosis, machine):
-    """The machine file with the best significant effect added and fitted."""
-    if not diagnosis.verdict:
+    """The machine file with every effect of the verdict added, with the values fitted
+    jointly (``Diagnosis.fitted``, the model's refitted effects included); None when the
+    verdict is empty.
+
+    A fitted balance state is written as the machine's own: the total unbalance per plane
+    in [unbalance] plane1_g_mm and plane2_g_mm, and [effects.unbalance] loses the plane
+    values and the scale they already hold (the table goes when nothing else is left in it)."""
+    written = diagnosis.written
+    if written is None:
         return None
     eff = {n: dict(p) for n, p in machine.effects.items()}
-    for e, p in diagnosis.applied.items():   # the best effect, and the model's refitted ones
+    for e, p in written.items():
         eff.setdefault(e, {}).update(p)
-    return machine.with_effects(eff)
+    if BALANCE not in written:
+        return machine.with_effects(eff)
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in machine.data.items()}
+    balance = eff.pop(BALANCE)
+    for j in BALANCE_PLANES:
+        data["unbalance"][f"plane{j}_g_mm"] = [float(v) for v in plane_values(machine, balance, j)]
+    rest = {k: v for k, v in balance.items() if k != "scale" and not k.startswith("plane")}
+    if rest:
+        eff[BALANCE] = rest
+    data["effects"] = eff
+    return Machine(data, machine.source)
+
+
+# the balancing answer ------------------------------------------------------------------
+BALANCE, BALANCE_PLANES = "unbalance", (1, 2)
+
+
+def plane_values(machine, balance: dict[str, float], j: int) -> tuple[float, float]:
+    """The total unbalance (x, y) g mm at plane j of a balance state's parameters: each
+    component set there, or else the machine file's times the scale."""
+    scale = balance.get("scale", 1.0)
+    given = machine["unbalance"][f"plane{j}_g_mm"]
+    return tuple(balance.get(f"plane{j}_{a}_gmm", scale * g) for a, g in zip("xy", given))
+
+
+@dataclass(frozen=True)
+class BalancingPlane:
+    """The correction at one balancing plane that cancels its fitted unbalance: a mass
+    times radius opposite the unbalance, at an angle from the keyphasor mark (rotor frame,
+    positive with rotation)."""
+    plane: int
+    unbalance_g_mm: tuple[float, float]     # the fitted total unbalance (x, y) in the rotor frame
+    correction_g_mm: float
+    angle_deg: float                         # 0 <= angle < 360
+
+    @classmethod
+    def cancelling(cls, j: int, fitted: dict[str, float]) -> "BalancingPlane":
+        u = complex(fitted.get(f"plane{j}_x_gmm", 0.0), fitted.get(f"plane{j}_y_gmm", 0.0))
+        angle = float(np.degrees(np.angle(-u))) % 360.0 if u else 0.0
+        return cls(j, (u.real, u.imag), abs(u), angle)
+
+    def to_dict(self) -> dict:
+        return {"unbalance_g_mm": list(self.unbalance_g_mm), "correction_g_mm": self.correction_g_mm,
+                "correction_angle_deg": self.angle_deg}
+
+    def format(self) -> str:
+        return f"plane {self.plane}: add {self.correction_g_mm:.3g} g mm at {self.angle_deg:.1f} deg"
 
 
 def _fmt(v: float) -> str:
