@@ -45,7 +45,9 @@ class Evaluators:
     For a model with a harmonic form on a steady record, the harmonic evaluator; else a
     time-domain one, which on a steady record (with ``window``, s) holds the model
     against the record's first stretch only: a steady record repeats itself, and each
-    trial is a run."""
+    trial is a run. The stretch's alignment is the whole record's (the same bounds and
+    shifts), so a shift fitted on it holds for ``whole_record``'s evaluator too; an error
+    reported beside the record's noise floor comes from ``whole_record``."""
 
     def __init__(self, meas, window: float | None = None):
         self.meas = meas

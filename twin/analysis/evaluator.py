@@ -9,7 +9,9 @@ effects it runs.
 
 Two implement it: twin.analysis.harmonic_evaluator (the harmonic steady state, for steady
 records) and twin.analysis.time_domain_evaluator (MuJoCo runs); twin.analysis.evaluate
-picks one for a record.
+picks one for a record. Both align the rotor angle in the same shifts, within the same
+bounds (``keyphasor_shift_bounds``: what the record's keyphasor leaves open), so a
+model reads the same NRMSE in either.
 """
 from __future__ import annotations
 
@@ -32,6 +34,51 @@ def added_effects(names) -> list[str]:
     return [n for n in names if n not in NOT_ADDED]
 
 
+# what the keyphasor leaves open of the rotor angle -------------------------------------------
+def coverage_gap(pulse_idx, revolution) -> float:
+    """Largest gap (in samples, 0..1) between the sub-sample phases at which the pulses
+    (sample indices ``pulse_idx``, ``revolution`` the revolution number of each) sample
+    the crossings. The period in samples P is known to about 1/revolutions; the phases
+    {c + k P} cover the sample grid in steps of 1/q, with q the smallest denominator of
+    a fraction within that tolerance of P's fractional part."""
+    if len(pulse_idx) < 3:
+        return 1.0
+    n_rev = float(revolution[-1] - revolution[0])
+    if n_rev < 2:
+        return 1.0
+    P = (pulse_idx[-1] - pulse_idx[0]) / n_rev
+    tol = 1.5 / n_rev
+    phi = P % 1.0
+    for q in range(1, int(n_rev) + 1):
+        if abs(q * phi - round(q * phi)) <= q * tol:
+            return 1.0 / q
+    return 1.0 / n_rev
+
+
+def keyphasor_shift_bounds(meas: Result) -> tuple[float, float]:
+    """What the keyphasor cannot tell of the record's rotor angle: bounds on the angle at
+    mid-record (rad) and on omega (rad/s), from the pulses themselves, for any evaluator
+    of the record (or of a stretch of it: the angle was rebuilt from all of it). Their
+    sub-sample phases, against the rebuilt angle, are usually spread over a whole
+    sample, and the regression then averages the quantisation out (bounds of 4 sigma).
+    At speeds where a revolution is a whole number of samples they are locked to one
+    phase of the sampling, and the keyphasor alone leaves up to half a sample of angle
+    and a sample over the record of drift. Without a keyphasor the angle is free.
+    omega is the mean speed (the slope of a line through the angle)."""
+    t, theta = meas.t, meas["theta"]
+    h = float(np.median(np.diff(t)))
+    T = float(t[-1] - t[0]) or h
+    w = float(np.polyfit(t, theta, 1)[0])
+    if "keyphasor" not in meas or meas.meta.get("angle_from") != "keyphasor":
+        return (math.pi, 2 * w * h / T)
+    idx = np.nonzero(meas["keyphasor"] > 0)[0]
+    # each pulse is the first sample after its crossing, so the rebuilt angle there is
+    # just past a whole revolution: its count, for a ramp as for a steady record
+    gap = coverage_gap(idx, np.round(theta[idx] / (2 * np.pi)))
+    stat = 4 * 0.2887 / math.sqrt(max(len(idx), 1))
+    return (w * h * (0.5 * gap + stat), w * h / T * (2 * gap + 4 * math.sqrt(12) * stat))
+
+
 class Evaluator(ABC):
     """A model held against the record ``meas``.
 
@@ -47,6 +94,7 @@ class Evaluator(ABC):
 
     meas: Result                     # the record, or the stretch of it, the model is held against
     measured_power: float            # sum of the de-meaned record's squares over channels and kept samples, m^2
+    shift: tuple[float, ...]         # the present alignment, one value in [-1, 1] per shift (units of shift_bounds)
 
     # the model and its error -------------------------------------------------------
     @abstractmethod
