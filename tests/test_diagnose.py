@@ -144,30 +144,35 @@ def test_external_example_is_the_motor_pull():
     assert params(rep, "ump")["scale"] == pytest.approx(meta["effects"]["ump"]["scale"], rel=0.05)
 
 
-def test_two_effects_apply_then_diagnose_again(made, tmp_path, capsys):
+@pytest.mark.slow
+def test_two_effects_apply_writes_the_joint_fit(made, tmp_path):
+    """--apply writes every effect of the verdict with the values fitted jointly: the fitted
+    machine compares at the diagnosis's nrmse_after, so the error falls in one step (one
+    effect with its single-effect fit left the pull out and biased delta2)."""
     p = made("two", ["--rpm", "2304", "--duration", "15", "--effects", "ump,anisotropy",
                      "--set", "ump.scale=1.3", "--set", "ump.field_angle=0.4",
                      "--set", "anisotropy.delta1=0.06", "--set", "anisotropy.delta2=0.04"])
-    fitted, out1, out2 = tmp_path / "fitted.toml", tmp_path / "d1.json", tmp_path / "d2.json"
+    fitted, out1, cmp = tmp_path / "fitted.toml", tmp_path / "d1.json", tmp_path / "c.json"
     assert main(["diagnose", str(p), "--json", str(out1), "--apply", str(fitted)]) == 0
     d1 = json.loads(out1.read_text())
-    first = d1["verdict"][0]
-    assert first in ("ump", "anisotropy")
-    assert set(Machine.load(fitted).effects) >= {first}
-    assert main(["diagnose", str(p), "--machine", str(fitted), "--json", str(out2)]) == 0
-    d2 = json.loads(out2.read_text())
-    second = {"ump": "anisotropy", "anisotropy": "ump"}[first]
-    assert d2["model_effects"] == ["amb", "unbalance", first]
-    assert d2["verdict"][:1] == [second]
-    assert d2["nrmse_after"] < 2 * d2["noise_floor_nrmse"]
+    assert sorted(d1["verdict"]) == ["anisotropy", "ump"]
+    assert d1["applied"] == d1["fitted"]
+    machine = Machine.load(fitted)
+    assert set(machine.effects) == {"anisotropy", "ump"}
+    for e in ("anisotropy", "ump"):
+        assert machine.effects[e] == pytest.approx(d1["fitted"][e], rel=1e-12)
+    assert machine.effects["anisotropy"]["delta1"] == pytest.approx(0.06, rel=0.05)
+    assert machine.effects["anisotropy"]["delta2"] == pytest.approx(0.04, rel=0.05)
+    assert machine.effects["ump"]["scale"] == pytest.approx(1.3, rel=0.05)
+    assert d1["nrmse_after"] < 1.25 * d1["noise_floor_nrmse"]
     # the JSON carries the fields the issue names
     for k in ("measurement", "model_effects", "nrmse", "noise_floor_nrmse", "candidates", "unexplained", "verdict"):
         assert k in d1
     for k in ("effect", "params", "nrmse", "significant", "evidence"):
         assert k in d1["candidates"][0]
-    # compare on the fitted machine: the error falls
-    assert main(["compare", str(p), "--machine", str(fitted)]) == 0
-    assert "NRMSE" in capsys.readouterr().out
+    # compare on the fitted machine: the error the diagnosis reported, in one step
+    assert main(["compare", str(p), "--machine", str(fitted), "--json", str(cmp)]) == 0
+    assert json.loads(cmp.read_text())["nrmse"] == pytest.approx(d1["nrmse_after"], rel=0.01)
 
 
 def test_apply_refuses_to_overwrite_an_input(made):
