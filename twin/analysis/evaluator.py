@@ -66,7 +66,7 @@ def keyphasor_shift_bounds(meas: Result) -> tuple[float, float]:
     and a sample over the record of drift. Without a keyphasor the angle is free.
     omega is the mean speed (the slope of a line through the angle)."""
     t, theta = meas.t, meas["theta"]
-    h = float(np.median(np.diff(t)))
+    h = meas.step
     T = float(t[-1] - t[0]) or h
     w = float(np.polyfit(t, theta, 1)[0])
     if "keyphasor" not in meas or meas.meta.get("angle_from") != "keyphasor":

@@ -21,6 +21,8 @@ def run(args) -> int:
     effects = build_effects(machine, names)
     model = LinearModel(machine, effects, args.rpm * RPM)
     print(f"rotor modes at {args.rpm:g} rpm ({', '.join(effects)}):")
+    if machine.controller_hz:
+        print(f"  digital controller at {machine.controller_hz:g} Hz: the sampled loop's modes")
     print("  frequency      rpm  damping  whirl")
     for mode in model.rotor_modes():
         print(f"  {mode.freq_hz:7.2f} Hz {mode.freq_hz * 60:8.1f}  {mode.zeta:7.3f}  {mode.whirl}")

@@ -39,9 +39,15 @@ class Result:
         return len(self.t)
 
     @property
+    def step(self) -> float:
+        """Sampling interval, s: the record's span over its intervals. (Not the median
+        interval: a time column written to 6 decimals reads 3000 Hz as 3003 Hz that way.)"""
+        return float(self.t[-1] - self.t[0]) / (len(self.t) - 1) if len(self.t) > 1 else float("nan")
+
+    @property
     def fs(self) -> float:
         """Sampling rate, Hz."""
-        return 1.0 / float(np.median(np.diff(self.t))) if len(self.t) > 1 else float("nan")
+        return 1.0 / self.step
 
     @property
     def mask(self) -> np.ndarray | None:

@@ -10,7 +10,7 @@ import json
 
 from twin.core.catalogue import ALWAYS_ON, REGISTRY
 from twin.core.errors import UsageError
-from twin.core.machine import Machine
+from twin.core.machine import SCHEMA, Machine
 
 
 def effect_list(text: str | None) -> list[str]:
@@ -49,8 +49,9 @@ def configure(machine_path, effects: list[str] | None = None,
             else:
                 eff[head][param] = value
         elif head in raw:
-            if param not in raw[head]:
-                raise UsageError(f"--set {item!r}: unknown key {head}.{param}; valid keys: {', '.join(raw[head])}")
+            if param not in SCHEMA.get(head, raw[head]):     # optional keys may be set where the file lacks them
+                raise UsageError(f"--set {item!r}: unknown key {head}.{param}; valid keys: "
+                                 f"{', '.join(SCHEMA.get(head, raw[head]))}")
             raw[head][param] = value
         else:
             raise UsageError(f"--set {item!r}: {head!r} is neither an effect nor a machine section")
