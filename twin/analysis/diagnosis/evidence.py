@@ -12,6 +12,7 @@ from twin.analysis.compare import frequencies
 from twin.analysis.diagnosis.fitting import Fit, fit_candidate
 from twin.analysis.diagnosis.judging import judge
 from twin.analysis.diagnosis.problem import Problem
+from twin.analysis.evaluate import is_steady
 from twin.analysis.signals import CHANNELS
 from twin.effects import lookup
 
@@ -96,18 +97,26 @@ def alternatives(problem: Problem, verdict: list[str], chosen: dict[str, dict], 
     else:
         rival = fit_candidate(problem, PROBE_TRACK, {e: p for e, p in chosen.items() if e != BALANCE})
     evaluator = problem.evaluator(rival.names)
-    if not problem.covers_record(evaluator):     # fitted on a stretch: no like-for-like comparison
-        return []
+    if not problem.covers_record(evaluator):     # fitted on a stretch: compared on the same stretch
+        evaluator.set_shift(())
+        sse = float(np.sum(evaluator.sse(problem.machine_with(chosen), problem.names_with(chosen))))
     n_balance = len([k for k, p in lookup(BALANCE).params.items() if p.fit])
     if judge(problem.noise_seen_by(evaluator), rival.sse, sse, n_balance).significant:
         return []
-    power = problem.measured_power
+    power = evaluator.measured_power
+    speed = problem.meas["speed_rpm"]
+    if is_steady(problem.meas):
+        where = f"at one speed ({float(np.mean(speed)):.0f} rpm)"
+        separate = "A second speed would separate the two"
+    else:
+        where = f"over this record's speeds ({float(np.min(speed)):.0f}-{float(np.max(speed)):.0f} rpm)"
+        separate = "A wider speed range would separate the two"
     return [f"1X runout of the probe tracks explains the record equally (NRMSE {math.sqrt(max(rival.sse, 0) / power):.4f}"
-            f" with runout in place of unbalance, {math.sqrt(max(sse, 0) / power):.4f} with it): at one speed a "
-            "change of the 1X response cannot be told from 1X runout. The verdict names the unbalance, the "
-            "least-known number of any machine. A second speed would separate the two (the unbalance response "
-            "follows the speed squared through the bearings' response, runout stays the same), and so would a "
-            "slow-roll record (runout reads at a few hundred rpm, unbalance does not)"]
+            f" with runout in place of unbalance, {math.sqrt(max(sse, 0) / power):.4f} with it): {where} a change "
+            "of the 1X response cannot be told from 1X runout. The verdict names the unbalance, the least-known "
+            f"number of any machine. {separate} (the unbalance response follows the speed squared through the "
+            "bearings' response, runout stays the same), and so would a slow-roll record (runout reads at a few "
+            "hundred rpm, unbalance does not)"]
 
 
 # what the final model leaves ------------------------------------------------------------
