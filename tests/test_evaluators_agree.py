@@ -13,6 +13,7 @@ from twin.analysis import measurement
 from twin.analysis.diagnosis import diagnose
 from twin.analysis.evaluator import keyphasor_shift_bounds
 from twin.analysis.harmonic_evaluator import HarmonicEvaluator
+from twin.analysis.signals import nrmse
 from twin.analysis.time_domain_evaluator import TimeDomainEvaluator
 from twin.core.slip import slip_hz
 from twin.core.state import OMEGA, THETA
@@ -71,8 +72,12 @@ def test_the_evaluators_agree_on_a_steady_record(machine, record, request):
     meas = request.getfixturevalue(record)
     m, names = machine.with_effects(PULL), ["ump"]
     harmonic, time_domain = HarmonicEvaluator(meas), TimeDomainEvaluator(meas)
-    # before alignment both follow the rebuilt angle exactly: the same error
-    assert time_domain.nrmse(m, names) == pytest.approx(harmonic.nrmse(m, names), abs=1e-5)
+    # before alignment both follow the rebuilt angle exactly: the same signals
+    measured = meas.displacements()
+    unaligned = nrmse(measured, harmonic.signals(m, names))
+    assert nrmse(measured, time_domain.signals(m, names)) == pytest.approx(unaligned, abs=1e-5)
+    # a fit's trial sees the alignment fitted with it (linearised, no further run)
+    assert time_domain.nrmse(m, names) < 0.1 * unaligned
     harmonic.align(m, names)
     time_domain.align(m, names)
     nh, nt = harmonic.nrmse(m, names), time_domain.nrmse(m, names)
@@ -91,7 +96,7 @@ def test_the_time_domain_evaluator_on_a_ramp(machine, tmp_path):
     measurement.write(res, tmp_path / "ramp.csv.gz")
     meas = measurement.read(tmp_path / "ramp.csv.gz", machine)
     time_domain = TimeDomainEvaluator(meas)
-    before = time_domain.nrmse(m, ["ump"])
+    before = nrmse(meas.displacements(), time_domain.signals(m, ["ump"]))
     time_domain.align(m, ["ump"])
     after = time_domain.nrmse(m, ["ump"])
     # measured 0.0045 -> 0.0039: what is left is the reader's polynomial angle (its ends

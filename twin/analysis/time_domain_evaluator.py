@@ -8,13 +8,19 @@ last one and is cut).
 The rotor angle is aligned as the harmonic evaluator aligns it (twin.analysis.evaluator:
 the same bounds, from what the keyphasor leaves open of the whole record, and the same
 shifts: an angle at mid-record and a drift of omega): the run follows the measured angle
-plus dtheta + domega (t - t_c), at the measured speed plus domega. ``align`` linearises
-the signals in the shifts about one run, with the derivative by the angle taken from the
-run itself (d y / d theta = (d y / d t) / omega for whatever turns with the rotor), solves
-the bounded least squares, and runs at the solution; a second step takes up what the
-linearisation leaves (the omega shift also changes the speed, which the derivative by
-the angle does not see: ~3% of its column). Three runs (four when the angle is free,
-with no keyphasor).
+plus dtheta + domega (t - t_c), at the measured speed plus domega. The signals are
+linearised in the shifts about a run, with the derivative by the angle taken from the
+run itself (d y / d theta = (d y / d t) / omega for whatever turns with the rotor), so:
+
+- ``sse`` is the squared error at the best alignment near the present one (a bounded
+  least squares in the two shifts, no further run): a fit's trial sees the alignment
+  fitted jointly with its parameters, as the harmonic evaluator's fits see it, without
+  two more dimensions to search by runs (for a fit with linear amplitudes each trial is
+  already 1 + 2n runs); ``n_shift`` is therefore 0;
+- ``align`` makes the present alignment that best one, by runs: the linearised solution,
+  run and confirmed, then a second step for what the linearisation leaves (the omega
+  shift also changes the speed, which the derivative by the angle does not see: ~3% of
+  its column). Three runs (four when the angle is free, with no keyphasor).
 """
 from __future__ import annotations
 
@@ -30,6 +36,7 @@ from twin.sim.engine import Options, Simulation, SimulationError
 
 KNOT_S = 0.005        # spacing of the profile's knots, s
 FREE_ANGLE = 0.5      # rad: an angle bound beyond this is searched before it is linearised
+TRUST_RAD = 0.1       # rad: the largest angle change a linearised step makes (1X to 0.5%)
 ALIGN_STEPS = 2       # linearised steps of an align, each confirmed by a run
 RUNS_KEPT = 2         # runs remembered (an align's last two), so asking again costs no run
 
@@ -99,14 +106,18 @@ class TimeDomainEvaluator(Evaluator):
         return y.copy()
 
     def sse(self, machine, names) -> np.ndarray:
-        """Squared error per channel; a trial that cannot run (it diverges or touches
-        down) counts as a very bad fit (NRMSE 10), not as an error."""
+        """Squared error per channel at the best alignment near the present one: the run's
+        signals linearised in the shifts (``_linearised``), solved within the bounds, with
+        no further run. A fit's trial thus sees the alignment fitted jointly with its
+        parameters, as the harmonic evaluator's fits adjust it, without searching it by
+        runs (``n_shift`` is 0); after ``align`` the present alignment is that best one.
+        A trial that cannot run (it diverges or touches down) counts as a very bad fit
+        (NRMSE 10), not as an error."""
         try:
             y = self.signals(machine, names)
         except SimulationError:
             return np.full(4, 100.0 * self.measured_power / 4)
-        d = residual(self.meas.displacements(), y, self.meas.mask)
-        return np.sum(d ** 2, axis=1)
+        return np.sum(self._linearised(y)[1] ** 2, axis=1)
 
     # the rotor-angle alignment ----------------------------------------------------------
     def shift_bounds(self) -> tuple[float, float]:
@@ -114,10 +125,18 @@ class TimeDomainEvaluator(Evaluator):
         keyphasor leaves open (twin.analysis.evaluator.keyphasor_shift_bounds)."""
         return self._bounds
 
+    @property
+    def n_shift(self) -> int:
+        """0: a fit searches no shift by runs; every squared error is already the best over
+        the alignment (``sse``)."""
+        return 0
+
     def set_shift(self, x) -> None:
         """Align the model's rotor angle: x = (angle shift, omega shift) in units of
-        ``shift_bounds``, each within [-1, 1]. The next run follows the shifted angle."""
-        self.shift = (float(x[0]), float(x[1]))
+        ``shift_bounds``, each within [-1, 1]; the next run follows the shifted angle.
+        An empty x (a fit's trial, or a fit's alignment: ``n_shift`` is 0) keeps it."""
+        if len(x):
+            self.shift = (float(x[0]), float(x[1]))
 
     def shift_values(self) -> tuple[float, float]:
         """The present shifts in physical units: (angle at mid-record rad, omega rad/s)."""
@@ -139,7 +158,7 @@ class TimeDomainEvaluator(Evaluator):
             sse = self._sse_of(y)
             for _ in range(ALIGN_STEPS):
                 before, sse_before = self.shift, sse
-                self.set_shift(self._linearised_step(y))
+                self.set_shift(self._linearised(y)[0])
                 if self.shift == before:
                     break
                 y = self.signals(machine, names)
@@ -178,25 +197,34 @@ class TimeDomainEvaluator(Evaluator):
         turn = float(np.clip(self.shift_values()[0] + d[int(np.argmin(sse))], -bound, bound))
         self.set_shift((turn / bound, self.shift[1]))
 
-    def _linearised_step(self, y: np.ndarray) -> tuple[float, float]:
-        """The shifts (units of the bounds) that minimise the squared error of the signals
-        linearised about the run ``y`` at the present shift, within [-1, 1]."""
-        dy = self._angle_derivative(y)
-        cols = [dy * self._bounds[0], dy * (self.meas.t - self.tc) * self._bounds[1]]
+    def _linearised(self, y: np.ndarray) -> tuple[tuple[float, float], np.ndarray]:
+        """(the shifts, in units of the bounds and within [-1, 1], that minimise the squared
+        error of the signals linearised about the run ``y`` at the present shift; the
+        residual (4, N) there): y(theta + d(t)) = y + d(t) d y / d theta, with
+        d(t) = dtheta + domega (t - t_c)."""
+        r = residual(self.meas.displacements(), y, self.meas.mask)
         use = [i for i, b in enumerate(self._bounds) if b > 0]
         if not use:
-            return self.shift
-        J = np.column_stack([self._kept_demeaned(cols[i]).ravel() for i in use])
-        r = residual(self.meas.displacements(), y, self.meas.mask).ravel()
-        x0 = np.array([self.shift[i] for i in use])
+            return self.shift, r
+        dy = self._angle_derivative(y)
+        cols = [self._kept_demeaned(dy) * self._bounds[0],
+                self._kept_demeaned(dy * (self.meas.t - self.tc)) * self._bounds[1]]
+        J = np.column_stack([cols[i].ravel() for i in use])
         scale = np.sqrt(np.sum(J * J, axis=0))
         if not np.all(scale > 0):
-            return self.shift
-        step = lsq_linear(J / scale, r, bounds=((-1 - x0) * scale, (1 - x0) * scale)).x / scale
+            return self.shift, r
+        x0 = np.array([self.shift[i] for i in use])
+        # within the bounds, and within TRUST_RAD of angle anywhere in the record, where
+        # the linearisation holds (the bounds are far inside it unless the angle is free)
+        reach = (1.0, float(np.max(np.abs(self.meas.t - self.tc))))
+        trust = np.array([TRUST_RAD / (reach[i] * self._bounds[i]) for i in use])
+        lo, hi = np.maximum(-1 - x0, -trust), np.minimum(1 - x0, trust)
+        step = lsq_linear(J / scale, r.ravel(), bounds=(lo * scale, hi * scale)).x / scale
         out = list(self.shift)
         for i, dx in zip(use, step):
             out[i] = float(np.clip(out[i] + dx, -1.0, 1.0))
-        return tuple(out)
+            r = r - (out[i] - self.shift[i]) * cols[i]
+        return (out[0], out[1]), r
 
     # linear parameters ---------------------------------------------------------------
     def normal_equations(self, model, names, n, step):

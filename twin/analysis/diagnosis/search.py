@@ -161,7 +161,9 @@ def adopt(problem: Problem, best: Candidate, chosen: dict) -> tuple[Candidate, d
     shift = best.fit.shift
     evaluator = problem.evaluator(best.fit.names)
     sse = best.fit.sse
-    if not problem.covers_record(evaluator):   # fitted on a stretch: the model with it over the whole record
+    if not evaluator.fast or not problem.covers_record(evaluator):
+        # fitted by runs (on a stretch, or with the alignment linearised): the model with it,
+        # aligned by runs, over the whole record, so nrmse_after and the final signals agree
         whole, machine = problem.evaluators.whole_record(best.fit.names), problem.machine_with(chosen)
         whole.set_shift(shift)
         whole.align(machine, best.fit.names)
