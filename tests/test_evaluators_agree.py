@@ -166,5 +166,17 @@ def test_a_time_domain_verdict_reports_the_whole_record(machine, tmp_path):
         whole = TimeDomainEvaluator(meas)
         whole.align(final, list(rep.fitted))
         assert whole.nrmse(final, list(rep.fitted)) == pytest.approx(rep.nrmse_after, rel=0.02)
+        # and on a record of the independent plant without it, the same candidate claims nothing
+        fs, w = 5000.0, RPM_STEADY * RPM
+        readings = plant.record(fs, 3.0, lambda t: w * t, lambda t: np.full_like(t, w), lambda t: np.zeros_like(t))
+        readings = readings + np.random.default_rng(7).normal(0.0, 0.3e-6, readings.shape)
+        t = np.arange(readings.shape[1]) / fs
+        f_slip = slip_hz(machine, RPM_STEADY)
+        plant.write_csv(tmp_path / "null.csv", t, readings, np.full_like(t, RPM_STEADY), np.full_like(t, f_slip),
+                        plant.keyphasor(w * t))
+        null = diagnose(measurement.read(tmp_path / "null.csv", machine), machine, [])
+        assert null.verdict == []
+        assert not null.candidate("whirl_forcing_test").significant
+        assert null.nrmse_after == pytest.approx(null.noise_floor_nrmse, rel=0.1)
     finally:
         unregister("whirl_forcing_test")
