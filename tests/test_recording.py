@@ -1,5 +1,6 @@
 """Rerun recordings, read back with Rerun's own reader."""
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -122,12 +123,34 @@ def _free_port():
         return s.getsockname()[1]
 
 
+def stop_group(process, timeout=30):
+    """Stop a process started with start_new_session=True and all its children."""
+    try:
+        os.killpg(process.pid, signal.SIGTERM)
+        process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait(timeout=timeout)
+    except ProcessLookupError:
+        pass
+    deadline = time.time() + timeout
+    while time.time() < deadline:      # the children go a moment after the wrapper
+        try:
+            os.killpg(process.pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.killpg(process.pid, signal.SIGKILL)
+
+
 def test_live_streaming_to_a_headless_server_on_loopback(tmp_path):
     port = _free_port()
     saved = tmp_path / "arrived.rrd"
+    # `python -m rerun` starts the server binary as a child: a session of their own, so
+    # that the whole group is stopped at the end and nothing is left running
     server = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-grpc", "--port", str(port),
                                "--bind", "127.0.0.1", "--save", str(saved)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.time() + 30
         while time.time() < deadline:
@@ -140,8 +163,7 @@ def test_live_streaming_to_a_headless_server_on_loopback(tmp_path):
                      "--connect", url]) == 0
         time.sleep(1.5)
     finally:
-        server.terminate()
-        server.wait(timeout=30)
+        stop_group(server)
     r = rr_chunk.RrdReader(str(saved))
     chunks = [c for c in r.stream() if c.entity_path == "/signals/x1/model" and not c.is_static]
     assert sum(c.num_rows for c in chunks) == 3000
