@@ -12,6 +12,7 @@ from twin.core.state import N_COMMON, R02, R12, X, Y
 from twin.effects import build_effects
 from twin.linear.harmonic import SteadyState
 from twin.linear.model import LinearModel, station_rows
+from twin.sim import engine
 from twin.sim.engine import Options, simulate
 from twin.sim.sensors import add_sensor_errors
 
@@ -105,12 +106,19 @@ def test_its_harmonic_steady_state_is_the_mujoco_run(cross):
     assert nrmse(res.displacements(), plain.readings(res.t)) > 1e-2   # it is not a small change
 
 
-def test_the_diagnosis_fits_it_on_the_harmonic_path(cross, machine, tmp_path):
+def test_the_diagnosis_fits_it_on_the_harmonic_path(cross, machine, tmp_path, monkeypatch):
     _, m = cross
     res = simulate(m, ["cross_stiffness"], rpm=RPM, duration=0.6, settle=0.5, options=Options(progress=False))
     path = tmp_path / "cross.csv.gz"
     measurement.write(add_sensor_errors(res, noise_um=0.3, offset_um=0.0, seed=2), path)
-    rep = diagnose(measurement.read(path, machine), machine, [])
-    assert rep.engine == "harmonic"
+    meas = measurement.read(path, machine)
+
+    def no_mujoco(*args, **kwargs):
+        raise AssertionError("the diagnosis ran MuJoCo: the effect was not fitted on the harmonic path")
+
+    monkeypatch.setattr(engine.Simulation, "run", no_mujoco)     # every fit and the final model harmonic
+    rep = diagnose(meas, machine, [])
+    assert rep.engine == "harmonic" and rep.to_dict()["engine"] == "harmonic"
     assert rep.verdict == ["cross_stiffness"]
+    assert "MuJoCo" not in rep.candidate("cross_stiffness").evidence
     assert rep.candidate("cross_stiffness").params["k_xy"] == pytest.approx(K_XY, rel=0.1)

@@ -152,3 +152,24 @@ def test_a_killed_simulation_leaves_the_old_output_whole(tmp_path):
     # and a run killed while writing leaves no half-written file under the real name
     leftovers = [f for f in os.listdir(tmp_path) if f != "run.csv.gz" and not f.startswith(".run.csv.gz.")]
     assert leftovers == [] or all(f.endswith(".json") for f in leftovers)
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["simulate", "--rpm", "2000", "--effects", "ump_eddy"], "--effects ump_eddy,ump"),
+    (["simulate", "--rpm", "2000", "--controller", "digital", "--controller-hz", "5000"], "10 kHz or faster"),
+    (["simulate", "--rpm", "2000", "--dt", "-1"], "--dt must be above zero"),
+    (["modes", "--set", "controller.nosuch=1"], "unknown key controller.nosuch"),
+])
+def test_bad_options_are_one_line_and_exit_2(capsys, argv, says):
+    assert main(argv + (["--duration", "0.1"] if argv[0] == "simulate" else [])) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and len(err.splitlines()) == 1
+
+
+def test_a_term_at_an_order_the_harmonic_model_lacks_is_refused():
+    from twin.effects.linear_terms import ReadingAtOrder, SpinForce
+
+    with pytest.raises(ValueError, match="order 4"):
+        ReadingAtOrder(4, (0j, 0j, 0j, 0j))
+    with pytest.raises(ValueError, match="order 0"):
+        SpinForce(0.0, 1e-6, order=0)

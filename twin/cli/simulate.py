@@ -32,8 +32,8 @@ def run(args) -> int:
     refuse_overwrite(args.out, args.machine)
     refuse_overwrite(args.rrd, args.machine, args.out)
     machine, names = machine_from_args(args)
-    if args.duration <= 0 or args.fs <= 0 or args.rpm <= 0:
-        raise UsageError("--rpm, --duration and --fs must be above zero")
+    if args.duration <= 0 or args.fs <= 0 or args.rpm <= 0 or args.dt <= 0:
+        raise UsageError("--rpm, --duration, --fs and --dt must be above zero")
     opts = controller_options(machine, Options(fs=args.fs, controller=args.controller,
                                                controller_hz=args.controller_hz, dt=args.dt))
     return run_to_outputs(args, machine, names, NAME, rpm=args.rpm, rpm_end=args.rpm_end,

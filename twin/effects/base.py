@@ -15,6 +15,7 @@ from typing import ClassVar
 
 from twin.core.catalogue import (ALWAYS_ON, REGISTRY, Param, check_effect_params, lookup,  # noqa: F401
                                  register, unregister)
+from twin.core.errors import UsageError
 from twin.core.state import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE,  # noqa: F401
                              SLIP_HZ, THETA, X, Y, Z, T, helper, station)
 from twin.effects.linear_terms import Term
@@ -88,7 +89,8 @@ def build_effects(machine, names, always_on=ALWAYS_ON) -> dict[str, Effect]:
         lookup(n)
         for r in REGISTRY[n].requires:
             if r not in wanted:
-                raise ValueError(f"effect {n!r} needs {r!r}; add it: --effects {','.join([*wanted, r][len(always_on):])}")
+                asked = [e for e in wanted if e not in ALWAYS_ON and REGISTRY[e].kind != "contact"]
+                raise UsageError(f"effect {n!r} needs {r!r}; add it: --effects {','.join([*asked, r])}")
     built: dict[str, Effect] = {}
     pending = list(wanted)
     while pending:

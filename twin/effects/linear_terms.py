@@ -50,6 +50,18 @@ class Stiffness:
     K: tuple[tuple[float, float], tuple[float, float]]
 
 
+#: the shaft orders the harmonic steady state and its evaluator carry
+ORDERS = (1, 2, 3)
+
+
+def check_order(term) -> None:
+    """A term locked to the rotor angle must sit at one of ORDERS."""
+    if term.order not in ORDERS:
+        raise ValueError(f"{type(term).__name__} at order {term.order!r}: the harmonic model carries the shaft "
+                         f"orders {', '.join(map(str, ORDERS))}; give the effect no linear part (it is then "
+                         "fitted by MuJoCo runs) for other orders")
+
+
 @dataclass(frozen=True)
 class SpinForce:
     """A force at station z locked to the rotor angle and growing as the spin squared:
@@ -58,6 +70,9 @@ class SpinForce:
     U: complex
     order: int = 1
 
+    def __post_init__(self):
+        check_order(self)
+
 
 @dataclass(frozen=True)
 class ReadingAtOrder:
@@ -65,6 +80,9 @@ class ReadingAtOrder:
     The controller acts on it like on the displacement it reads."""
     order: int
     R: tuple[complex, complex, complex, complex]
+
+    def __post_init__(self):
+        check_order(self)
 
 
 @dataclass(frozen=True)

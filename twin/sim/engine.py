@@ -84,9 +84,9 @@ class Simulation:
         self.opt = controller_options(machine, options or Options())
         rate_from_machine = (options or Options()).controller_hz is None and machine.controller_hz > 0
         if self.opt.controller not in ("continuous", "digital"):
-            raise ValueError(f"controller must be 'continuous' or 'digital', not {self.opt.controller!r}")
+            raise UsageError(f"controller must be 'continuous' or 'digital', not {self.opt.controller!r}")
         if self.opt.controller == "digital" and self.opt.controller_hz < 10000:
-            raise ValueError(f"a digital controller must run at 10 kHz or faster, not {self.opt.controller_hz:g} Hz")
+            raise UsageError(f"a digital controller must run at 10 kHz or faster, not {self.opt.controller_hz:g} Hz")
         names = list(dict.fromkeys([*always_on, *effects]))
         self.studies_touchdown = "touchdown" in names
         if "touchdown" not in names:
@@ -126,7 +126,7 @@ class Simulation:
         self.reading_effects = [e for e in self.effects.values() if e.kind == "reading"]
         self.digital = self.opt.controller == "digital"
         if self.opt.drive not in ("follow", "speed"):
-            raise ValueError(f"drive must be 'follow' or 'speed', not {self.opt.drive!r}")
+            raise UsageError(f"drive must be 'follow' or 'speed', not {self.opt.drive!r}")
         self._drive_bw = SPIN_BANDWIDTH if self.opt.drive == "follow" else SPEED_BANDWIDTH
         self._tau_max = None if self.opt.drive == "follow" else self.opt.drive_torque_max
         self._J_p = machine["rotor"]["J_polar"]   # kg m^2, for the drive torque
@@ -299,7 +299,7 @@ class Simulation:
         ``on_block(result_so_far, i0, i1)`` is called with each new block of samples
         (every ``block_s`` s of record), for live streaming."""
         if start not in ("steady", "levitated"):
-            raise ValueError(f"start must be 'steady' or 'levitated', not {start!r}")
+            raise UsageError(f"start must be 'steady' or 'levitated', not {start!r}")
         self._start(profile, steady=start == "steady")
         dt = self.model.opt.timestep
         n_total = int(round((profile.t_end - profile.t_start) / dt))
