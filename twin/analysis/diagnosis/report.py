@@ -10,6 +10,7 @@ from twin.analysis.diagnosis.evidence import UnexplainedLine
 from twin.analysis.diagnosis.fitting import Fit
 from twin.analysis.diagnosis.problem import SkippedEffect
 from twin.analysis.evaluate import Evaluators
+from twin.core.catalogue import lookup
 from twin.core.machine import Machine
 
 
@@ -42,7 +43,7 @@ class Candidate:
 
     def format(self) -> str:
         """Its row of the candidates' table."""
-        ps = ", ".join(f"{k}={_fmt(v)}" for k, v in self.params.items() if not _runout_phase(self.effect, k))
+        ps = ", ".join(f"{k}={_fmt(v)}" for k, v in self.params.items() if not _phase_of_pair(self.effect, k))
         if self.others:
             ps += "; with " + "; ".join(f"{e}: " + ", ".join(f"{k}={_fmt(v)}" for k, v in p.items())
                                          for e, p in self.others.items())
@@ -165,7 +166,7 @@ def applied_machine(diagnosis: Diagnosis, machine):
         eff.setdefault(e, {}).update(p)
     if BALANCE not in written:
         return machine.with_effects(eff)
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in machine.data.items()}
+    data = {k: dict(v) for k, v in machine.data.items()}     # every section is a table
     balance = eff.pop(BALANCE)
     for j in BALANCE_PLANES:
         data["unbalance"][f"plane{j}_g_mm"] = [float(v) for v in plane_values(machine, balance, j)]
@@ -216,6 +217,7 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
-def _runout_phase(effect: str, key: str) -> bool:
-    """Runout phases stay out of the terminal table (the JSON keeps them)."""
-    return effect == "runout" and key.startswith("psi")
+def _phase_of_pair(effect: str, key: str) -> bool:
+    """The phases of complex pairs (runout's) stay out of the terminal table (the JSON keeps them)."""
+    cls = lookup(effect)
+    return cls.params[key].angle and key in {psi for _, psi in cls.complex_pairs}
