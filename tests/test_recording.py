@@ -83,9 +83,9 @@ def test_diagnose_recording_has_each_variant_and_the_error(record):
     out = d / "diag.rrd"
     assert main(["diagnose", str(p), "--rrd", str(out)]) == 0
     paths = set(rr_chunk.RrdReader(str(out)).store().schema().entity_paths())
-    for v in ("baseline", "ump", "anisotropy", "runout", "ump_eddy"):
+    for v in ("baseline", "ump", "anisotropy", "runout", "ump_eddy", "unbalance"):
         assert f"/signals/x1/variants/{v}" in paths
-    assert rows(out, "/error/nrmse") == 5
+    assert rows(out, "/error/nrmse") == 6          # the baseline and each candidate
     nr = values(out, "/error/nrmse", index="variant")
     assert nr[0] > 3 * min(nr)         # the error falls as the effect is added
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.analysis import signals as analysis
-from twin.analysis.evaluate import evaluator_for
+from twin.analysis.evaluate import evaluator_for, is_steady
 from twin.analysis.signals import CHANNELS
 from twin.core.catalogue import ALWAYS_ON
 from twin.core.result import Result
@@ -149,7 +149,7 @@ def compare(meas, machine, names, engine: str = "auto") -> Comparison:
         measurement=meas.meta.get("source"),
         model_effects=[*ALWAYS_ON, *[n for n in names if n not in ALWAYS_ON]],
         engine=evaluator.kind,
-        speed_rpm=float(np.mean(meas["speed_rpm"])), steady=evaluator.kind == "harmonic",
+        speed_rpm=float(np.mean(meas["speed_rpm"])), steady=is_steady(meas),
         f_rot_hz=f_rot, f_slip_hz=f_slip,
         nrmse=analysis.nrmse(measured, model, meas.mask),
         nrmse_channels=dict(zip(CHANNELS, analysis.nrmse_channels(measured, model, meas.mask))),

@@ -7,6 +7,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from twin.core.errors import UsageError
+
 
 def temporary_beside(path) -> tuple[int, str]:
     """A new temporary file beside ``path`` (same folder, so a rename is atomic), with the
@@ -29,6 +31,8 @@ def atomic_write(path, chunks, gzip_level: int | None = None) -> None:
     """Write the byte chunks (gzip-compressed if ``gzip_level``) to a temporary name beside
     ``path`` and rename into place: readers see the old file or the whole new one."""
     path = Path(path)
+    if path.exists() and not path.is_file():
+        raise UsageError(f"{path}: not a regular file; refusing to replace it")
     fd, tmp = temporary_beside(path)
     try:
         with os.fdopen(fd, "wb") as f:

@@ -65,7 +65,7 @@ class SpeedProfile:
     def table(self) -> tuple[np.ndarray, float]:
         """(rows t s, omega rad/s, alpha rad/s^2, theta rad, slip Hz, dslip Hz/s, phi rad at the
         knots, shape (7, n); the knot spacing s if uniform, else 0): what ``at`` reads, for the
-        compiled step (twin.kernel.profile_at)."""
+        compiled step (twin.sim.kernel.profile_at)."""
         return np.array(self._lists, float), self._uniform_h or 0.0
 
     @property

@@ -24,7 +24,7 @@ class Result:
     t: np.ndarray
     channels: dict[str, np.ndarray]
     meta: dict = field(default_factory=dict)
-    events: list[dict] = field(default_factory=list)
+    events: list = field(default_factory=list)   # what happened in a run (twin.sim.events.TouchdownEvent)
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:

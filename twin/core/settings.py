@@ -38,6 +38,7 @@ def configure(machine_path, effects: list[str] | None = None,
     machine = Machine.load(machine_path)
     names = list(dict.fromkeys([*machine.effects, *(effects or [])]))
     eff = {n: dict(machine.effects.get(n, {})) for n in names if n not in ALWAYS_ON}
+    eff.update({n: dict(p) for n, p in machine.effects.items() if n in ALWAYS_ON})   # e.g. unbalance.scale
     raw = {k: dict(v) for k, v in machine.data.items() if k != "effects"}
     for item in settings or []:
         head, param, value = split_setting(item)

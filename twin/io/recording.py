@@ -26,7 +26,7 @@ import numpy as np
 from twin.analysis import signals as analysis
 from twin.analysis.signals import CHANNELS
 
-UM = 1e6
+UM_PER_M = 1e6
 COLOURS = {"measured": (31, 119, 180), "model": (255, 127, 14), "residual": (214, 39, 40)}
 VARIANT_COLOURS = [(44, 160, 44), (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127)]
 SPECTRUM_SPAN = 4.0     # show the full spectrum out to +- this many shaft orders
@@ -115,7 +115,7 @@ def _revolution_windows(theta, revs=ORBIT_REVS):
 
 def log_signals(R: Recording, t, signals: np.ndarray, kind: str):
     for i, c in enumerate(CHANNELS):
-        R.scalars(f"/signals/{c}/{kind}", t, signals[i] * UM, COLOURS.get(kind), f"{c} {kind} (um)")
+        R.scalars(f"/signals/{c}/{kind}", t, signals[i] * UM_PER_M, COLOURS.get(kind), f"{c} {kind} (um)")
 
 
 def log_orbits(R: Recording, t, signals: np.ndarray, theta, kind: str):
@@ -127,9 +127,9 @@ def log_orbits(R: Recording, t, signals: np.ndarray, theta, kind: str):
     X1 = [analysis.one_x(signals[i], theta) for i in range(4)]
     for p, (a, b) in ((1, (0, 1)), (2, (2, 3))):
         tm = [t[s] for s, _ in wins]
-        raw = [np.column_stack([signals[a][s:e], -signals[b][s:e]]) * UM for s, e in wins]
+        raw = [np.column_stack([signals[a][s:e], -signals[b][s:e]]) * UM_PER_M for s, e in wins]
         fx = [np.column_stack([np.real(X1[a] * np.exp(1j * theta[s:e])),
-                               -np.real(X1[b] * np.exp(1j * theta[s:e]))]) * UM for s, e in wins]
+                               -np.real(X1[b] * np.exp(1j * theta[s:e]))]) * UM_PER_M for s, e in wins]
         R.strips(f"/orbit/plane{p}/{kind}", tm, raw, colour)
         R.strips(f"/orbit/plane{p}/{kind}_1x", tm, fx, tuple(int(0.5 * c + 127) for c in colour), radius=0.25)
         # keyphasor dot: where the rotor is as the mark passes the x probes (first sample of each window)
@@ -142,7 +142,7 @@ def log_envelope(R: Recording, t, signals: np.ndarray, theta, kind: str):
         return
     tm = np.array([0.5 * (t[s] + t[e - 1]) for s, e in wins])
     for i, c in enumerate(CHANNELS):
-        pp = np.array([np.ptp(signals[i][s:e]) for s, e in wins]) * UM
+        pp = np.array([np.ptp(signals[i][s:e]) for s, e in wins]) * UM_PER_M
         R.scalars(f"/envelope/{c}/{kind}", tm, pp, COLOURS.get(kind), f"{c} {kind} pk-pk (um)")
 
 
@@ -152,7 +152,7 @@ def log_spectrum(R: Recording, signals: np.ndarray, fs: float, f_rot: float, f_s
     for p, (a, b) in ((1, (0, 1)), (2, (2, 3))):
         f, A = analysis.full_spectrum(signals[a], signals[b], fs, pad=2)
         m = np.abs(f) <= span
-        f, A = f[m], A[m] * UM
+        f, A = f[m], A[m] * UM_PER_M
         step = max(1, len(f) // 20000)
         db = 20 * np.log10(np.maximum(A, 1e-4))          # dB re 1 um; screen y points down
         R.static(f"/spectrum/plane{p}/{kind}",
@@ -298,7 +298,7 @@ def save_diagnosis(meas, diagnosis, path, url=None):
         for k, (name, signals) in enumerate(variants):
             col = VARIANT_COLOURS[k % len(VARIANT_COLOURS)]
             for i, c in enumerate(CHANNELS):
-                R.scalars(f"/signals/{c}/variants/{name}", t, signals[i] * UM, col, f"{c} model: {name} (um)")
+                R.scalars(f"/signals/{c}/variants/{name}", t, signals[i] * UM_PER_M, col, f"{c} model: {name} (um)")
         nrmse = [diagnosis.nrmse] + [diagnosis.candidate(n).nrmse for n, _ in variants[1:]]
         R.rec.log("/error/nrmse", rr.SeriesLines(colors=[(214, 39, 40)], names=["NRMSE"]), static=True)
         R.rec.send_columns("/error/nrmse", indexes=[rr.TimeColumn("variant", sequence=np.arange(len(nrmse)))],
@@ -340,12 +340,12 @@ def save_bode(report, path):
         sp = np.round(np.asarray(b["speed_rpm"])).astype(np.int64)
         for i, c in enumerate(CHANNELS):
             col = VARIANT_COLOURS[i % len(VARIANT_COLOURS)]
-            for key, ent, scale in (("amplitude_pkpk_m", "amplitude_pkpk_um", UM), ("phase_lag_deg", "phase_lag_deg", 1.0)):
+            for key, ent, scale in (("amplitude_pkpk_m", "amplitude_pkpk_um", UM_PER_M), ("phase_lag_deg", "phase_lag_deg", 1.0)):
                 R.rec.log(f"/bode/{c}/{ent}", rr.SeriesLines(colors=[col], names=[f"{c} {ent}"]), static=True)
                 R.rec.send_columns(f"/bode/{c}/{ent}", indexes=[rr.TimeColumn("speed_rpm", sequence=sp)],
                                    columns=rr.Scalars.columns(scalars=np.asarray(b[c][key]) * scale))
             R.static(f"/bode/{c}/polar", rr.LineStrips2D([np.column_stack([b[c]["re_m"], np.negative(b[c]["im_m"])])
-                                                          * UM], colors=[col], radii=[0.1]))
+                                                          * UM_PER_M], colors=[col], radii=[0.1]))
         bp = rrb.Blueprint(rrb.Horizontal(
             rrb.Vertical(rrb.TimeSeriesView(name="1X amplitude pk-pk (um)", origin="/bode",
                                             contents=[f"/bode/{c}/amplitude_pkpk_um" for c in CHANNELS]),

@@ -2,6 +2,7 @@
 model variants a recording shows (with what it takes to compute their signals)."""
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -166,7 +167,7 @@ def applied_machine(diagnosis: Diagnosis, machine):
         eff.setdefault(e, {}).update(p)
     if BALANCE not in written:
         return machine.with_effects(eff)
-    data = {k: dict(v) for k, v in machine.data.items()}     # every section is a table
+    data = copy.deepcopy(machine.data)     # every section is a table
     balance = eff.pop(BALANCE)
     for j in BALANCE_PLANES:
         data["unbalance"][f"plane{j}_g_mm"] = [float(v) for v in plane_values(machine, balance, j)]
