@@ -74,6 +74,11 @@ def test_a_null_record_stays_quiet(tmp_path, machine, rpm, fs, duration, noise_u
     rep = diagnose(meas, machine, [])
     assert rep.verdict == []
     assert not [c.effect for c in rep.candidates if c.significant]
+    # "down to the noise" only when the residual is white noise; otherwise it says what is
+    # left (with clean probes what is left is the model's own error, not noise)
+    white = kind == "white" and noise_um > 0
+    assert rep.residual_white == white
+    assert ("down to the noise" in rep.format()) == white
 
 
 @pytest.mark.slow
@@ -86,3 +91,15 @@ def test_the_pull_alone_is_exactly_the_pull(tmp_path, machine):
     assert rep.fitted["ump"]["scale"] == pytest.approx(1.3, rel=0.1)
     assert math.remainder(rep.fitted["ump"]["field_angle"] - 0.6, math.pi) == pytest.approx(0.0, abs=0.1)
     assert rep.nrmse_after <= 1.25 * rep.noise_floor_nrmse
+
+
+def test_the_whiteness_test_passes_white_noise_and_finds_a_line():
+    from twin.analysis.signals import whiteness
+
+    rng = np.random.default_rng(5)
+    passed = sum(whiteness(rng.normal(size=(4, 20000)), 5000.0)[0] for _ in range(20))
+    assert passed >= 18                     # false alarms are rare
+    x = rng.normal(size=(4, 20000))
+    x[0] += 0.2 * np.cos(2 * np.pi * 45.0 * np.arange(20000) / 5000.0)    # 0.2 sigma: 10 dB in its bin
+    white, left = whiteness(x, 5000.0)
+    assert not white and ("46" in left or "45" in left)

@@ -217,3 +217,42 @@ def local_median_bias(n_samples: int, nper: int, repeats: int = 16) -> float:
     _, p = welch(white, fs=2.0, window="blackmanharris", nperseg=nper, average="median", axis=-1)
     smooth = median_filter(p, size=(1, 2 * LOCAL_BINS + 1), mode="nearest")
     return float(np.mean(smooth[:, LOCAL_BINS:-LOCAL_BINS]))
+
+
+WHITE_P = 1e-3                # false-alarm probability of the whiteness test, whole spectrum
+WHITE_BANDS = 16              # bands of the test for colour, equal in width up to Nyquist
+
+
+def whiteness(residual: np.ndarray, fs: float) -> tuple[bool, str]:
+    """Is the residual (4, N) white noise? Its Welch spectrum (Hann, segments apart, so K
+    segments give each bin chi-square with 2K degrees of freedom about its level) against
+    the chi-square band: no bin above the band's top (Bonferroni over the bins: a line is
+    left) and no band of WHITE_BANDS whose mean lies outside its own, narrower band
+    (colour is left). The level is the noise floor's (median, bias-corrected). Returns
+    (white, what is left in words)."""
+    from scipy.signal import welch
+    from scipy.stats import chi2
+
+    n = residual.shape[-1]
+    nper = int(min(WELCH_SEGMENT, 2 ** int(np.log2(max(n // 8, 64)))))
+    f, p = welch(residual, fs=fs, nperseg=nper, noverlap=0, axis=-1)
+    k = max(n // nper, 1)
+    level = noise_floor(residual, fs)[:, None] ** 2 * 2 / fs
+    ratio = p[:, 1:] / np.maximum(level, 1e-300)          # each bin chi2(2K)/(2K) if white
+    f = f[1:]
+    top = chi2.isf(WHITE_P / ratio.size, 2 * k) / (2 * k)
+    if np.any(ratio > top):
+        c, i = np.unravel_index(np.argmax(ratio), ratio.shape)
+        return False, (f"a line at {f[i]:.3f} Hz ({CHANNELS[c]}, {10 * np.log10(ratio[c, i]):.0f} dB above the "
+                       "noise floor)")
+    edges = np.linspace(0, len(f), WHITE_BANDS + 1).astype(int)
+    bands = np.column_stack([ratio[:, a:b].mean(axis=1) for a, b in zip(edges[:-1], edges[1:])])
+    bands = bands / np.median(bands, axis=1, keepdims=True)
+    dof = k * np.diff(edges)        # half of 2K per bin: neighbouring Hann bins are correlated
+    lo, hi = chi2.ppf(WHITE_P / (2 * bands.size), dof) / dof, chi2.isf(WHITE_P / (2 * bands.size), dof) / dof
+    outside = (bands > hi) | (bands < lo)
+    if np.any(outside):
+        c, j = np.unravel_index(np.argmax(np.abs(np.log(bands)) * outside), bands.shape)
+        return False, (f"coloured noise: {10 * np.log10(bands[c, j]):+.1f} dB against the other bands at "
+                       f"{f[edges[j]]:.0f}-{f[edges[j + 1] - 1]:.0f} Hz ({CHANNELS[c]})")
+    return True, "white noise"

@@ -86,9 +86,20 @@ class Diagnosis:
     applied: dict[str, dict[str, float]] | None  # the first round's best as polished, with the model's refits
     notes: list[str]
     skipped: list[SkippedEffect]
+    residual_white: bool = True       # the final model's residual passes the whiteness test
+    residual_left: str = ""           # what the whiteness test finds left in it, in words
     # for the recordings: the baseline, then each candidate as fitted, and the record's evaluators
     variants: list[Variant] = field(default_factory=list, repr=False, compare=False)
     evaluators: Evaluators | None = field(default=None, repr=False, compare=False)
+
+    def empty_verdict(self) -> str:
+        """The verdict line when nothing significant is missing: "down to the noise" only
+        when the residual is white; otherwise what is left."""
+        if self.residual_white:
+            return "verdict       nothing significant is missing: the model explains the record down to the noise"
+        if self.nrmse < 2 * self.noise_floor_nrmse:
+            return f"verdict       nothing significant is missing, but the residual is not white: {self.residual_left}"
+        return f"verdict       no catalogue effect explains the residual ({self.residual_left})"
 
     def candidate(self, effect: str) -> Candidate:
         return next(c for c in self.candidates if c.effect == effect)
@@ -116,6 +127,7 @@ class Diagnosis:
                 "verdict": list(self.verdict), "nrmse_after": self.nrmse_after, "fitted": self.fitted,
                 "engine": self.engine, "angle_alignment": self.angle_alignment, "applied": self.written,
                 "notes": list(self.notes), "skipped": [s.to_dict() for s in self.skipped],
+                "residual_white": self.residual_white, "residual_left": self.residual_left,
                 "balancing": None if self.balancing is None else {f"plane{b.plane}": b.to_dict()
                                                                   for b in self.balancing}}
 
@@ -131,14 +143,14 @@ class Diagnosis:
         if self.verdict:
             L.append(f"verdict       {', '.join(self.verdict)}   (NRMSE {self.nrmse:.4f} -> {self.nrmse_after:.4f})")
             L.append(f"evidence      {self.candidate(self.verdict[0]).evidence}")
+            L.append("residual      " + ("white noise: the model explains the record down to the noise"
+                                        if self.residual_white else f"not white: {self.residual_left}"))
             if self.balancing is not None:
                 L.append("balancing     " + ", ".join(b.format() for b in self.balancing)
                          + ": angles from the keyphasor mark, with rotation; cancels the fitted unbalance"
                          + ("; see the notes" if self.notes else ""))
         else:
-            L.append("verdict       nothing significant is missing: the model explains the record down to the noise"
-                     if self.nrmse < 2 * self.noise_floor_nrmse else
-                     "verdict       no catalogue effect explains the residual")
+            L.append(self.empty_verdict())
         L += [s.format() for s in self.skipped]
         if self.unexplained:
             L.append("unexplained   " + "; ".join(u.format() for u in self.unexplained[:5]))

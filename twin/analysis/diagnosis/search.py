@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from twin.analysis import signals as analysis
 from twin.analysis.diagnosis.evidence import alternatives, evidence, unexplained_lines
 from twin.analysis.diagnosis.fitting import Fit, fit_candidate
 from twin.analysis.diagnosis.judging import judge, nested, ranked
@@ -34,6 +35,7 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
     found = search(problem, baseline, candidates, max_effects, progress or (lambda s: None))
     final = Variant("final", problem.machine_with(found.chosen), problem.names_with(found.chosen), found.shift)
     final_signals = model_signals(problem.evaluators, final)
+    white, left = analysis.whiteness(analysis.residual(meas.displacements(), final_signals, meas.mask), meas.fs)
     power = problem.measured_power
     return Diagnosis(
         measurement=meas.meta.get("source"),
@@ -51,6 +53,8 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         applied=found.applied,
         notes=[*found.notes, *alternatives(problem, found.verdict, found.chosen, found.sse, found.first_round)],
         skipped=skipped,
+        residual_white=white,
+        residual_left=left,
         variants=variants(problem, baseline, found.first_round),
         evaluators=problem.evaluators)
 
