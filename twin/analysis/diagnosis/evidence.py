@@ -32,13 +32,41 @@ def evidence(problem: Problem, base_extra: dict, fit: Fit) -> str:
     if before is None:      # a model known only in time
         return f"fitted by MuJoCo runs over {evaluator.meas.duration:.1f} s: {what}"
     after = evaluator.lines(problem.machine_with(fit.params), fit.names)
-    lines = changed_lines(problem, before, after)
+    residual = analysis.residual(evaluator.meas.displacements(),
+                                 evaluator.signals(problem.machine_with(base_extra), problem.names_with(base_extra)),
+                                 evaluator.meas.mask)
+    lines = shown_by(residual, evaluator.meas, changed_lines(problem, before, after))
+    if not lines:
+        return f"the residual shows none of the lines it changes above the noise: {what}"
     return f"{describe_changes(fit.effect, lines, *frequencies(problem.meas))}: {what}"
 
 
-def changed_lines(problem: Problem, before, after) -> list[tuple[str, float]]:
-    """(label, amplitude m) of the lines that change most between two models' lines, largest
-    first, one per label: the change of the line's full-spectrum amplitude in either plane."""
+#: a line counts as shown by the residual when its amplitude there is this many times the
+#: noise's own scatter at one frequency (a false line at p ~ 1e-4 per line)
+SHOWN_SIGMAS = 4.5
+
+
+def shown_by(residual: np.ndarray, meas, lines: list[tuple[str, float, float]]) -> list[tuple[str, float]]:
+    """(label, amplitude m) of the changed ``lines`` (label, frequency Hz, change m) that the
+    measured residual (4, N) shows: its full-spectrum amplitude at the line's frequency in
+    either plane, above SHOWN_SIGMAS times the noise's scatter there. The evidence then
+    says what the record shows, not what the fitted model changes."""
+    weights = np.ones(residual.shape[1]) if meas.mask is None else meas.mask.astype(float)
+    n = weights.sum()
+    planes = np.vstack([residual[0] + 1j * residual[1], residual[2] + 1j * residual[3]])
+    scatter = np.sqrt(np.sum(np.abs(planes) ** 2 * weights, axis=1) / n / n)
+    out = []
+    for label, frequency_hz, _ in lines:
+        amplitude = np.abs(planes @ (weights * np.exp(-2j * np.pi * frequency_hz * meas.t))) / n
+        if np.any(amplitude > SHOWN_SIGMAS * scatter):
+            out.append((label, float(amplitude.max())))
+    return out
+
+
+def changed_lines(problem: Problem, before, after) -> list[tuple[str, float, float]]:
+    """(label, frequency Hz, amplitude m) of the lines that change most between two models'
+    lines, largest first, one per label: the change of the line's full-spectrum amplitude
+    in either plane."""
     f_rot, f_slip = frequencies(problem.meas)
     frequency_hz, Yb = before
     _, Yc = after
@@ -51,18 +79,19 @@ def changed_lines(problem: Problem, before, after) -> list[tuple[str, float]]:
         if z[i] < LINE_SHARE * z[order[0]] or z[i] < LINE_MIN_M:
             break
         label = analysis.label_frequency(fr, f_rot, f_slip, 0.01) or f"{fr:.3f} Hz"
-        if label not in [l for l, _ in lines]:
-            lines.append((label, z[i]))
+        if label not in [line[0] for line in lines]:
+            lines.append((label, float(fr), z[i]))
     return lines
 
 
 def describe_changes(effect: str, lines: list[tuple[str, float]], f_rot: float, f_slip: float) -> str:
-    """The changed lines in a vibration engineer's words: the pull's beat, a backward
-    line, lines locked to the keyphasor."""
+    """The lines the effect changes that the residual shows (label, amplitude there m), in
+    a vibration engineer's words: the pull's beat, a backward line, lines locked to the
+    keyphasor."""
     said = lines[:SAID_LINES]
     parts = [f"{label} ({amp * 1e6:.2f} um)" for label, amp in said]
     beat = any(l.startswith(("f + f_slip", "-(f + f_slip)")) for l, _ in said)
-    s = "changes the lines at " + ", ".join(parts) if parts else "changes nothing measurable"
+    s = "the residual shows lines at " + ", ".join(parts) if parts else "the residual shows nothing it changes"
     if beat:
         s = f"a line at f + f_slip ({f_rot + f_slip:.3f} Hz) and a beat at f_slip ({f_slip:.4f} Hz); " + s
     if any(l.startswith("-1X") for l, _ in said) and not beat:
