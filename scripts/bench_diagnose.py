@@ -1,10 +1,13 @@
 """Benchmark: `twin diagnose` on a 32 s record at 5 kHz, beside one plain simulation of
-the same record, measured in one run. Goals: diagnosis under 60 s of wall time, and
-faster than the record lasts (ratio to record length <= 0.5).
+the same record, measured in one run, then again with one other core busy (a spinning
+process). Goals: diagnosis under 60 s of wall time, and faster than the record lasts
+(ratio to record length <= 0.5), quiet or busy.
 
     python scripts/bench_diagnose.py [--duration 32]
 """
 import argparse
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,6 +36,14 @@ def main():
         meas = measurement.read(path, ref)
         diagnosis = diagnose(meas, ref, [])
         t_diag = time.perf_counter() - t0
+        busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        try:
+            t0 = time.perf_counter()
+            diagnose(measurement.read(path, ref), ref, [])
+            t_busy = time.perf_counter() - t0
+        finally:
+            busy.kill()
+            busy.wait()
     print(f"record: {a.duration:g} s at 5 kHz, {a.rpm:g} rpm, hidden ump (scale 1.3)")
     print(f"verdict: {diagnosis.verdict}, NRMSE {diagnosis.nrmse:.4f} -> {diagnosis.nrmse_after:.4f} "
           f"(noise floor {diagnosis.noise_floor_nrmse:.4f})")
@@ -40,6 +51,8 @@ def main():
     print(f"twin diagnose (read + fit all candidates):        {t_diag:7.2f} s   (goal < 60 s)")
     print(f"diagnose / simulation:    {t_diag / t_sim:.3f}")
     print(f"diagnose / record length: {t_diag / a.duration:.3f}   (goal <= 0.5)")
+    print(f"with one other core busy: {t_busy:7.2f} s, / record length {t_busy / a.duration:.3f}, "
+          f"busy / quiet {t_busy / t_diag:.2f}")
 
 
 if __name__ == "__main__":
