@@ -36,6 +36,7 @@ def test_keyphasor_regression_recovers_the_angle(tmp_path, machine):
     r = measurement.read(p, machine)
     # the half-sample correction: ignoring it would leave omega dt/2 = 0.037 rad here
     assert angle_error(r["theta"], th) < 8e-3   # 116 pulses, each +-dt/2: ~0.004 rad
+    assert r.meta["angle_fit"] == "line"         # steady: the pulses leave no more than the sampling's quantisation
     X = 2 * np.mean(r["x1"] * np.exp(-1j * r["theta"]))
     assert abs(X - 20e-6 * np.exp(-0.3j)) < 0.1e-6   # well under the ~1 um the issue quotes
 
@@ -75,6 +76,7 @@ def test_reads_the_external_example(machine):
     assert len(r) == 180000 and r.fs == pytest.approx(5000)
     w = np.polyfit(r.t, r["theta"], 1)[0]
     assert w == pytest.approx(2200 * math.pi / 30, rel=1e-5)
+    assert r.meta["angle_fit"] == "line"
 
 
 @pytest.mark.parametrize("mangle,words", [

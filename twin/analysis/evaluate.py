@@ -22,8 +22,17 @@ def has_harmonic_form(names) -> bool:
 
 
 def is_steady(meas, tol: float = 2e-3) -> bool:
+    """Whether the speed stays within ``tol`` (peak to peak, relative) of its mean: by the
+    speed column, or, when that varies more (a tachometer's per-revolution speed carries
+    the quantisation of its pulse timing), by the rotor angle rebuilt from the keyphasor,
+    whose speed is the better measure."""
     sp = meas["speed_rpm"]
-    return float(np.ptp(sp)) <= tol * float(np.mean(sp))
+    if float(np.ptp(sp)) <= tol * float(np.mean(sp)):
+        return True
+    if meas.meta.get("angle_from") != "keyphasor":
+        return False
+    w = np.gradient(meas["theta"], meas.t)
+    return float(np.ptp(w)) <= tol * float(np.mean(w))
 
 
 def evaluator_for(meas, names=(), engine: str = "auto") -> Evaluator:

@@ -8,6 +8,27 @@ SSE(Y) = |m|^2 - 2 Re(B^H Y) + Y^H G Y for line coefficients Y.
 
 The rotor angle comes from the keyphasor; what the pulses leave open of it (an angle and
 a drift of omega at mid-record) is the alignment, fitted with the model.
+
+A speed that wanders a little (the record's theta(t) is not a straight line, as the
+measurement reader rebuilds it through every keyphasor crossing when the speed wanders)
+turns the lines into e^{j (k theta(t) + 2 m theta_s(t))}, theta_s(t) = theta(t) + pi int
+f_slip dt the pull's axis, which turns with the field: the basis of line n is
+e^{j (nu_n t + psi_n(t))}, psi_n = (k + 2 m) delta(t) + 2 m pi (F(t) - f t), delta the
+angle's departure from its line and F the slip's integral. The Gram matrix then has no
+closed form: it is summed over the samples once, as a table of the sums of
+a^p b^q (a = e^{j (omega t + delta)}, b = e^{2 j (Omega t + delta + pi (F - f t))}) that
+every pair of lines reads, and, like the projections, expanded in the speed shift (to
+the order the bound needs), so the alignment still costs no new projections.
+
+The lines' coefficients stay those of the steady state at the mean speed and slip: the
+response's quasi-static change with the speed, relative d ln Y / d ln omega = 3-8 on the
+reference machine (the most near the 2000 rpm critical speed), is left out, an error of
+that times the speed's relative departure from its mean: 4.85 x 4e-4 = 0.2% of the
+lines (0.14% RMS) at 2304 rpm with a wander of +-0.04%, NRMSE ~0.0014 against a noise
+floor of 0.015. The unbalance force's -j alpha U term (alpha/omega^2 ~ 1e-6 here) and the
+response's lag behind a wander far slower than the modes' decay (~0.04 s) are smaller
+still. A wander large enough to matter fails the steady test (twin.analysis.evaluate)
+and goes to the time domain.
 """
 from __future__ import annotations
 
@@ -20,6 +41,8 @@ from twin.effects import build_effects
 from twin.linear.harmonic import M_DEFAULT, SteadyState
 
 CHUNK = 20000     # samples per block of the projections
+WANDER_RAD = 1e-6  # a rotor angle further than this from a straight line turns the lines with it
+TAYLOR_TOL = 1e-10  # relative truncation of the expansions in the speed shift (wandering lines)
 
 
 def operating_point(meas) -> tuple[float, float, float]:
@@ -28,14 +51,66 @@ def operating_point(meas) -> tuple[float, float, float]:
     return float(w), float(th0), float(np.mean(meas["slip_hz"]))
 
 
-def coverage_gap(pulse_idx, theta0, omega, t0, h) -> float:
+def angle_wander(meas, omega, theta0) -> np.ndarray | None:
+    """delta(t) = theta(t) - (theta0 + omega t), rad, the rotor angle's departure from its
+    line, or None when it is a line (within WANDER_RAD)."""
+    delta = meas["theta"] - (theta0 + omega * meas.t)
+    return delta if float(np.max(np.abs(delta))) > WANDER_RAD else None
+
+
+def slip_phase(meas) -> np.ndarray:
+    """pi (F(t) - f t), rad: what the slip's departure from its mean f adds to the pull
+    axis's angle (F the slip's integral), de-meaned."""
+    t, f = meas.t, np.asarray(meas["slip_hz"], float)
+    d = f - float(np.mean(f))
+    F = np.concatenate([[0.0], np.cumsum(0.5 * (d[1:] + d[:-1]) * np.diff(t))])
+    return math.pi * (F - F.mean())
+
+
+def taylor_order(x_max: float) -> int:
+    """The order R at which the expansion of e^{x}, |x| <= x_max, leaves less than TAYLOR_TOL:
+    x_max^(R+1) / (R+1)! <= TAYLOR_TOL (at least 2, at most 60)."""
+    r, term = 0, 1.0
+    while r < 60:
+        term *= x_max / (r + 1)
+        if term <= TAYLOR_TOL and r >= 2:
+            return r
+        r += 1
+    return r
+
+
+def _powers(z: np.ndarray, n: int) -> np.ndarray:
+    """z^p for p = -n..n, (len(z), 2 n + 1), for |z| = 1 (z^-p = conj(z^p))."""
+    out = np.empty((len(z), 2 * n + 1), complex)
+    out[:, n] = 1.0
+    for p in range(1, n + 1):
+        out[:, n + p] = out[:, n + p - 1] * z
+        out[:, n - p] = np.conj(out[:, n + p])
+    return out
+
+
+def _taylor_weights(tau: np.ndarray, R: int) -> np.ndarray:
+    """tau^r / r! for r = 0..R, (len(tau), R + 1)."""
+    out = np.empty((len(tau), R + 1))
+    out[:, 0] = 1.0
+    for r in range(1, R + 1):
+        out[:, r] = out[:, r - 1] * tau / r
+    return out
+
+
+def coverage_gap(pulse_idx, theta0, omega, t0, h, revolution=None) -> float:
     """Largest gap (in samples, 0..1) between the sub-sample phases at which the pulses
     sample the crossings. The period in samples P is known to about 1/revolutions; the
     phases {c + k P} cover the sample grid in steps of 1/q, with q the smallest
-    denominator of a fraction within that tolerance of P's fractional part."""
+    denominator of a fraction within that tolerance of P's fractional part. The pulses'
+    revolution numbers k from the line theta0 + omega t, or given (``revolution``: from
+    an angle that strays from its line)."""
     if len(pulse_idx) < 3:
         return 1.0
-    k = np.round((theta0 + omega * (t0 + h * pulse_idx)) / (2 * np.pi))
+    if revolution is None:
+        k = np.round((theta0 + omega * (t0 + h * pulse_idx)) / (2 * np.pi))
+    else:
+        k = np.asarray(revolution, float)
     n_rev = float(k[-1] - k[0])
     if n_rev < 2:
         return 1.0
@@ -75,6 +150,9 @@ class HarmonicEvaluator(Evaluator):
         self.shift = (0.0, 0.0)
         self._bounds = None
         self._G_masked = None
+        self.wander = angle_wander(meas, self.omega, self.theta0)    # None: theta(t) is a line
+        if self.wander is not None:
+            self._prepare_wander()
         self._project(self.omega, expansions=True)
 
     # the projections ------------------------------------------------------------------
@@ -86,6 +164,8 @@ class HarmonicEvaluator(Evaluator):
         """B = E^H m at spin omega; with ``expansions`` also the terms of B's expansion in
         a small change of omega (t - t_c)^1, ^2, so that aligning costs no new projections."""
         self.nu = self._nu(omega)
+        if self.wander is not None:
+            return self._project_wander(omega)
         t, measured = self.meas.t, self.measured
         B = np.zeros((len(self.nodes), 4), complex)
         B1, B2 = np.zeros_like(B), np.zeros_like(B)
@@ -106,12 +186,15 @@ class HarmonicEvaluator(Evaluator):
     def _shift(self, d_omega):
         """Projections at omega0 + d_omega by the expansion (exp(-j dnu (t - t_c)) to 2nd order)."""
         dnu = self.order[:, None] * d_omega
+        if self.wander is not None:
+            return self._shift_wander(dnu)
         ph = np.exp(-1j * dnu * self.tc)
         return ph * (self._B0 - 1j * dnu * self._B1 - 0.5 * dnu ** 2 * self._B2)
 
     def _gram(self, t):
         """G = E~^H E~ of the de-meaned line basis: in closed form (geometric series), or,
-        with masked samples, summed over the kept ones (once: the basis then stays put)."""
+        with masked samples, summed over the kept ones (once: the basis then stays put).
+        A wandering angle's comes from its table of sums instead (``_gram_wander``)."""
         if self.mask is not None:
             if self._G_masked is None:
                 w = self.weights
@@ -139,6 +222,102 @@ class HarmonicEvaluator(Evaluator):
         Sn = S(self.nu)
         return S(D) - np.outer(Sn.conj(), Sn) / N
 
+    # the lines of a wandering angle -----------------------------------------------------
+    def _prepare_wander(self) -> None:
+        """The phases psi_n(t) each line gains from the angle's wander and the slip's, and
+        the order of the expansions in the speed shift that its bound needs."""
+        self.slip_wander = slip_phase(self.meas)
+        self._ks = np.array([k for k, _ in self.nodes])
+        self._ms = np.array([m for _, m in self.nodes])
+        t = self.meas.t
+        half = float(np.max(np.abs(t - self.tc)))
+        _, dw_max = self.shift_bounds()
+        k_max = max(abs(k) for k, _ in self.nodes)
+        self.gram_span = (2 * k_max, 2 * self.M)       # |dk|, |dm| of a pair of lines
+        x_b = float(np.max(np.abs(self.order))) * dw_max * half
+        x_g = (2 * k_max + 4 * self.M) * dw_max * half
+        self.taylor_b, self.taylor_g = taylor_order(x_b), taylor_order(x_g)
+
+    def _line_factors(self, omega, a, b):
+        """(e^{j p (omega t + delta)} for p = -P..P, e^{j q 2 (Omega t + delta + pi (F - f t))}
+        for q = -Q..Q) at the samples a:b, Omega = omega + pi f: line (k, m) is their product
+        at (k, m). Powers by repeated products of one exponential each."""
+        t, P, Q = self.meas.t[a:b], *self.gram_span
+        Omega = omega + math.pi * self.slip
+        ang_a = omega * t + self.wander[a:b]
+        ang_b = 2 * (Omega * t + self.wander[a:b] + self.slip_wander[a:b])
+        return _powers(np.exp(1j * ang_a), P), _powers(np.exp(1j * ang_b), Q)
+
+    def _wander_basis(self, omega, a, b):
+        """The lines e^{j (nu_n t + psi_n(t))} at the samples a:b, (b - a, nodes)."""
+        fa, fb = self._line_factors(omega, a, b)
+        P, Q = self.gram_span
+        return fa[:, self._ks + P] * fb[:, self._ms + Q]
+
+    def _project_wander(self, omega) -> None:
+        """B = E^H m and its expansion in the speed shift, B_r = sum conj(E) (t - t_c)^r / r! m,
+        r = 0..taylor_b; the table of the Gram matrix (``_gram_table``)."""
+        t, measured = self.meas.t, self.measured
+        R, n = self.taylor_b, len(self.nodes)
+        Bs = np.zeros((n, (R + 1) * 4), complex)
+        for a in range(0, len(t), CHUNK):
+            b = min(a + CHUNK, len(t))
+            E = self._wander_basis(omega, a, b)
+            scaled = (measured[:, a:b].T[:, None, :] * _taylor_weights(t[a:b] - self.tc, R)[:, :, None])
+            scaled = scaled.reshape(b - a, -1)
+            Bs += E.real.T @ scaled - 1j * (E.imag.T @ scaled)     # conj(E)^T m (t - t_c)^r / r!
+        self._Bs, self._omega0 = Bs.reshape(n, R + 1, 4).transpose(1, 0, 2).copy(), omega
+        self.B = self._Bs[0]
+        self._gram_table(omega)
+        self.G = self._gram_wander(0.0)
+
+    def _shift_wander(self, dnu):
+        """Projections at omega0 + d_omega: e^{-j dnu t_c} sum_r (-j dnu)^r B_r."""
+        x = -1j * dnu
+        out = np.zeros_like(self._Bs[0])
+        power = np.ones_like(x)
+        for r in range(self.taylor_b + 1):
+            out += power * self._Bs[r]
+            power = power * x
+        return np.exp(-1j * dnu * self.tc) * out
+
+    def _gram_table(self, omega) -> None:
+        """T_r[p, q] = sum w a^p b^q (t - t_c)^r / r! over the samples, |p| <= 2 k_max,
+        |q| <= 2 M, r = 0..taylor_g, with a = e^{j (omega t + delta)} and
+        b = e^{2 j (Omega t + delta + pi (F - f t))}: line n is a^k b^m, so G_nm reads
+        T at (k_m - k_n, m_m - m_n) and the sum of line n at (k_n, m_n)."""
+        t, w = self.meas.t, self.weights
+        P, Q = self.gram_span
+        R = self.taylor_g
+        T = np.zeros(((R + 1) * (2 * P + 1), 2 * Q + 1), complex)
+        for a in range(0, len(t), CHUNK):
+            b = min(a + CHUNK, len(t))
+            fa, fb = self._line_factors(omega, a, b)
+            fa = fa * w[a:b, None]
+            stacked = (_taylor_weights(t[a:b] - self.tc, R)[:, :, None] * fa[:, None, :]).reshape(b - a, -1)
+            T += stacked.T @ fb
+        self._T = T.reshape(R + 1, 2 * P + 1, 2 * Q + 1)
+        p, q = np.arange(-P, P + 1), np.arange(-Q, Q + 1)
+        self._T_order = (p[:, None] + 2 * q[None, :]).astype(float)     # d (angle of a^p b^q) / d omega
+        ks, ms = self._ks, self._ms
+        self._T_pair = (ks[None, :] - ks[:, None] + P, ms[None, :] - ms[:, None] + Q)
+        self._T_line = (ks + P, ms + Q)
+        self._T_n = float(np.sum(w))
+
+    def _gram_wander(self, d_omega):
+        """G = E~^H E~ of the de-meaned wandering lines at omega0 + d_omega, from the table:
+        T[p, q](d_omega) = e^{j o d_omega t_c} sum_r (j o d_omega)^r T_r[p, q], o = p + 2 q."""
+        x = 1j * self._T_order * d_omega
+        Tw = np.zeros_like(self._T[0])
+        power = np.ones_like(x)
+        for r in range(self.taylor_g + 1):
+            Tw += power * self._T[r]
+            power = power * x
+        Tw *= np.exp(x * self.tc)
+        G = Tw[self._T_pair]
+        mu = Tw[self._T_line]
+        return G - np.outer(mu.conj(), mu) / self._T_n
+
     # the rotor-angle alignment ----------------------------------------------------------
     def shift_bounds(self) -> tuple[float, float]:
         """What the keyphasor cannot tell: bounds on the angle at mid-record (rad) and on
@@ -157,10 +336,14 @@ class HarmonicEvaluator(Evaluator):
             self._bounds = (math.pi, 2 * w * h / T)
             return self._bounds
         idx = np.nonzero(m["keyphasor"] > 0)[0]
-        gap = coverage_gap(idx, self.theta0_kp, w, m.t[0], h)
+        # a wandering angle numbers the pulses itself (each is just past a whole revolution)
+        revolution = None if self.wander is None else np.round(m["theta"][idx] / (2 * np.pi))
+        gap = coverage_gap(idx, self.theta0_kp, w, m.t[0], h, revolution)
         stat = 4 * 0.2887 / math.sqrt(max(len(idx), 1))
         self._bounds = (w * h * (0.5 * gap + stat), w * h / T * (2 * gap + 4 * math.sqrt(12) * stat))
-        if self.mask is not None:     # masked record: the line basis stays put, only the angle moves
+        if self.mask is not None and self.wander is None:
+            # masked record: the line basis stays put, only the angle moves (a wandering
+            # one's Gram matrix is expanded in the speed shift: it may move)
             self._bounds = (self._bounds[0], 0.0)
         return self._bounds
 
@@ -172,7 +355,7 @@ class HarmonicEvaluator(Evaluator):
         self.shift = (float(x[0]), float(x[1]))
         self.B = self._shift(dw)
         self.nu = self._nu(self._omega0 + dw)
-        self.G = self._gram(self.meas.t)
+        self.G = self._gram(self.meas.t) if self.wander is None else self._gram_wander(dw)
         self.omega = self.omega_kp + dw
         self.theta0 = self.theta0_kp + dth - dw * self.tc
 
@@ -218,7 +401,15 @@ class HarmonicEvaluator(Evaluator):
         return self.measured_power_channels - 2 * cross + quad
 
     def signals(self, machine, names) -> np.ndarray:
-        return self.steady_state(machine, names).readings(self.meas.t)
+        ss = self.steady_state(machine, names)
+        if self.wander is None:
+            return ss.readings(self.meas.t)
+        Y, t = self.coefficients(ss), self.meas.t
+        out = np.empty((4, len(t)))
+        for a in range(0, len(t), CHUNK):
+            b = min(a + CHUNK, len(t))
+            out[:, a:b] = (self._wander_basis(self.omega, a, b) @ Y).real.T
+        return out
 
     def lines(self, machine, names) -> tuple[np.ndarray, np.ndarray]:
         return self.nu / (2 * np.pi), self.coefficients(self.steady_state(machine, names))

@@ -1,8 +1,10 @@
 """Measurement files (shared/reference/measurement-format.md): read, check, write.
 
 Reading rebuilds the rotor angle from the keyphasor by a regression over all
-pulses. A pulse marks the first sample at or after the mark passes the x probes, so
-each crossing lies on average half a sample before its pulse. Probe offsets (each
+pulses, or, when the speed wanders beyond what that regression can follow, by a smoothing
+spline through every crossing (``rotor_angle``). A pulse marks the first sample at or
+after the mark passes the x probes, so each crossing lies on average half a sample
+before its pulse. Probe offsets (each
 channel's mean) are removed and kept in ``meta["probe_offsets_m"]``.
 """
 from __future__ import annotations
@@ -59,7 +61,9 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
     meta = {"source": str(path), "masked_samples": masked}
     channels["slip_hz"], meta["slip_from"] = _slip(path, channels, machine)
     meta["probe_offsets_m"] = _remove_offsets(channels, allow_gaps)
-    channels["theta"], meta["angle_from"] = rotor_angle(t, speed, channels.get("keyphasor"))
+    fit = {}
+    channels["theta"], meta["angle_from"] = rotor_angle(t, speed, channels.get("keyphasor"), details=fit)
+    meta["angle_fit"] = fit["angle_fit"]
     if "keyphasor" in channels:
         channels["keyphasor"] = channels["keyphasor"].astype(np.int8)
     t0 = float(t[0])
@@ -188,16 +192,35 @@ def _parse(path, body, ncol, cols) -> np.ndarray:
     raise MeasurementError(f"{path}: cannot parse the samples")
 
 
-def rotor_angle(t, speed_rpm, keyphasor=None):
+#: a straight line (or a ramp's polynomial) through the keyphasor crossings is kept unless
+#: its crossing-time residuals exceed the sampling quantisation (h^2/12 each): their sum of
+#: squares over h^2/12 must pass both this ratio to the degrees of freedom and this many
+#: standard deviations of a sum of uniform errors (sqrt(0.8 dof)). Quantisation alone
+#: leaves at most 1.28-1.33 from 50 crossings up (the slow sawtooth of a period just off
+#: a whole number of samples; measured over periods and phases), up to 1.7 for a handful,
+#: which the second bound covers; 0 of 792 steady records of random speeds, rates and
+#: lengths went past 1.39.
+QUANTISATION_RATIO = 1.5
+QUANTISATION_Z = 5.0
+
+
+def rotor_angle(t, speed_rpm, keyphasor=None, details: dict | None = None):
     """Rotor angle theta(t), rad, and how it was found.
 
     With a keyphasor: the crossing times t_k = t[pulse k] - dt/2 are regressed on the
-    revolution number k (a line at steady speed, a cubic for a ramp), so no single
-    sample's timing decides the phase. Without one, the speed column is integrated
-    and theta(0) = 0, so 1X phases are not referenced to the mark."""
+    revolution number k (a line at steady speed, a polynomial for a ramp), so no single
+    sample's timing decides the phase. When that regression leaves crossing-time residuals
+    beyond the sampling quantisation (a wandering speed; see ``beyond_quantisation``), theta
+    instead passes through every crossing as a smoothing spline of the revolution count
+    whose residual at the crossings is the quantisation's own (h^2/12 per crossing time),
+    so it follows the wander and not the quantisation (``smooth_count``). Without a
+    keyphasor, the speed column is integrated and theta(0) = 0, so 1X phases are not
+    referenced to the mark. ``details``, if given, receives how the angle was fitted
+    (``angle_fit``) and the crossings' residual ratio."""
     t = np.asarray(t, float)
     dt = float(np.median(np.diff(t)))
     w = np.asarray(speed_rpm, float) * math.pi / 30
+    details = {} if details is None else details
     if keyphasor is not None:
         idx = np.nonzero(np.asarray(keyphasor) > 0.5)[0]
         if len(idx) >= 3:
@@ -214,10 +237,94 @@ def rotor_angle(t, speed_rpm, keyphasor=None):
             # revolution count as a polynomial of time, then theta = 2 pi count
             sc = (t[-1] - t[0]) or 1.0
             coef = np.polynomial.polynomial.polyfit((tk - t[0]) / sc, k, deg)
-            theta = 2 * math.pi * np.polynomial.polynomial.polyval((t - t[0]) / sc, coef)
-            return theta, "keyphasor"
+            count = np.polynomial.polynomial.polyval((t - t[0]) / sc, coef)
+            ratio, dof = crossing_residuals(tk, k, t[0], sc, coef, dt)
+            details.update(angle_fit="line" if deg == 1 else f"polynomial of degree {deg}",
+                           crossing_residual_ratio=ratio)
+            if beyond_quantisation(ratio, dof):
+                smooth = smooth_count(tk, k, t[0], sc, coef, dt, t)
+                if smooth is not None:
+                    count = smooth
+                    details["angle_fit"] = "smoothing spline through the crossings (the speed wanders)"
+            return 2 * math.pi * count, "keyphasor"
+    details.update(angle_fit="speed column")
     theta = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
     return theta, "speed column (no keyphasor: phases not referenced)"
+
+
+def _count_rate(tk, t0, sc, coef):
+    """d count / dt of the polynomial count at tk, revolutions per second."""
+    return np.polynomial.polynomial.polyval((tk - t0) / sc, np.polynomial.polynomial.polyder(coef)) / sc
+
+
+def crossing_residuals(tk, k, t0, sc, coef, h) -> tuple[float, int]:
+    """(sum of the squared crossing-time residuals of the polynomial count, over h^2/12 and
+    per degree of freedom; the degrees of freedom). A count residual r is a time residual
+    r / (d count / dt)."""
+    dof = len(tk) - len(coef)
+    if dof < 1:
+        return 0.0, 0
+    r_time = (k - np.polynomial.polynomial.polyval((tk - t0) / sc, coef)) / _count_rate(tk, t0, sc, coef)
+    return float(np.sum(r_time ** 2) / (h * h / 12) / dof), dof
+
+
+def beyond_quantisation(ratio: float, dof: int) -> bool:
+    """Whether crossing-time residuals of ``ratio`` (per degree of freedom, in units of the
+    quantisation variance h^2/12) over ``dof`` degrees of freedom are more than the
+    sampling quantisation leaves: above QUANTISATION_RATIO (what its deterministic
+    patterns reach) and QUANTISATION_Z standard deviations above 1 (a sum of uniform
+    errors has variance 0.8 per term in these units)."""
+    if dof < 3:
+        return False
+    return ratio > QUANTISATION_RATIO and ratio > 1.0 + QUANTISATION_Z * math.sqrt(0.8 / dof)
+
+
+def smooth_count(tk, k, t0, sc, coef, h, t):
+    """The revolution count at times ``t`` through the crossings (tk, k): the polynomial
+    count plus a cubic smoothing spline of what it leaves at the crossings, its smoothing
+    chosen so that the weighted residual at the crossings is the quantisation's (each
+    crossing time uniform within a sample: variance h^2/12, a count variance of
+    (rate h)^2/12), not less: the quantisation is noise, not signal. Linear beyond the
+    first and last crossings; monotone (a non-increasing count falls back to a monotone
+    cubic through the smoothed crossings). None when the spline cannot be made."""
+    from scipy.interpolate import PchipInterpolator, make_smoothing_spline
+    from scipy.optimize import brentq
+
+    n = len(tk)
+    if n < 5:
+        return None
+    rate = _count_rate(tk, t0, sc, coef)
+    y = k - np.polynomial.polynomial.polyval((tk - t0) / sc, coef)
+    wt = 12.0 / (rate * h) ** 2                # 1 / count variance of each crossing
+    u = (tk - t0) / sc
+
+    def chi(log_lam):
+        spl = make_smoothing_spline(u, y, w=wt, lam=math.exp(log_lam))
+        return float(np.sum(wt * (y - spl(u)) ** 2)) - n
+
+    lo, hi = -40.0, 40.0
+    try:
+        if chi(hi) <= 0:          # even the smoothest fit is within the quantisation
+            return None
+        if chi(lo) >= 0:
+            return None
+        log_lam = brentq(chi, lo, hi, xtol=1e-3)
+        spl = make_smoothing_spline(u, y, w=wt, lam=math.exp(log_lam))
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    ut = (t - t0) / sc
+    g = spl(np.clip(ut, u[0], u[-1]))
+    d = spl.derivative()
+    g = np.where(ut < u[0], g + d(u[0]) * (ut - u[0]), g)
+    g = np.where(ut > u[-1], g + d(u[-1]) * (ut - u[-1]), g)
+    count = np.polynomial.polynomial.polyval(ut, coef) + g
+    if np.all(np.diff(count) > 0):
+        return count
+    smoothed = np.polynomial.polynomial.polyval(u, coef) + spl(u)
+    if not np.all(np.diff(smoothed) > 0):
+        return None
+    mono = PchipInterpolator(tk, smoothed, extrapolate=True)
+    return mono(t)
 
 
 # writing ----------------------------------------------------------------------------
