@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from twin.analysis.evaluator import Evaluator, added_effects
+from twin.analysis.evaluator import Evaluator, added_effects, coverage_gap
 from twin.effects import build_effects
 from twin.linear.harmonic import M_DEFAULT, SteadyState
 
@@ -98,31 +98,6 @@ def _taylor_weights(tau: np.ndarray, R: int) -> np.ndarray:
     return out
 
 
-def coverage_gap(pulse_idx, theta0, omega, t0, h, revolution=None) -> float:
-    """Largest gap (in samples, 0..1) between the sub-sample phases at which the pulses
-    sample the crossings. The period in samples P is known to about 1/revolutions; the
-    phases {c + k P} cover the sample grid in steps of 1/q, with q the smallest
-    denominator of a fraction within that tolerance of P's fractional part. The pulses'
-    revolution numbers k from the line theta0 + omega t, or given (``revolution``: from
-    an angle that strays from its line)."""
-    if len(pulse_idx) < 3:
-        return 1.0
-    if revolution is None:
-        k = np.round((theta0 + omega * (t0 + h * pulse_idx)) / (2 * np.pi))
-    else:
-        k = np.asarray(revolution, float)
-    n_rev = float(k[-1] - k[0])
-    if n_rev < 2:
-        return 1.0
-    P = (pulse_idx[-1] - pulse_idx[0]) / n_rev
-    tol = 1.5 / n_rev
-    phi = P % 1.0
-    for q in range(1, int(n_rev) + 1):
-        if abs(q * phi - round(q * phi)) <= q * tol:
-            return 1.0 / q
-    return 1.0 / n_rev
-
-
 class HarmonicEvaluator(Evaluator):
     kind = "harmonic"
     fast = True
@@ -146,7 +121,7 @@ class HarmonicEvaluator(Evaluator):
         self.measured_power = float(self.measured_power_channels.sum())
         t = meas.t
         self.tc = 0.5 * (t[0] + t[-1])
-        self.h = float(np.median(np.diff(t)))
+        self.h = meas.step
         self.shift = (0.0, 0.0)
         self._bounds = None
         self._G_masked = None
@@ -329,16 +304,18 @@ class HarmonicEvaluator(Evaluator):
         record of drift. Without a keyphasor the angle is free."""
         if self._bounds is not None:
             return self._bounds
-        m, h = self.meas, float(np.median(np.diff(self.meas.t)))
+        m, h = self.meas, self.meas.step
         T = float(m.t[-1] - m.t[0]) or h
         w = self.omega_kp
         if "keyphasor" not in m or m.meta.get("angle_from") != "keyphasor":
             self._bounds = (math.pi, 2 * w * h / T)
             return self._bounds
         idx = np.nonzero(m["keyphasor"] > 0)[0]
-        # a wandering angle numbers the pulses itself (each is just past a whole revolution)
-        revolution = None if self.wander is None else np.round(m["theta"][idx] / (2 * np.pi))
-        gap = coverage_gap(idx, self.theta0_kp, w, m.t[0], h, revolution)
+        # the pulses' revolution numbers from the line, or, for a wandering angle, from the
+        # angle itself (each pulse is just past a whole revolution)
+        revolution = (np.round((self.theta0_kp + w * (m.t[0] + h * idx)) / (2 * np.pi)) if self.wander is None
+                      else np.round(m["theta"][idx] / (2 * np.pi)))
+        gap = coverage_gap(idx, revolution)
         stat = 4 * 0.2887 / math.sqrt(max(len(idx), 1))
         self._bounds = (w * h * (0.5 * gap + stat), w * h / T * (2 * gap + 4 * math.sqrt(12) * stat))
         if self.mask is not None and self.wander is None:
