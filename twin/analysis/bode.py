@@ -7,7 +7,7 @@ amplitude peak that stands out of its neighbourhood and comes with a phase swing
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -47,7 +47,7 @@ class CriticalSpeed:
     phase_swing_deg: float
 
     def to_dict(self) -> dict:
-        return {"rpm": self.rpm, "amplitude_pkpk_m": self.amplitude_pkpk_m, "phase_swing_deg": self.phase_swing_deg}
+        return asdict(self)
 
     def format(self) -> str:
         return (f"{self.rpm:.0f} ({self.amplitude_pkpk_m * 1e6:.1f} um pk-pk, "

@@ -193,13 +193,9 @@ def local_noise_rms(residual: np.ndarray, fs: float, freqs_hz) -> np.ndarray:
     a Blackman-Harris window (its sidelobes leave no leakage of a line beyond a few bins).
     Coloured noise (1/f, or a band near the rotor's orders) reads as it is where the model's
     lines are, rather than as the white level above the orders. Unbiased like noise_floor."""
-    from scipy.ndimage import median_filter
-    from scipy.signal import welch
-
     n = residual.shape[-1]
     nper = int(min(WELCH_SEGMENT, 2 ** int(np.log2(max(n // 2, 256)))))
-    f, p = welch(residual, fs=fs, window="blackmanharris", nperseg=nper, average="median", axis=-1)
-    smooth = median_filter(p, size=(1, 2 * LOCAL_BINS + 1), mode="nearest")
+    f, smooth = running_median_spectrum(residual, fs, nper)
     bins = np.unique(np.clip(np.round(np.abs(np.asarray(freqs_hz, float)) / (f[1] - f[0])).astype(int),
                              1, len(f) - 1))
     level = smooth[:, bins].max(axis=1)
@@ -209,14 +205,20 @@ def local_noise_rms(residual: np.ndarray, fs: float, freqs_hz) -> np.ndarray:
 @functools.lru_cache(maxsize=64)
 def local_median_bias(n_samples: int, nper: int, repeats: int = 16) -> float:
     """The running median's mean level on unit white noise (fs = 2): its bias."""
+    n = int(min(n_samples, 64 * nper))
+    white = np.random.default_rng(20261217).normal(size=(repeats, n))
+    _, smooth = running_median_spectrum(white, 2.0, nper)
+    return float(np.mean(smooth[:, LOCAL_BINS:-LOCAL_BINS]))
+
+
+def running_median_spectrum(signals: np.ndarray, fs: float, nper: int) -> tuple[np.ndarray, np.ndarray]:
+    """(f Hz, density m^2/Hz): a median-averaged Blackman-Harris Welch spectrum, smoothed by a
+    running median over 2 LOCAL_BINS + 1 bins."""
     from scipy.ndimage import median_filter
     from scipy.signal import welch
 
-    n = int(min(n_samples, 64 * nper))
-    white = np.random.default_rng(20261217).normal(size=(repeats, n))
-    _, p = welch(white, fs=2.0, window="blackmanharris", nperseg=nper, average="median", axis=-1)
-    smooth = median_filter(p, size=(1, 2 * LOCAL_BINS + 1), mode="nearest")
-    return float(np.mean(smooth[:, LOCAL_BINS:-LOCAL_BINS]))
+    f, p = welch(signals, fs=fs, window="blackmanharris", nperseg=nper, average="median", axis=-1)
+    return f, median_filter(p, size=(1, 2 * LOCAL_BINS + 1), mode="nearest")
 
 
 WHITE_P = 1e-3                # false-alarm probability of the whiteness test, whole spectrum

@@ -35,7 +35,6 @@ from scipy.linalg import expm
 
 from twin.effects.linear_terms import GainFactors, PullFactor, Stiffness, Suspension, TurningPull
 
-AXES4 = ("x1", "y1", "x2", "y2")
 NQ, NS = 4, 16
 
 

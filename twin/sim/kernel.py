@@ -268,14 +268,14 @@ def _tick(x, P, I, held):
     amb0 = I[I_AMB]
     if I[I_HELD] == 0:
         for k in range(AMB_STATES):
-            held[5 + k] = x[amb0 + k]
+            held[N_PROBES + k] = x[amb0 + k]
     else:
         h = T_s / (2 * tau_d)
-        for a in range(5):
+        for a in range(N_PROBES):
             e0, e1 = K_t * held[a], K_t * x[READ + a]
-            held[5 + 2 * a] += 0.5 * T_s * (e0 + e1)
-            held[6 + 2 * a] = (held[6 + 2 * a] * (1 - h) + h * (e0 + e1)) / (1 + h)
-    for a in range(5):
+            held[N_PROBES + 2 * a] += 0.5 * T_s * (e0 + e1)
+            held[N_PROBES + 2 * a + 1] = (held[N_PROBES + 2 * a + 1] * (1 - h) + h * (e0 + e1)) / (1 + h)
+    for a in range(N_PROBES):
         held[a] = x[READ + a]
     I[I_HELD] = 1
 

@@ -2,7 +2,7 @@
 of the record, and the candidate effects the record is long enough to hold."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -128,7 +128,7 @@ class SkippedEffect:
     why: str
 
     def to_dict(self) -> dict:
-        return {"effect": self.effect, "needs_s": self.needs_s, "why": self.why}
+        return asdict(self)
 
     def format(self) -> str:
         return f"not fitted    {self.effect}: {self.why}"
