@@ -35,12 +35,20 @@ class Effect(ABC):
     signature: ClassVar[str] = ""      # what the effect looks like, in a vibration engineer's words
     fit_grid: ClassVar[dict[str, tuple]] = {}            # starting values of the fit, per parameter
     complex_pairs: ClassVar[tuple[tuple[str, str], ...]] = ()  # (a, psi): output linear in a e^{j psi}
+    #: a parameter's name in a report's sentence (a complex pair's by its first member);
+    #: unnamed ones read their Param's doc
+    quantities: ClassVar[dict[str, str]] = {}
 
     def __init__(self, machine, values: dict[str, float] | None = None, others: dict | None = None):
         self.machine = machine
         self.p = {k: v.default for k, v in self.params.items()}
         self.p.update(values or {})
         self.others = others or {}
+
+    @classmethod
+    def quantity(cls, key: str) -> str:
+        """What parameter ``key`` is, in words a report can list."""
+        return cls.quantities.get(key) or cls.params[key].doc.split(" (")[0]
 
     @classmethod
     def min_record_s(cls, f_rot_hz: float, f_slip_hz: float) -> float:

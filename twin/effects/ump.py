@@ -36,6 +36,7 @@ class UMP(Effect):
         "field_angle": Param(0.0, "rad", "pull axis angle theta_s0 at t = 0", angle=True, period=math.pi,
                              step=0.4),
     }
+    quantities = {"scale": "the pull's strength", "field_angle": "the pull axis angle"}
     fit_grid = {"scale": (0.6, 1.5), "field_angle": tuple(k * math.pi / 4 for k in range(4))}
     law = staticmethod(ump_law)
 

@@ -26,6 +26,7 @@ class UMPEddy(Effect):
     planes = ("motor",)
     params = {"tau": Param(0.1, "s", "rotor-cage time constant tau_r", lo=0.0, hi=100.0, step=0.5)}
     fit_grid = {"tau": (0.3, 1.0, 3.0, 10.0)}
+    quantities = {"tau": "the rotor cage's time constant"}
     law = staticmethod(ump_eddy_law)
 
     @classmethod

@@ -47,6 +47,7 @@ class Unbalance(Effect):
            for j in PLANES for axis, k in zip(("x", "y"), plane_keys(j))},
     }
     complex_pairs = tuple(plane_keys(j) for j in PLANES)   # (x, y): linear in x + j y
+    quantities = {plane_keys(j)[0]: f"unbalance at plane {j}" for j in PLANES}
     law = staticmethod(unbalance_law)
 
     def __init__(self, machine, values=None, others=None):

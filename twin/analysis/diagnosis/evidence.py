@@ -3,7 +3,7 @@ the verdict does, and the lines the final model leaves unexplained."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -22,23 +22,35 @@ LINE_MIN_M = 1e-9    # and above this, m
 SAID_LINES = 3       # lines named in the evidence
 
 
-def evidence(problem: Problem, base_extra: dict, fit: Fit) -> str:
-    """The lines the effect changes most (against the model with ``base_extra``), in words."""
+def evidence(problem, base_extra: dict, fit: Fit) -> str:
+    """The lines the effect changes most (against the model with ``base_extra``), in words:
+    in the one record, or in the first of several whose residual shows them."""
+    said = [record_evidence(part, base_extra, replace(fit, shift=shift))
+            for part, shift in zip(problem.parts, problem.split(fit.names, fit.shift))]
+    if len(said) == 1:
+        return said[0][1]
+    shown = [(part, text) for part, (lines, text) in zip(problem.parts, said) if lines]
+    part, text = shown[0] if shown else (problem.parts[0], said[0][1])
+    return f"in {part.meas.meta.get('source')} ({len(shown)} of {len(said)} records show it): {text}"
+
+
+def record_evidence(problem: Problem, base_extra: dict, fit: Fit) -> tuple[list, str]:
+    """(the lines the measured residual shows, the evidence in words) in one record."""
     cls = lookup(fit.effect)
     what = cls.signature or (cls.__doc__ or fit.effect).strip().splitlines()[0]
     evaluator = problem.evaluator(fit.names)
     evaluator.set_shift(fit.shift)
     before = evaluator.lines(problem.machine_with(base_extra), problem.names_with(base_extra))
     if before is None:      # a model known only in time
-        return f"fitted by MuJoCo runs over {evaluator.meas.duration:.1f} s: {what}"
+        return [], f"fitted by MuJoCo runs over {evaluator.meas.duration:.1f} s: {what}"
     after = evaluator.lines(problem.machine_with(fit.params), fit.names)
     residual = analysis.residual(evaluator.meas.displacements(),
                                  evaluator.signals(problem.machine_with(base_extra), problem.names_with(base_extra)),
                                  evaluator.meas.mask)
     lines = shown_by(residual, evaluator.meas, changed_lines(problem, before, after))
     if not lines:
-        return f"the residual shows none of the lines it changes above the noise: {what}"
-    return f"{describe_changes(fit.effect, lines, *frequencies(problem.meas))}: {what}"
+        return [], f"the residual shows none of the lines it changes above the noise: {what}"
+    return lines, f"{describe_changes(fit.effect, lines, *frequencies(problem.meas))}: {what}"
 
 
 #: a line counts as shown by the residual when its amplitude there is this many times the
@@ -133,19 +145,30 @@ def alternatives(problem: Problem, verdict: list[str], chosen: dict[str, dict], 
     if judge(problem.noise_seen_by(evaluator), rival.sse, sse, n_balance).significant:
         return []
     power = evaluator.measured_power
-    speed = problem.meas["speed_rpm"]
-    if is_steady(problem.meas):
-        where = f"at one speed ({float(np.mean(speed)):.0f} rpm)"
-        separate = "A second speed would separate the two"
-    else:
-        where = f"over this record's speeds ({float(np.min(speed)):.0f}-{float(np.max(speed)):.0f} rpm)"
-        separate = "A wider speed range would separate the two"
+    where, separate = speeds_held(problem)
     return [f"1X runout of the probe tracks explains the record equally (NRMSE {math.sqrt(max(rival.sse, 0) / power):.4f}"
             f" with runout in place of unbalance, {math.sqrt(max(sse, 0) / power):.4f} with it): {where} a change "
             "of the 1X response cannot be told from 1X runout. The verdict names the unbalance, the least-known "
             f"number of any machine. {separate} (the unbalance response follows the speed squared through the "
             "bearings' response, runout stays the same), and so would a slow-roll record (runout reads at a few "
             "hundred rpm, unbalance does not)"]
+
+
+def speeds_held(problem) -> tuple[str, str]:
+    """(where the records were taken, what would add a speed), in words: one speed (every
+    record steady within 2% of one), or the speeds the records span."""
+    records = [part.meas for part in problem.parts]
+    lo = min(float(np.min(m["speed_rpm"])) for m in records)
+    hi = max(float(np.max(m["speed_rpm"])) for m in records)
+    if all(is_steady(m) for m in records) and hi - lo <= ONE_SPEED * hi:
+        mean = float(np.mean(np.concatenate([m["speed_rpm"] for m in records])))
+        return f"at one speed ({mean:.0f} rpm)", "A second speed would separate the two"
+    what = "this record's" if len(records) == 1 else "these records'"
+    return f"over {what} speeds ({lo:.0f}-{hi:.0f} rpm)", "A wider speed range would separate the two"
+
+
+#: records whose speeds lie within this share of each other are at one speed
+ONE_SPEED = 0.02
 
 
 # what the final model leaves ------------------------------------------------------------
@@ -156,19 +179,22 @@ class UnexplainedLine:
     amplitude_m: float
     channels: tuple[str, ...]     # where it shows, largest first
     label: str | None             # the machine frequency it falls on, if any
+    record: str | None = None     # the record it shows in, when several were diagnosed together
 
     def to_dict(self) -> dict:
         out = {"frequency_hz": self.frequency_hz, "amplitude_m": self.amplitude_m, "channels": list(self.channels)}
-        return out | ({"label": self.label} if self.label else {})
+        return out | ({"label": self.label} if self.label else {}) | ({"record": self.record} if self.record else {})
 
     def format(self) -> str:
         return (f"{self.frequency_hz:.3f} Hz {self.amplitude_m * 1e6:.2f} um ({','.join(self.channels)})"
-                + (f" [{self.label}]" if self.label else ""))
+                + (f" [{self.label}]" if self.label else "") + (f" in {self.record}" if self.record else ""))
 
 
-def unexplained_lines(problem: Problem, model_signals: np.ndarray, n: int = 8) -> list[UnexplainedLine]:
-    """Residual lines above the noise that the final model leaves, per channel, merged
-    across channels within a few bins."""
+def unexplained_lines(problem: Problem, model_signals: np.ndarray, n: int = 8,
+                      record: str | None = None) -> list[UnexplainedLine]:
+    """Residual lines above the noise that the final model leaves in one record, per
+    channel, merged across channels within a few bins (``record``: its name, said when
+    several records were diagnosed together)."""
     meas = problem.meas
     r = analysis.residual(meas.displacements(), model_signals, meas.mask)
     fs = meas.fs
@@ -197,5 +223,5 @@ def unexplained_lines(problem: Problem, model_signals: np.ndarray, n: int = 8) -
                 break
         else:
             merged.append((fr, amp, [ch]))
-    return [UnexplainedLine(fr, amp, tuple(channels), analysis.label_frequency(fr, f_rot, f_slip, resolution))
+    return [UnexplainedLine(fr, amp, tuple(channels), analysis.label_frequency(fr, f_rot, f_slip, resolution), record)
             for fr, amp, channels in merged[:n]]

@@ -1,5 +1,12 @@
-"""The problem a diagnosis solves: one measurement, one base model, the noise statistics
-of the record, and the candidate effects the record is long enough to hold."""
+"""The problem a diagnosis solves: one measurement (``Problem``) or several of one machine
+(``JointProblem``), one base model, the noise statistics of each record, and the
+candidate effects the records are long enough to hold.
+
+Both give the fits the same interface: the evaluator of a model (for several records a
+joint one, twin.analysis.joint_evaluator), the noise it is judged against, and the
+records one by one (``parts``, each a single-record Problem, with ``split`` cutting a
+model's alignment into theirs) for what is read per record: the evidence, the residual's
+lines and whiteness."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -10,6 +17,7 @@ from twin.analysis import signals as analysis
 from twin.analysis.compare import frequencies, noise_floor
 from twin.analysis.evaluate import Evaluators
 from twin.analysis.evaluator import Evaluator
+from twin.analysis.joint_evaluator import JointEvaluator
 from twin.core.errors import RecordTooShort
 from twin.effects import ALWAYS_ON, REGISTRY, Effect, lookup
 
@@ -54,7 +62,43 @@ def model_floor_rms(meas) -> np.ndarray:
     return rms * np.hypot(MODEL_FLOOR, timing)
 
 
-class Problem:
+class ModelSpace:
+    """The models a diagnosis builds: the machine with the base model's effects and added
+    ones. Subclasses give ``machine``, ``base`` and ``evaluator``."""
+
+    machine: object
+    base: list[str]
+
+    def machine_with(self, extra: dict[str, dict]):
+        """The machine with the base model's effects, the always-on ones' settings (the
+        unbalance's scale or balance state), and ``extra``'s parameters (a fitted balance
+        state: the total unbalance per plane)."""
+        eff = {n: dict(self.machine.effects.get(n, {})) for n in self.base}
+        for n, p in self.machine.effects.items():
+            if n in ALWAYS_ON:
+                eff[n] = dict(p)
+        for n, p in extra.items():
+            eff.setdefault(n, {}).update(p)
+        return self.machine.with_effects(eff)
+
+    def names_with(self, extra) -> list[str]:
+        return list(dict.fromkeys([*self.base, *extra]))
+
+    def sse(self, extra: dict[str, dict], names=None) -> float:
+        names = names or self.names_with(extra)
+        return float(np.sum(self.evaluator(names).sse(self.machine_with(extra), names)))
+
+    def signals(self, machine, names, shift) -> list[np.ndarray]:
+        """The model's signals (4, N) over each whole record, at the alignment ``shift``."""
+        return [part.whole_record_signals(machine, names, s) for part, s in zip(self.parts, self.split(names, shift))]
+
+    def hear_model(self, machine, names, shift) -> None:
+        """Read each record's probe noise also near the shaft orders, in this model's residual."""
+        for part, signals in zip(self.parts, self.signals(machine, names, shift)):
+            part.hear_residual(signals)
+
+
+class Problem(ModelSpace):
     """One measurement, one base model; the error of any added effects.
 
     ``noise_rms`` is the noise the gates count, per channel: the probe noise (the white
@@ -86,10 +130,27 @@ class Problem:
         near_orders = analysis.local_noise_rms(residual, self.meas.fs, [k * f_rot for k in GATE_ORDERS])
         self.hear_noise(np.maximum(self.probe_noise_rms, near_orders))
 
+    # the records, one by one ------------------------------------------------------------
+    @property
+    def parts(self) -> list["Problem"]:
+        return [self]
+
+    def split(self, names, shift) -> list[tuple[float, ...]]:
+        return [tuple(shift)]
+
+    def whole_record_signals(self, machine, names, shift) -> np.ndarray:
+        evaluator = self.whole_record(names)
+        evaluator.set_shift(shift)
+        return evaluator.signals(machine, names)
+
     # evaluators -------------------------------------------------------------------------
     def evaluator(self, names) -> Evaluator:
         """The evaluator the fit of a model with these effects uses."""
         return self.evaluators.for_names(names)
+
+    def whole_record(self, names) -> Evaluator:
+        """An evaluator of the whole record for these effects (twin.analysis.evaluate)."""
+        return self.evaluators.whole_record(names)
 
     def covers_record(self, evaluator: Evaluator) -> bool:
         return self.evaluators.covers_record(evaluator)
@@ -98,25 +159,66 @@ class Problem:
         """The noise statistics of the stretch of record ``evaluator`` holds its model against."""
         return self.noise if self.covers_record(evaluator) else self.noise.over(len(evaluator.meas))
 
-    # models -----------------------------------------------------------------------------
-    def machine_with(self, extra: dict[str, dict]):
-        """The machine with the base model's effects, the always-on ones' settings (the
-        unbalance's scale or balance state), and ``extra``'s parameters (a fitted balance
-        state: the total unbalance per plane)."""
-        eff = {n: dict(self.machine.effects.get(n, {})) for n in self.base}
-        for n, p in self.machine.effects.items():
-            if n in ALWAYS_ON:
-                eff[n] = dict(p)
-        for n, p in extra.items():
-            eff.setdefault(n, {}).update(p)
-        return self.machine.with_effects(eff)
 
-    def names_with(self, extra) -> list[str]:
-        return list(dict.fromkeys([*self.base, *extra]))
+class JointProblem(ModelSpace):
+    """Several records of one machine, one base model with shared parameters: each record
+    a ``Problem`` of its own (its noise, its evaluators, its alignment), the squared errors
+    summed with the weights of twin.analysis.joint_evaluator."""
 
-    def sse(self, extra: dict[str, dict], names=None) -> float:
-        names = names or self.names_with(extra)
-        return float(np.sum(self.evaluator(names).sse(self.machine_with(extra), names)))
+    def __init__(self, records, machine, model_names):
+        self.parts = [Problem(meas, machine, model_names) for meas in records]
+        self.machine, self.base = machine, self.parts[0].base
+        self.engine = "+".join(dict.fromkeys(p.engine for p in self.parts))
+        self._joint: dict[tuple, JointEvaluator] = {}
+
+    def weights(self) -> np.ndarray:
+        """Each record's weight: the pooled noise variance over its own (per sample, the
+        pooled variance is the one whose weights average to one)."""
+        n = np.array([p.noise.n_samples for p in self.parts], float)
+        var = np.array([p.noise.noise_var for p in self.parts])
+        return float(n.sum() / np.sum(n / var)) / var
+
+    def split(self, names, shift) -> list[tuple[float, ...]]:
+        return self.evaluator(names).split(shift)
+
+    def joint(self, members: list[Evaluator]) -> JointEvaluator:
+        key = tuple(id(m) for m in members)
+        if key not in self._joint:
+            self._joint[key] = JointEvaluator(members, self.weights)
+        return self._joint[key]
+
+    def evaluator(self, names) -> JointEvaluator:
+        return self.joint([p.evaluator(names) for p in self.parts])
+
+    def whole_record(self, names) -> JointEvaluator:
+        return self.joint([p.whole_record(names) for p in self.parts])
+
+    def covers_record(self, evaluator: JointEvaluator) -> bool:
+        return all(p.covers_record(m) for p, m in zip(self.parts, evaluator.members))
+
+    def combined(self, noises: list[NoiseStatistics]) -> NoiseStatistics:
+        """The records' noise as the weighted joint squared error sees it."""
+        n = sum(s.n_samples for s in noises)
+        noise_sse = float(np.dot(self.weights(), [s.noise_sse for s in noises]))
+        return NoiseStatistics(n, noise_sse, noise_sse / (4 * n))
+
+    @property
+    def noise(self) -> NoiseStatistics:
+        return self.combined([p.noise for p in self.parts])
+
+    def noise_seen_by(self, evaluator: JointEvaluator) -> NoiseStatistics:
+        return self.combined([p.noise_seen_by(m) for p, m in zip(self.parts, evaluator.members)])
+
+    @property
+    def measured_power(self) -> float:
+        return float(np.dot(self.weights(), [p.measured_power for p in self.parts]))
+
+    @property
+    def noise_floor_nrmse(self) -> float:
+        """The probe noise's NRMSE over all records, as the joint error weighs them."""
+        powers = np.array([p.measured_power for p in self.parts]) * self.weights()
+        floors = np.array([p.noise_floor_nrmse for p in self.parts])
+        return float(np.sqrt(np.sum(powers * floors ** 2) / np.sum(powers)))
 
 
 # the candidates ------------------------------------------------------------------------

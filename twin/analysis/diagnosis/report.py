@@ -3,7 +3,7 @@ model variants a recording shows (with what it takes to compute their signals)."
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -69,9 +69,29 @@ def model_signals(evaluators: Evaluators, variant: Variant) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class RecordFit:
+    """One record of a joint diagnosis: its speeds and its own errors."""
+    measurement: str | None
+    rpm_min: float
+    rpm_max: float
+    nrmse: float                 # the model as given (aligned)
+    nrmse_after: float           # the model as diagnosed (the shared fit, this record's alignment)
+    noise_floor_nrmse: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def format(self) -> str:
+        speeds = (f"{self.rpm_min:.0f} rpm" if self.rpm_max - self.rpm_min < 0.005 * self.rpm_max
+                  else f"{self.rpm_min:.0f}-{self.rpm_max:.0f} rpm")
+        return (f"record        {self.measurement}: {speeds}, NRMSE {self.nrmse:.4f} -> {self.nrmse_after:.4f}, "
+                f"noise floor {self.noise_floor_nrmse:.4f}")
+
+
+@dataclass(frozen=True)
 class Diagnosis:
     """The report of ``twin diagnose``."""
-    measurement: str | None
+    measurement: str | list[str] | None    # the record, or the records diagnosed together
     model_effects: list[str]
     masked_samples: int
     nrmse: float                      # the model as given (only the alignment fitted)
@@ -91,6 +111,7 @@ class Diagnosis:
     # for the recordings: the baseline, then each candidate as fitted, and the record's evaluators
     variants: list[Variant] = field(default_factory=list, repr=False, compare=False)
     evaluators: Evaluators | None = field(default=None, repr=False, compare=False)
+    records: list[RecordFit] = field(default_factory=list)   # several records diagnosed together: each one's figures
 
     def empty_verdict(self) -> str:
         """The verdict line when nothing significant is missing: "down to the noise" only
@@ -129,13 +150,17 @@ class Diagnosis:
                 "notes": list(self.notes), "skipped": [s.to_dict() for s in self.skipped],
                 "residual_white": self.residual_white, "residual_left": self.residual_left,
                 "balancing": None if self.balancing is None else {f"plane{b.plane}": b.to_dict()
-                                                                  for b in self.balancing}}
+                                                                  for b in self.balancing}} \
+            | ({"records": [r.to_dict() for r in self.records]} if self.records else {})
 
     def format(self) -> str:
-        L = [f"measurement   {self.measurement}",
+        measurement = ", ".join(map(str, self.measurement)) if isinstance(self.measurement, list) else self.measurement
+        L = [f"measurement   {measurement}",
              f"model         {' + '.join(self.model_effects)}",
              f"NRMSE         {self.nrmse:.4f}   noise floor {self.noise_floor_nrmse:.4f}"
-             + (f"   {self.masked_samples} samples masked" if self.masked_samples else ""),
+             + (f"   {self.masked_samples} samples masked" if self.masked_samples else "")
+             + ("   (all records, weighted by their noise)" if self.records else ""),
+             *[r.format() for r in self.records],
              "",
              f"{'candidate':<12} {'NRMSE':>8}  {'signif.':<7}  parameters",
              *[c.format() for c in self.candidates],

@@ -16,8 +16,9 @@ from twin.analysis import signals as analysis
 from twin.analysis.diagnosis.evidence import alternatives, evidence, unexplained_lines
 from twin.analysis.diagnosis.fitting import Fit, fit_candidate
 from twin.analysis.diagnosis.judging import judge, nested, ranked
-from twin.analysis.diagnosis.problem import Problem, candidates_for, long_enough
-from twin.analysis.diagnosis.report import Candidate, Diagnosis, Variant, model_signals
+from twin.analysis.diagnosis.problem import JointProblem, Problem, candidates_for, long_enough
+from twin.analysis.diagnosis.report import Candidate, Diagnosis, RecordFit, Variant
+from twin.analysis.diagnosis.separability import inseparable
 from twin.core.threads import one_blas_thread
 from twin.effects import ALWAYS_ON
 
@@ -25,47 +26,91 @@ from twin.effects import ALWAYS_ON
 @one_blas_thread
 def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=None) -> Diagnosis:
     """Find, name and fit the effects the model lacks (``model_names``: the model's
-    effects, by default the machine's)."""
+    effects, by default the machine's). ``meas`` is one record, or a list of records of
+    the machine (at several speeds, a slow roll, ramps) fitted together: one set of effect
+    parameters, each record with its own alignment, probe offsets and slip."""
+    records = list(meas) if isinstance(meas, (list, tuple)) else [meas]
     model_names = list(machine.effects) if model_names is None else list(model_names)
     model_names = [n for n in model_names if n not in ALWAYS_ON]
-    problem = Problem(meas, machine, model_names)
+    problem = (Problem(records[0], machine, model_names) if len(records) == 1
+               else JointProblem(records, machine, model_names))
     baseline = fit_candidate(problem, None, {})
     sse_given = given_sse(problem)
-    candidates, skipped = long_enough(meas, candidates_for(model_names))
+    given_per_record = record_sse(problem, problem.machine_with({}), problem.names_with({}))
+    longest = max(records, key=lambda m: m.duration)
+    candidates, skipped = long_enough(longest, candidates_for(model_names))
     found = search(problem, baseline, candidates, max_effects, progress or (lambda s: None))
     final = Variant("final", problem.machine_with(found.chosen), problem.names_with(found.chosen), found.shift)
-    final_signals = model_signals(problem.evaluators, final)
-    white, left = analysis.whiteness(analysis.residual(meas.displacements(), final_signals, meas.mask), meas.fs)
+    final_signals = problem.signals(final.machine, final.names, final.shift)
+    angle_alignment = problem.whole_record(final.names).alignment()
+    white, left = residual_whiteness(problem, final_signals)
     power = problem.measured_power
+    joint = len(records) > 1
     return Diagnosis(
-        measurement=meas.meta.get("source"),
+        measurement=[m.meta.get("source") for m in records] if joint else records[0].meta.get("source"),
         model_effects=[*ALWAYS_ON, *model_names],
-        masked_samples=int(meas.meta.get("masked_samples", 0)),
+        masked_samples=sum(int(m.meta.get("masked_samples", 0)) for m in records),
         nrmse=math.sqrt(max(sse_given, 0) / power),
         noise_floor_nrmse=problem.noise_floor_nrmse,
         candidates=found.first_round,
-        unexplained=unexplained_lines(problem, final_signals),
+        unexplained=[line for part, signals in zip(problem.parts, final_signals)
+                     for line in unexplained_lines(part, signals, record=part.meas.meta.get("source") if joint else None)],
         verdict=found.verdict,
         nrmse_after=math.sqrt(max(found.sse, 0) / power),
         fitted=found.chosen,
         engine=problem.engine,
-        angle_alignment=problem.evaluators.whole_record(final.names).alignment(),
+        angle_alignment=angle_alignment,
         applied=found.applied,
-        notes=[*found.notes, *alternatives(problem, found.verdict, found.chosen, found.sse, found.first_round)],
+        notes=[*found.notes, *alternatives(problem, found.verdict, found.chosen, found.sse, found.first_round),
+               *inseparable(problem, found.verdict, found.chosen, found.shift, found.first_round)],
         skipped=skipped,
         residual_white=white,
         residual_left=left,
-        variants=variants(problem, baseline, found.first_round),
-        evaluators=problem.evaluators)
+        variants=[] if joint else variants(problem, baseline, found.first_round),
+        evaluators=None if joint else problem.evaluators,
+        records=(record_fits(problem, given_per_record, record_sse(problem, final.machine, final.names, final.shift))
+                 if joint else []))
 
 
-def given_sse(problem: Problem) -> float:
+def given_sse(problem) -> float:
     """The squared error of the model exactly as given (only the rotor-angle alignment fitted)."""
     names = problem.names_with({})
     evaluator = problem.evaluator(names)
     machine = problem.machine_with({})
     evaluator.align(machine, names)
     return float(np.sum(evaluator.sse(machine, names)))
+
+
+def record_sse(problem, machine, names, shift=None) -> list[float]:
+    """Each record's own squared error over all of it, m^2, at the alignment ``shift``
+    (None: as the last fit or align left it)."""
+    out = []
+    for part, s in zip(problem.parts, problem.split(names, shift) if shift is not None else [None] * len(problem.parts)):
+        evaluator = part.whole_record(names)
+        if s is not None:
+            evaluator.set_shift(s)
+        out.append(float(np.sum(evaluator.sse(machine, names))))
+    return out
+
+
+def record_fits(problem, before: list[float], after: list[float]) -> list[RecordFit]:
+    """Per record: its speed range, its NRMSE with the model as given and as diagnosed, its noise floor."""
+    return [RecordFit(measurement=part.meas.meta.get("source"),
+                      rpm_min=float(np.min(part.meas["speed_rpm"])), rpm_max=float(np.max(part.meas["speed_rpm"])),
+                      nrmse=math.sqrt(max(b, 0) / part.measured_power),
+                      nrmse_after=math.sqrt(max(a, 0) / part.measured_power),
+                      noise_floor_nrmse=part.noise_floor_nrmse)
+            for part, b, a in zip(problem.parts, before, after)]
+
+
+def residual_whiteness(problem, final_signals: list[np.ndarray]) -> tuple[bool, str]:
+    """Whether every record's residual is white, and what is left where it is not."""
+    verdicts = [analysis.whiteness(analysis.residual(part.meas.displacements(), signals, part.meas.mask), part.meas.fs)
+                for part, signals in zip(problem.parts, final_signals)]
+    if len(verdicts) == 1:
+        return verdicts[0]
+    left = [f"{part.meas.meta.get('source')}: {why}" for part, (white, why) in zip(problem.parts, verdicts) if not white]
+    return not left, "; ".join(left)
 
 
 def variants(problem: Problem, baseline: Fit, candidates: list[Candidate]) -> list[Variant]:
@@ -93,8 +138,7 @@ def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: 
     holds on top of the best (the next round's test): effects that merely overlap the
     true one are not claimed. The gates first read the noise near the shaft orders in the
     baseline's residual."""
-    problem.hear_residual(model_signals(problem.evaluators, Variant(
-        "baseline", problem.machine_with({}), baseline.names, baseline.shift)))
+    problem.hear_model(problem.machine_with({}), baseline.names, baseline.shift)
     verdict: list[str] = []
     chosen: dict[str, dict] = {}
     sse, shift = baseline.sse, baseline.shift
@@ -168,7 +212,7 @@ def adopt(problem: Problem, best: Candidate, chosen: dict) -> tuple[Candidate, d
     if not evaluator.fast or not problem.covers_record(evaluator):
         # fitted by runs (on a stretch, or with the alignment linearised): the model with it,
         # aligned by runs, over the whole record, so nrmse_after and the final signals agree
-        whole, machine = problem.evaluators.whole_record(best.fit.names), problem.machine_with(chosen)
+        whole, machine = problem.whole_record(best.fit.names), problem.machine_with(chosen)
         whole.set_shift(shift)
         whole.align(machine, best.fit.names)
         sse, shift = float(np.sum(whole.sse(machine, best.fit.names))), whole.shift
