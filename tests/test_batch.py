@@ -40,7 +40,7 @@ def rows_of(path):
 @pytest.fixture(scope="module")
 def serial(folder, tmp_path_factory):
     out = tmp_path_factory.mktemp("serial") / "results.csv"
-    assert main(["batch", "diagnose", str(folder), "--out", str(out), "--jobs", "1"]) == 0
+    assert main(["batch", "diagnose", str(folder), "--out", str(out), "--jobs", "1"]) == 2   # rec_9 failed
     return rows_of(out)
 
 
@@ -58,7 +58,7 @@ def test_serial_rows_name_the_hidden_effect_and_the_corrupt_file(serial):
 
 def test_local_processes_give_the_serial_rows(folder, serial, tmp_path):
     out = tmp_path / "pool.csv"
-    assert main(["batch", "diagnose", str(folder / "*.csv.gz"), "--out", str(out), "--jobs", "2"]) == 0
+    assert main(["batch", "diagnose", str(folder / "*.csv.gz"), "--out", str(out), "--jobs", "2"]) == 2
     assert [{k: v for k, v in r.items() if k != "file"} for r in rows_of(out)] == \
         [{k: v for k, v in r.items() if k != "file"} for r in serial]
 
@@ -70,7 +70,7 @@ def test_a_dask_cluster_on_loopback_gives_the_serial_rows(folder, serial, tmp_pa
                                   dashboard_address=None) as cluster:
         out = tmp_path / "dask.csv"
         assert main(["batch", "diagnose", str(folder), "--out", str(out),
-                     "--scheduler", cluster.scheduler_address]) == 0
+                     "--scheduler", cluster.scheduler_address]) == 2
     assert rows_of(out) == serial
 
 
@@ -86,7 +86,7 @@ def test_resume_skips_the_rows_already_done(folder, serial, tmp_path, monkeypatc
     calls = []
     real = batch.diagnose_task
     monkeypatch.setattr(batch, "diagnose_task", lambda path, *a: calls.append(path) or real(path, *a))
-    assert main(["batch", "diagnose", str(folder), "--out", str(out), "--jobs", "1", "--resume"]) == 0
+    assert main(["batch", "diagnose", str(folder), "--out", str(out), "--jobs", "1", "--resume"]) == 2
     assert sorted(calls) == sorted(serial[k]["file"] for k in (1, 2, 4, 5))
     assert rows_of(out) == serial
 

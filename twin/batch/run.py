@@ -23,43 +23,49 @@ from pathlib import Path
 
 from twin.core.errors import BatchError
 
-DIAGNOSE_COLUMNS = ("file", "verdict", "nrmse_before", "nrmse_after", "params", "error")
+DIAGNOSE_COLUMNS = ("file", "verdict", "nrmse_before", "nrmse_after", "noise_floor_nrmse", "params", "error")
 SIMULATE_COLUMNS = ("file", "rpm", "params", "error")
 DIGITS = 7
 SWEEP_INDEX = "index.csv"
 
 
 # the tasks (module level, so processes and Dask workers can import them) ----------------
-def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None) -> dict:
-    """Diagnose one file: its row of DIAGNOSE_COLUMNS."""
+def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None, plugins=()) -> dict:
+    """Diagnose one file: its row of DIAGNOSE_COLUMNS. ``plugins``: the user's effects to
+    load first (a worker process starts without them)."""
     from twin.analysis import measurement
     from twin.analysis.diagnosis import diagnose
+    from twin.core.plugins import load_all
 
     row = dict.fromkeys(DIAGNOSE_COLUMNS, "")
     row["file"] = path
     try:
+        load_all(plugins)
         meas = measurement.read(path, machine)
         diagnosis = diagnose(meas, machine, names)
         row.update(verdict=";".join(diagnosis.verdict), nrmse_before=_num(diagnosis.nrmse),
-                   nrmse_after=_num(diagnosis.nrmse_after), params=_params(diagnosis.fitted))
+                   nrmse_after=_num(diagnosis.nrmse_after), noise_floor_nrmse=_num(diagnosis.noise_floor_nrmse),
+                   params=_params(diagnosis.fitted))
         if rrd_dir:
             from twin.io import recording
             recording.save_diagnosis(meas, diagnosis, Path(rrd_dir) / (_stem(path) + ".rrd"))
     except Exception as e:   # a row, not a stop: the others go on
-        row.update(verdict="", nrmse_before="", nrmse_after="", params="", error=_one_line(e))
+        row.update({c: "" for c in DIAGNOSE_COLUMNS[1:]}, error=_one_line(e, path))
     return row
 
 
 def simulate_task(out_path: str, machine_path: str | None, effects: list[str], sets: dict[str, float],
-                  run: dict) -> dict:
+                  run: dict, plugins=()) -> dict:
     """Simulate one point of a sweep into ``out_path``: its row of SIMULATE_COLUMNS."""
     from twin.analysis import measurement
+    from twin.core.plugins import load_all
     from twin.core.settings import configure
     from twin.sim.engine import Options, simulate
     from twin.sim.sensors import add_sensor_errors
 
     row = {"file": out_path, "rpm": _num(run["rpm"]), "params": json.dumps(sets, sort_keys=True), "error": ""}
     try:
+        load_all(plugins)
         machine, names = configure(machine_path, effects, [f"{k}={v!r}" for k, v in sets.items()])
         res = simulate(machine, names, rpm=run["rpm"], duration=run["duration"], settle=run["settle"],
                        options=Options(fs=run["fs"], progress=False))
@@ -70,7 +76,7 @@ def simulate_task(out_path: str, machine_path: str | None, effects: list[str], s
             "effects": {n: dict(machine.effects.get(n, {})) for n in ["amb", "unbalance", *names]},
             "speed_rpm": run["rpm"], "noise_um_rms": run["noise_um"], "seed": run["seed"]})
     except Exception as e:
-        row["error"] = _one_line(e)
+        row["error"] = _one_line(e, out_path)
     return row
 
 
@@ -233,17 +239,29 @@ def batch(fn, tasks: list[tuple], table: Table, jobs=None, scheduler=None, on_ro
 
 # inputs ---------------------------------------------------------------------------------
 def measurement_files(spec: str) -> list[str]:
-    """The measurement files of a folder (*.csv, *.csv.gz; a sweep's index.csv is not one)
-    or a glob pattern, sorted."""
+    """The measurement files of a folder (*.csv, *.csv.gz) or a glob pattern, sorted; a
+    batch's own tables (a sweep's index.csv, a diagnosis' results) are not among them."""
     p = Path(spec)
     if p.is_dir():
-        found = [str(f) for f in sorted(p.iterdir())
-                 if f.name.endswith((".csv", ".csv.gz")) and f.name != SWEEP_INDEX]
+        found = [str(f) for f in sorted(p.iterdir()) if f.name.endswith((".csv", ".csv.gz"))]
     else:
         found = sorted(str(Path(f)) for f in glob.glob(spec))   # one spelling per file, for --resume
+    found = [f for f in found if not is_batch_table(f)]
     if not found:
         raise BatchError(f"{spec}: no measurement files (*.csv, *.csv.gz)")
     return found
+
+
+def is_batch_table(path) -> bool:
+    """Whether a file is one of the batch's own tables: its header is a row of column names
+    of a diagnosis' results or a sweep's index."""
+    try:
+        with open(path, "rb") as f:
+            head = f.readline(512).decode("utf-8", "replace").strip()
+    except OSError:
+        return False
+    return head in (",".join(DIAGNOSE_COLUMNS), ",".join(SIMULATE_COLUMNS)) or \
+        head.startswith("file,verdict,") or Path(path).name == SWEEP_INDEX and head.startswith("file,")
 
 
 SWEEP_KEYS = {"rpm": list, "duration": float, "settle": float, "fs": float, "effects": list,
@@ -292,9 +310,13 @@ def _params(fitted: dict) -> str:
     return json.dumps({e: {k: float(_num(v)) for k, v in p.items()} for e, p in fitted.items()}, sort_keys=True)
 
 
-def _one_line(e: Exception) -> str:
+def _one_line(e: Exception, path: str | None = None) -> str:
+    """The error's first line, without the file name the row already has."""
     msg = str(e).strip().splitlines()
-    return (msg[0] if msg else type(e).__name__)[:500]
+    line = msg[0] if msg else type(e).__name__
+    if path is not None and line.startswith(f"{path}: "):
+        line = line[len(path) + 2:]
+    return line[:500]
 
 
 def _stem(path: str) -> str:

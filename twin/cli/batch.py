@@ -6,14 +6,16 @@ import sys
 from pathlib import Path
 
 from twin.batch import run as batch
-from twin.cli.options import machine_from_args, machine_opts
+from twin.cli.options import machine_from_args, machine_opts, plugin_opt
 from twin.core.errors import UsageError
+from twin.core.plugins import canonical
 
 NAME = "batch"
 
 
 def run_diagnose(args) -> int:
     """twin batch diagnose: one CSV row per measurement file."""
+    check_jobs(args)
     files = batch.measurement_files(args.files)
     if any(Path(f).resolve() == Path(args.out).resolve() for f in files):
         raise UsageError(f"{args.out} is an input of this batch; refusing to overwrite it")
@@ -24,28 +26,46 @@ def run_diagnose(args) -> int:
     skipped = sum(f in table.done for f in files)
     print(f"{len(files)} files" + (f", {skipped} already done" if skipped else "") + f"; {where(args)}",
           file=sys.stderr)
-    rows, failed = run_each(args, batch.diagnose_task, [(f, machine, names, args.rrd_dir) for f in files], table)
+    plugins = [canonical(p) for p in args.plugin or []]     # as a worker in another folder loads them
+    rows, failed = run_each(args, batch.diagnose_task, [(f, machine, names, args.rrd_dir, plugins) for f in files],
+                            table)
     print(f"wrote {args.out}: {len(rows)} rows, {failed} failed")
-    return 0
+    return failed_status(failed, len(rows), args.out)
 
 
 def run_simulate(args) -> int:
     """twin batch simulate: every combination of a sweep as a measurement file."""
+    check_jobs(args)
     runs, effects, _ = batch.read_sweep(args.sweep)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = batch.Table(out / batch.SWEEP_INDEX, batch.SIMULATE_COLUMNS, args.resume)
-    tasks = [(str(out / f"run_{k:04d}.csv.gz"), args.machine, effects, r["set"], r) for k, r in enumerate(runs)]
+    plugins = [canonical(p) for p in args.plugin or []]
+    tasks = [(str(out / f"run_{k:04d}.csv.gz"), args.machine, effects, r["set"], r, plugins)
+             for k, r in enumerate(runs)]
     print(f"{len(tasks)} runs; {where(args)}", file=sys.stderr)
     rows, failed = run_each(args, batch.simulate_task, tasks, table)
     print(f"wrote {len(rows) - failed} measurement files and {table.path}; {failed} failed")
-    return 0
+    return failed_status(failed, len(rows), table.path)
+
+
+def failed_status(failed: int, total: int, table) -> int:
+    """Exit status 2 when any task failed (its row has the error), with one line saying so."""
+    if not failed:
+        return 0
+    print(f"twin batch: {failed} of {total} failed; the error column of {table} says why", file=sys.stderr)
+    return 2
 
 
 def run_each(args, task, tasks, table) -> tuple[list[dict], int]:
     """Run the tasks where --jobs / --scheduler say, reporting each row; (rows, failed)."""
     rows = batch.batch(task, tasks, table, jobs=args.jobs, scheduler=args.scheduler, on_row=say_row)
     return rows, sum(bool(r["error"]) for r in rows)
+
+
+def check_jobs(args) -> None:
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError(f"--jobs {args.jobs}: must be at least 1 (leave it out for one per core)")
 
 
 def where(args) -> str:
@@ -70,7 +90,7 @@ def add_parser(sub) -> None:
     s = bs.add_parser("diagnose", help="diagnose every measurement file; one CSV row per file")
     s.add_argument("files", metavar="DIR_OR_GLOB", help="a folder of *.csv / *.csv.gz, or a glob pattern")
     s.add_argument("--out", required=True, metavar="CSV",
-                   help="results: file, verdict, nrmse_before, nrmse_after, params, error")
+                   help="results: file, verdict, nrmse_before, nrmse_after, noise_floor_nrmse, params, error")
     s.add_argument("--rrd-dir", metavar="DIR", help="also keep each file's Rerun recording here")
     machine_opts(s)
     exec_opts(s)
@@ -81,5 +101,6 @@ def add_parser(sub) -> None:
                    help='rpm = [...], duration, settle, fs, effects = [...], noise_um, seed, [set] "ump.scale" = [...]')
     s.add_argument("--out", required=True, metavar="DIR", help="folder for run_NNNN.csv.gz and index.csv")
     s.add_argument("--machine", metavar="FILE", help="machine file (TOML); default: the reference machine")
+    plugin_opt(s)
     exec_opts(s)
     s.set_defaults(func=run_simulate)

@@ -1,8 +1,12 @@
 """twin bode: keyphasor-referenced 1X against speed, and the critical speeds."""
 from __future__ import annotations
 
+import numpy as np
+
 from twin.analysis.bode import bode
-from twin.cli.options import read_measurement
+from twin.analysis.evaluate import is_steady
+from twin.cli.options import allow_gaps_opt, plugin_opt, read_measurement
+from twin.core.errors import UsageError
 from twin.core.machine import Machine
 from twin.io.output import refuse_overwrite, write_json
 
@@ -10,20 +14,30 @@ NAME = "bode"
 
 
 def add_parser(sub) -> None:
-    s = sub.add_parser(NAME, help="keyphasor-referenced 1X against speed, and the critical speeds")
-    s.add_argument("measurement", metavar="MEAS")
-    s.add_argument("--machine", metavar="FILE")
+    s = sub.add_parser(NAME, help="keyphasor-referenced 1X against speed, and the critical speeds",
+                       description="1X amplitude and phase lag against speed from a ramp or a spin-down "
+                                   "(twin spin), and each channel's critical speeds.")
+    s.add_argument("measurement", metavar="MEAS", help="measurement file of a ramp (.csv or .csv.gz)")
+    s.add_argument("--machine", metavar="FILE",
+                   help="machine file (TOML) for the bearing gap and slip table; default: the reference machine")
+    plugin_opt(s)
     s.add_argument("--revs", type=int, default=4, help="revolutions per Bode point (default 4)")
-    s.add_argument("--json", metavar="OUT")
-    s.add_argument("--rrd", metavar="PATH")
-    s.add_argument("--allow-gaps", action="store_true")
+    s.add_argument("--json", metavar="OUT", help="write the Bode data and critical speeds as JSON")
+    s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording of the Bode and polar plots")
+    allow_gaps_opt(s)
     s.set_defaults(func=run)
 
 
 def run(args) -> int:
     for out in (args.json, args.rrd):
         refuse_overwrite(out, args.measurement)
+    if args.revs < 1:
+        raise UsageError(f"--revs {args.revs}: must be at least 1")
     meas = read_measurement(args, Machine.load(args.machine))
+    if is_steady(meas):
+        rpm = float(np.mean(meas["speed_rpm"]))
+        raise UsageError(f"{args.measurement}: a steady record ({rpm:.0f} rpm throughout); bode needs a ramp "
+                         f"through the speeds, such as a spin-down from twin spin")
     report = bode(meas, revs=args.revs)
     print(report.format())
     if args.json:

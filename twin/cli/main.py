@@ -10,6 +10,7 @@ import os
 import sys
 
 from twin.cli import batch, bode, compare, demo, diagnose, modes, simulate, spin, view
+from twin.core import plugins
 from twin.core.errors import TwinError
 
 COMMANDS = (simulate, modes, compare, diagnose, spin, bode, view, demo, batch)
@@ -26,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        plugins.load_all(getattr(args, "plugin", None))   # the user's effects, before any machine is read
         return args.func(args)
     except TwinError as e:
         print(f"twin {args.command}: {e}", file=sys.stderr)

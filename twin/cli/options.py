@@ -5,9 +5,17 @@ from twin.analysis import measurement
 from twin.core.settings import configure, effect_list
 
 
+def plugin_opt(sp) -> None:
+    """--plugin, repeatable: a user's effects (loaded by main before the command runs)."""
+    sp.add_argument("--plugin", action="append", metavar="FILE.py|package.module",
+                    help="load a user's effects from a Python file or an importable module (repeatable); "
+                         "installed packages' entry points (group twin.effects) load without it")
+
+
 def machine_opts(sp, effects: bool = True) -> None:
-    """--machine, --effects and --set."""
+    """--machine, --effects, --set and --plugin."""
     sp.add_argument("--machine", metavar="FILE", help="machine file (TOML); default: the reference machine")
+    plugin_opt(sp)
     if effects:
         sp.add_argument("--effects", metavar="A,B", default="", help="effects to switch on, comma-separated")
     sp.add_argument("--set", action="append", metavar="NAME.KEY=VALUE",

@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 
 from twin.analysis import measurement
-from twin.core.catalogue import lookup
+from twin.core.catalogue import lookup, origin
 from twin.sim.engine import SimulationError, simulate
 from twin.sim.sensors import add_sensor_errors
 
@@ -42,6 +42,11 @@ def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, opt
         print(f"twin {command}: stopped: {stopped}", file=sys.stderr)
         return 3
     return 0
+
+
+def plugin_origins(names) -> dict[str, str]:
+    """The plug-in each of the named effects came from (for a sidecar: what to load)."""
+    return {n: origin(n) for n in names if origin(n)}
 
 
 def effect_values(machine, names) -> dict[str, dict]:

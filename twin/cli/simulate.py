@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from twin.cli.options import machine_from_args, machine_opts, run_output_opts
-from twin.cli.running import effect_values, run_to_outputs
+from twin.cli.running import effect_values, plugin_origins, run_to_outputs
 from twin.core.errors import UsageError
 from twin.io.output import refuse_overwrite
 from twin.sim.engine import DEFAULT_CONTROLLER_HZ, Options, controller_options
@@ -51,4 +51,5 @@ def describe_run(args, machine, names, opts) -> dict:
             "speed_rpm": args.rpm, "speed_rpm_end": args.rpm_end, "sampling_hz": args.fs,
             "machine": machine.source, "effects": effects, "controller": opts.controller,
             "controller_hz": opts.controller_hz if digital else None, "noise_um_rms": args.noise_um,
-            "offset_um_max": args.offset_um, "seed": args.seed, "settle_s": args.settle}
+            "offset_um_max": args.offset_um, "seed": args.seed, "settle_s": args.settle,
+            **({"plugins": plugin_origins(names)} if plugin_origins(names) else {})}

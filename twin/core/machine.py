@@ -6,13 +6,14 @@ and the effects all read it. Units are SI unless a key's suffix says otherwise
 """
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
-from twin.core.catalogue import REGISTRY, check_effect_params
+from twin.core.catalogue import REGISTRY, check_effect_params, known, origin
 from twin.core.errors import MachineError
 from twin.core.units import MU0
 
@@ -76,6 +77,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "measured": {"spin_down_critical_rpm": Key("list", 0.0)},
 }
 OPTIONAL_SECTIONS = {"measured"}
+# [plugins]: effect name = the plug-in it comes from (FILE.py or package.module), as
+# --plugin takes it; written beside a plug-in's [effects.NAME] so that the file says what
+# to load. Only read to name a missing plug-in: a machine file never runs code.
+PLUGINS = "plugins"
+DENSEST_SOLID = 22600.0   # kg/m^3, osmium: no rotor of the file's radius and length is heavier
 
 
 def _check_value(path: str, key: Key, v):
@@ -104,8 +110,9 @@ def validate(raw: dict) -> dict:
     """Return a checked copy of a parsed machine file, or raise MachineError naming the key."""
     out: dict = {}
     for section in raw:
-        if section not in SCHEMA and section != "effects":
-            raise MachineError(f"unknown section [{section}]; valid sections: {', '.join([*SCHEMA, 'effects'])}")
+        if section not in SCHEMA and section not in ("effects", PLUGINS):
+            raise MachineError(f"unknown section [{section}]; valid sections: "
+                               f"{', '.join([*SCHEMA, 'effects', PLUGINS])}")
     for section, keys in SCHEMA.items():
         table = raw.get(section)
         if table is None:
@@ -124,6 +131,7 @@ def validate(raw: dict) -> dict:
                     continue
                 raise MachineError(f"missing key {section}.{k}")
             out[section][k] = _check_value(f"{section}.{k}", spec, table[k])
+    _check_rotor(out["rotor"])
     g = out["geometry"]
     if g["backup_clearance"] >= out["amb"]["gap"]:
         raise MachineError(
@@ -131,6 +139,10 @@ def validate(raw: dict) -> dict:
             f"{out['amb']['gap']!r}, allowed (0, {out['amb']['gap']:g})")
     if not g["bearing1_z"] < g["bearing2_z"]:
         raise MachineError(f"geometry.bearing1_z = {g['bearing1_z']!r}: must lie below bearing2_z = {g['bearing2_z']!r}")
+    if not g["sensor1_z"] < g["sensor2_z"]:   # at one z the two planes see no tilt: the conical mode is lost
+        raise MachineError(f"geometry.sensor1_z = {g['sensor1_z']!r}: must lie below sensor2_z = "
+                           f"{g['sensor2_z']!r} (the two sensor planes must be apart to see the rotor's tilt)")
+    _check_on_rotor(out)
     s = out["slip"]
     n = len(s["speed_rpm"])
     for k in ("min_hz", "max_hz"):
@@ -141,14 +153,56 @@ def validate(raw: dict) -> dict:
     effects = raw.get("effects", {})
     if not isinstance(effects, dict):
         raise MachineError("[effects] must hold one table per effect, [effects.NAME]")
+    plugins = raw.get(PLUGINS, {})
+    if not isinstance(plugins, dict) or not all(isinstance(v, str) for v in plugins.values()):
+        raise MachineError(f"[{PLUGINS}] must map effect names to plug-ins, such as cross_stiffness = \"cs.py\"")
     out["effects"] = {}
     for name, params in effects.items():
-        if name not in REGISTRY:
+        if not known(name):
+            if name in plugins:
+                raise MachineError(f"[effects.{name}] comes from the plug-in {plugins[name]!r}, which is not "
+                                   f"loaded; give --plugin {plugins[name]}")
             raise MachineError(f"unknown effect [effects.{name}]; valid effects: {', '.join(sorted(REGISTRY))}")
         if not isinstance(params, dict):
             raise MachineError(f"[effects.{name}] must be a table of parameters")
         out["effects"][name] = check_effect_params(name, params, f"effects.{name}")
     return out
+
+
+def _check_rotor(r: dict) -> None:
+    """A rigid body that fits in the rotor's cylinder: no denser than any solid, its polar
+    inertia at most all the mass at the radius, its transverse inertia at most all the mass
+    at the cylinder's far rim, and J_polar <= 2 J_transverse (the triangle inequality of
+    principal moments)."""
+    m, radius, length = r["mass"], r["radius"], r["length"]
+    m_max = DENSEST_SOLID * math.pi * radius ** 2 * length
+    if m > m_max:
+        raise MachineError(f"rotor.mass = {m!r}: a rotor of radius {radius:g} m and length {length:g} m this heavy "
+                           f"would be {m / (math.pi * radius ** 2 * length):.3g} kg/m^3 dense (no solid is denser "
+                           f"than {DENSEST_SOLID:g}); allowed (0, {m_max:.4g}] kg")
+    jp_max = m * radius ** 2
+    if r["J_polar"] > jp_max:
+        raise MachineError(f"rotor.J_polar = {r['J_polar']!r}: more than all of the mass at the radius "
+                           f"(m r^2 = {jp_max:.4g}); allowed (0, {jp_max:.4g}] kg m^2")
+    jt_max = m * (radius ** 2 + length ** 2 / 4)
+    if r["J_transverse"] > jt_max:
+        raise MachineError(f"rotor.J_transverse = {r['J_transverse']!r}: more than all of the mass at the cylinder's "
+                           f"rim (m (r^2 + L^2/4) = {jt_max:.4g}); allowed (0, {jt_max:.4g}] kg m^2")
+    if r["J_polar"] > 2 * r["J_transverse"]:
+        raise MachineError(f"rotor.J_polar = {r['J_polar']!r}: more than twice J_transverse = {r['J_transverse']!r}, "
+                           f"which no rigid body has; allowed (0, {2 * r['J_transverse']:.4g}] kg m^2")
+
+
+def _check_on_rotor(out: dict) -> None:
+    """Every plane (bearings, sensors, motor, unbalance) on the rotor: within half its
+    length of the centre of gravity (the MJCF's cylinder)."""
+    half = out["rotor"]["length"] / 2
+    planes = {f"geometry.{k}": v for k, v in out["geometry"].items() if k.endswith("_z")}
+    planes.update({f"unbalance.{k}": v for k, v in out["unbalance"].items() if k.endswith("_z")})
+    for key, z in planes.items():
+        if abs(z) > half:
+            raise MachineError(f"{key} = {z!r}: off the rotor (rotor.length = {out['rotor']['length']:g} m about "
+                               f"the centre of gravity); allowed [{-half:g}, {half:g}]")
 
 
 class Machine:
@@ -188,7 +242,7 @@ class Machine:
         """A copy whose [effects] tables are replaced by ``effects`` (checked)."""
         out = {}
         for name, params in effects.items():
-            if name not in REGISTRY:
+            if not known(name):
                 raise MachineError(f"unknown effect [effects.{name}]; valid effects: {', '.join(sorted(REGISTRY))}")
             out[name] = check_effect_params(name, params, f"effects.{name}")
         data = dict(self.data)   # the machine sections are checked and never mutated
@@ -250,6 +304,10 @@ class Machine:
         for name, params in self.effects.items():
             lines.append(f"\n[effects.{name}]")
             lines += [f"{k} = {_toml_value(v)}" for k, v in params.items()]
+        plugins = {n: origin(n) for n in self.effects if origin(n)}
+        if plugins:   # what to load with --plugin: a machine file names, never runs, code
+            lines.append(f"\n[{PLUGINS}]")
+            lines += [f"{n} = {json.dumps(p)}" for n, p in plugins.items()]
         return "\n".join(lines) + "\n"
 
 
