@@ -6,6 +6,15 @@ spline through every crossing (``rotor_angle``). A pulse marks the first sample 
 after the mark passes the x probes, so each crossing lies on average half a sample
 before its pulse. Probe offsets (each
 channel's mean) are removed and kept in ``meta["probe_offsets_m"]``.
+
+DAQ files are read as they come (``Layout``): the file's own column names mapped to the
+format's, displacements in um, mm, mil or m, no time column (the sampling rate given), tab,
+semicolon, comma or whitespace delimiters (a semicolon or tab file may use decimal commas),
+comment lines (#, %, //) and an Excel ``sep=`` line before the header, a row of units under
+it, a keyphasor recorded as an analogue once-per-revolution voltage (its threshold
+crossings are found here), and no speed column when the keyphasor is there (the speed then
+follows from the pulses). Rows in messages are the file's line numbers; columns are named
+as the file names them. Unknown extra columns are ignored.
 """
 from __future__ import annotations
 
@@ -14,11 +23,12 @@ import io
 import json
 import math
 import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from twin.core.errors import MeasurementError
+from twin.core.errors import MeasurementError, UsageError
 from twin.core.files import atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
 from twin.core.result import DISPLACEMENTS, Result
 
@@ -26,6 +36,61 @@ REQUIRED = ("t", "x1", "y1", "x2", "y2", "speed_rpm")
 OPTIONAL = ("slip_hz", "keyphasor")
 COLUMNS = REQUIRED + OPTIONAL
 GAP_WITHOUT_MACHINE = 0.75e-3   # m, the bearing gap displacements are checked against when no machine is given
+UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "mil": 25.4e-6}          # displacement units, m each
+UNIT_NAMES = {"m": "m", "mm": "mm", "um": "um", "µm": "um", "μm": "um", "micron": "um", "microns": "um",
+              "mil": "mil", "mils": "mil"}                              # as a units row may spell them
+OTHER_UNITS = {"t": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6},    # a units row's time and speed units
+               "speed_rpm": {"rpm": 1.0, "1/min": 1.0, "min-1": 1.0, "hz": 60.0, "rps": 60.0, "1/s": 60.0}}
+COMMENTS = ("#", "%", "//")
+KEYPHASOR_HYSTERESIS = 0.1   # of the keyphasor's range: a crossing counts once the signal was this far back
+
+
+@dataclass(frozen=True)
+class Layout:
+    """How a DAQ file differs from the format. ``columns``: the format's name -> the file's
+    (``x1=CH1``); ``units``: the displacement unit (um, mm, mil, m; default m, or what a
+    units row under the header says); ``fs``: the sampling rate, Hz, of a file without a
+    time column; ``keyphasor_level``: the threshold, V, of an analogue keyphasor (default:
+    mid-level between its lowest and highest value)."""
+    columns: dict[str, str] = field(default_factory=dict)
+    units: str | None = None
+    fs: float | None = None
+    keyphasor_level: float | None = None
+
+    def __post_init__(self):
+        for ours, theirs in self.columns.items():
+            if ours not in COLUMNS:
+                raise UsageError(f"--columns {ours}={theirs}: {ours!r} is not a column of the format; "
+                                 f"map {', '.join(COLUMNS)}")
+        taken = list(self.columns.values())
+        for theirs in taken:
+            if not theirs or taken.count(theirs) > 1:
+                raise UsageError(f"--columns: the file's column {theirs!r} is given "
+                                 + ("no name" if not theirs else "for more than one of ours"))
+        if self.units is not None and self.units not in UNITS:
+            raise UsageError(f"--units {self.units}: expected one of {', '.join(UNITS)}")
+        if self.fs is not None and not (math.isfinite(self.fs) and self.fs > 0):
+            raise UsageError(f"--fs {self.fs:g}: the sampling rate must be above zero")
+        if self.keyphasor_level is not None and not math.isfinite(self.keyphasor_level):
+            raise UsageError("--keyphasor-level must be a number of volts")
+
+    @staticmethod
+    def parse_columns(text: str | None) -> dict[str, str]:
+        """``x1=CH1,y1=CH2,...`` as {ours: theirs}."""
+        out = {}
+        for item in (text or "").split(","):
+            if not item.strip():
+                continue
+            ours, sep, theirs = item.partition("=")
+            if not sep:
+                raise UsageError(f"--columns {item!r}: expected OURS=THEIRS, such as x1=CH1")
+            if ours.strip() in out:
+                raise UsageError(f"--columns: {ours.strip()!r} is given twice")
+            out[ours.strip()] = theirs.strip()
+        return out
+
+    def file_name(self, ours: str) -> str:
+        return self.columns.get(ours, ours)
 
 
 def _open_text(path: Path) -> str:
@@ -39,33 +104,44 @@ def _open_text(path: Path) -> str:
         except (OSError, EOFError, zlib.error) as e:
             raise MeasurementError(f"{path}: bad gzip stream ({e})") from None
     try:
-        return raw.decode("utf-8")
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise MeasurementError(f"{path}: not a text file (byte {e.start} is not UTF-8)") from None
 
 
-def read(path, machine=None, allow_gaps: bool = False) -> Result:
-    """Read and check a measurement file; return a Result with ``theta`` rebuilt."""
+def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = None) -> Result:
+    """Read and check a measurement file; return a Result with ``theta`` rebuilt.
+    ``layout``: how a DAQ file differs from the format (its names, units, rate)."""
     path = Path(path)
-    header, body = _header_and_body(path, _open_text(path))
-    columns = {c: header.index(c) for c in COLUMNS if c in header}
-    data = _parse(path, body, len(header), columns)
+    layout = layout or Layout()
+    table = _Table(path, _open_text(path), layout)
+    data = _parse(path, table)
+    columns = list(table.used)
     channels = {c: data[:, i] for i, c in enumerate(columns)}
-    _check_finite(path, data, list(columns), allow_gaps)
-    t, speed = channels["t"], channels["speed_rpm"]
-    _check_time(path, t)
-    _check_displacements(path, channels, machine["amb"]["gap"] if machine is not None else GAP_WITHOUT_MACHINE)
-    _check_speed(path, speed)
+    _check_finite(path, table, data, columns, allow_gaps)
+    meta = {"source": str(path), "masked_samples": 0, "columns": {c: table.name(c) for c in columns}}
+    t = _time(path, table, channels, meta)
+    _check_displacements(path, table, channels, machine["amb"]["gap"] if machine is not None else GAP_WITHOUT_MACHINE)
+    keyphasor = _keyphasor(path, table, channels, meta) if "keyphasor" in channels else None
+    if "speed_rpm" in channels:
+        _check_speed(path, table, channels["speed_rpm"])
+        speed = channels["speed_rpm"]
+        meta["speed_from"] = "speed column"
+    else:
+        speed = None
+        meta["speed_from"] = "keyphasor pulses"
     kept = np.all([np.isfinite(channels[c]) for c in DISPLACEMENTS], axis=0)   # samples without a dropout
-    masked = sum(int((~np.isfinite(channels[c])).sum()) for c in DISPLACEMENTS) if allow_gaps else 0
-    meta = {"source": str(path), "masked_samples": masked}
-    channels["slip_hz"], meta["slip_from"] = _slip(path, channels, machine)
+    meta["masked_samples"] = sum(int((~np.isfinite(channels[c])).sum()) for c in DISPLACEMENTS) if allow_gaps else 0
     meta["probe_offsets_m"] = _remove_offsets(channels, allow_gaps)
     fit = {}
-    channels["theta"], meta["angle_from"] = rotor_angle(t, speed, channels.get("keyphasor"), details=fit)
+    channels["theta"], meta["angle_from"] = rotor_angle(t, speed, keyphasor, details=fit)
     meta["angle_fit"] = fit["angle_fit"]
-    if "keyphasor" in channels:
-        channels["keyphasor"] = channels["keyphasor"].astype(np.int8)
+    if speed is None:      # the speed the angle through the pulses gives
+        channels["speed_rpm"] = np.gradient(channels["theta"], t) * 30 / math.pi
+    channels["slip_hz"], meta["slip_from"] = _slip(path, channels, machine)
+    if keyphasor is not None:
+        channels["keyphasor"] = keyphasor.astype(np.int8)
+    channels["t"] = t
     t0 = float(t[0])
     res = Result(t - t0, channels, meta)
     res.meta["t0"] = t0
@@ -74,77 +150,269 @@ def read(path, machine=None, allow_gaps: bool = False) -> Result:
     return res
 
 
-def _header_and_body(path, text):
-    """The header's column names (checked: present, unique, the required ones there) and the
-    sample rows (trailing blank lines dropped, at least one)."""
-    lines = text.splitlines()
-    if not lines or not lines[0].strip():
-        raise MeasurementError(f"{path}: empty file, expected a header row {','.join(REQUIRED)}")
-    header = [h.strip() for h in lines[0].split(",")]
-    seen = set()
-    for h in header:
-        if h in seen:
-            raise MeasurementError(f"{path}: row 1: duplicate column {h!r}")
-        seen.add(h)
-    for c in REQUIRED:
-        if c not in header:
-            raise MeasurementError(f"{path}: row 1: missing required column {c!r} (header: {','.join(header)})")
-    body = lines[1:]
-    while body and not body[-1].strip():
-        body.pop()
-    if not body:
-        raise MeasurementError(f"{path}: header only, no samples")
-    return header, body
+class _Table:
+    """The file's text split into its header (names), an optional row of units, and the
+    sample rows with their line numbers; the delimiter and decimal mark found from the
+    header and the first row; ``used``: the format's columns present, by their index."""
+
+    def __init__(self, path, text, layout: Layout):
+        self.layout = layout
+        lines = text.splitlines()
+        numbered = [(k + 1, ln) for k, ln in enumerate(lines)
+                    if ln.strip() and not ln.lstrip().startswith(COMMENTS)]
+        self.delimiter = None
+        if numbered and numbered[0][1].strip().lower().startswith("sep="):    # Excel's delimiter hint
+            self.delimiter = numbered[0][1].strip()[4:5] or ","
+            numbered = numbered[1:]
+        if not numbered:
+            raise MeasurementError(f"{path}: empty file, expected a header row {','.join(REQUIRED)}")
+        self.header_line, header = numbered[0]
+        if self.delimiter is None:
+            self.delimiter = _delimiter(header)
+        self.header = [h.strip().strip('"').strip("'").strip() for h in self._split(header)]
+        body = numbered[1:]
+        self.units_row = None
+        if body and not any(_is_number(f.replace(",", ".")) for f in self._split(body[0][1])):
+            self.units_line, row = body[0]
+            self.units_row = [u.strip().strip('"').strip("[]()").strip() for u in self._split(row)]
+            body = body[1:]
+        self.decimal_comma = self.delimiter != "," and any("," in ln for _, ln in body[:1])
+        self.line_numbers = np.array([k for k, _ in body], dtype=np.int64)
+        self.body = [self._decimal(ln) for _, ln in body]
+        self.used = self._columns(path)
+        if not self.body:
+            raise MeasurementError(f"{path}: header only, no samples")
+
+    def _split(self, line: str) -> list[str]:
+        return line.split() if self.delimiter is None else line.split(self.delimiter)
+
+    def _decimal(self, line: str) -> str:
+        return line.replace(",", ".") if self.decimal_comma else line
+
+    def name(self, ours: str) -> str:
+        return self.layout.file_name(ours)
+
+    def label(self, ours: str) -> str:
+        """The column as a message names it: the file's name, and ours when they differ."""
+        theirs = self.name(ours)
+        return repr(theirs) if theirs == ours else f"{theirs!r} ({ours})"
+
+    def row(self, i: int) -> int:
+        """The file's line number of sample row i."""
+        return int(self.line_numbers[i])
+
+    def _columns(self, path) -> dict[str, int]:
+        lay, header = self.layout, self.header
+        where = f"{path}: row {self.header_line}"
+        need = [c for c in REQUIRED if not (c == "t" and lay.fs) and not (c == "speed_rpm" and "keyphasor" in
+                                                                           [o for o in COLUMNS if self.name(o) in header])]
+        hints = {"t": " (or give --fs for a file without a time column)",
+                 "speed_rpm": " (or a keyphasor column: the speed then follows from its pulses)"}
+        for c in need:
+            if self.name(c) not in header:
+                given = f"column {self.name(c)!r}, given for {c} by --columns" if c in lay.columns \
+                    else f"required column {c!r}"
+                raise MeasurementError(f"{where}: missing {given}{hints.get(c, '')} (header: {','.join(header)})")
+        for c in lay.columns:
+            if self.name(c) not in header:
+                raise MeasurementError(f"{where}: missing column {self.name(c)!r}, given for {c} by --columns "
+                                       f"(header: {','.join(header)})")
+        used = {c: header.index(self.name(c)) for c in COLUMNS if self.name(c) in header}
+        for c in used:
+            if header.count(self.name(c)) > 1:
+                raise MeasurementError(f"{where}: duplicate column {self.name(c)!r}")
+        return used
+
+    def unit(self, ours: str) -> str | None:
+        """What the units row says for one of our columns (lower case), or None."""
+        if self.units_row is None or self.used[ours] >= len(self.units_row):
+            return None
+        return self.units_row[self.used[ours]].lower() or None
 
 
-def _check_finite(path, data, names, allow_gaps):
-    """Refuse the first value that is not a finite number (rows count from the header's 1);
-    with gaps allowed, a displacement's is a dropout, not refused."""
+def _delimiter(header: str) -> str | None:
+    """Tab, semicolon or comma: the one that splits the header most; None (whitespace) when
+    none does and spaces do."""
+    counts = {d: header.count(d) for d in ("\t", ";", ",")}
+    best = max(counts, key=counts.get)
+    if counts[best]:
+        return best
+    return None if len(header.split()) > 1 else ","
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text.strip().strip('"'))
+        return True
+    except ValueError:
+        return False
+
+
+def _parse(path, table: _Table) -> np.ndarray:
+    """Numbers of the used columns; on any bad field, name its row and column."""
+    names, use = list(table.used), list(table.used.values())
+    lenient = {"t"} if table.layout.fs else set()      # with --fs a time column is checked only if it is numbers
+    body = table.body
+    try:
+        arr = np.loadtxt(io.StringIO("\n".join(body)), delimiter=table.delimiter, usecols=use, ndmin=2,
+                         dtype=float, comments=None, quotechar='"')
+        if arr.shape[0] == len(body):
+            return arr
+    except ValueError:
+        pass
+    ncol = len(table.header)
+    arr = np.empty((len(body), len(use)))
+    for r, line in enumerate(body):
+        fields = table._split(line)
+        if len(fields) != ncol:
+            raise MeasurementError(f"{path}: row {table.row(r)}: {len(fields)} fields, the header has {ncol}")
+        for j, (name, i) in enumerate(zip(names, use)):
+            text = fields[i].strip().strip('"')
+            try:
+                arr[r, j] = float(text)
+            except ValueError:
+                if name in lenient:
+                    arr[r, j] = np.nan
+                    continue
+                raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label(name)}: {text!r} "
+                                       f"is not a number") from None
+    return arr
+
+
+def _check_finite(path, table, data, names, allow_gaps):
+    """Refuse the first value that is not a finite number; with gaps allowed, a
+    displacement's is a dropout, not refused (and a time column --fs makes redundant is
+    not checked)."""
     bad = ~np.isfinite(data)
-    if allow_gaps:
-        bad[:, [i for i, name in enumerate(names) if name in DISPLACEMENTS]] = False
+    skip = [i for i, name in enumerate(names) if (allow_gaps and name in DISPLACEMENTS)
+            or (name == "t" and table.layout.fs)]
+    bad[:, skip] = False
     if not bad.any():
         return
     r, c = np.argwhere(bad)[0]
     name = names[c]
     hint = "; use --allow-gaps to mask short dropouts" if name in DISPLACEMENTS else ""
-    raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {float(data[r, c])} is not a finite number{hint}")
+    raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label(name)}: {float(data[r, c])} is not a "
+                           f"finite number{hint}")
 
 
-def _check_time(path, t):
+def _time(path, table, channels, meta) -> np.ndarray:
+    """The sample times, s: the time column (checked), or the sample count over --fs (a
+    time column beside it must agree)."""
+    fs = table.layout.fs
+    scale = OTHER_UNITS["t"].get(table.unit("t") or "s", 1.0) if "t" in channels else 1.0
+    if not fs:
+        t = channels["t"] * scale
+        _check_time(path, table, t)
+        meta["time_from"] = "time column"
+        return t
+    n = len(table.body)
+    t = np.arange(n) / fs
+    meta["time_from"] = f"--fs {fs:g} Hz"
+    if "t" in channels:
+        col = channels["t"] * scale
+        if np.all(np.isfinite(col)) and n > 1:
+            _check_time(path, table, col)
+            step = (col[-1] - col[0]) / (n - 1)
+            if abs(step * fs - 1) > 0.01:
+                raise MeasurementError(f"{path}: row {table.row(1)}, column {table.label('t')}: the time column "
+                                       f"steps {step:.6g} s ({1 / step:.6g} Hz), --fs says {fs:g} Hz")
+        else:
+            meta["time_from"] += f" (column {table.name('t')!r} is not numbers and is not read)"
+    if n < 2:
+        raise MeasurementError(f"{path}: only {n} sample, need a record")
+    return t
+
+
+def _check_time(path, table, t):
     """At least two samples, time increasing, and one sampling step (within 1%)."""
     n = len(t)
     if n < 2:
         raise MeasurementError(f"{path}: only {n} sample, need a record")
     dt = np.diff(t)
+    col = table.label("t")
     if np.any(dt <= 0):
         r = int(np.nonzero(dt <= 0)[0][0])
-        raise MeasurementError(f"{path}: row {r + 3}, column 't': time {float(t[r + 1]):g} s does not increase "
-                               f"(previous {float(t[r]):g} s)")
+        raise MeasurementError(f"{path}: row {table.row(r + 1)}, column {col}: time {float(t[r + 1]):g} s does not "
+                               f"increase (previous {float(t[r]):g} s)")
     step = float(np.median(dt))
     uneven = np.abs(dt - step) > 0.01 * step
     if uneven.any():
         r = int(np.nonzero(uneven)[0][0])
-        raise MeasurementError(f"{path}: row {r + 3}, column 't': sampling step {dt[r]:.6g} s differs by more than 1% "
-                               f"from the record's {step:.6g} s")
+        raise MeasurementError(f"{path}: row {table.row(r + 1)}, column {col}: sampling step {dt[r]:.6g} s differs "
+                               f"by more than 1% from the record's {step:.6g} s")
 
 
-def _check_displacements(path, channels, gap):
-    """Every displacement within the bearing gap, m (a file in mm or um fails here)."""
+def _check_displacements(path, table, channels, gap):
+    """Displacements to metres (--units, else the units row, else metres), each within the
+    bearing gap (a file in mm or um without its unit fails here)."""
+    given = table.layout.units
     for c in DISPLACEMENTS:
+        said = UNIT_NAMES.get(table.unit(c) or "")
+        if given and said and said != given:
+            raise MeasurementError(f"{path}: row {table.units_line}, column {table.label(c)}: the units row says "
+                                   f"{said}, --units says {given}")
+        unit = given or said or "m"
+        channels[c] = channels[c] * UNITS[unit]
         v = channels[c]
         big = np.abs(v) > gap
         if big.any():
             r = int(np.nonzero(big)[0][0])
-            raise MeasurementError(f"{path}: row {r + 2}, column {c!r}: {float(v[r]):g} is larger than the bearing gap "
-                                   f"{gap:g} m; displacements must be in metres")
+            read_as = f"{float(v[r]) / UNITS[unit]:g} {unit}" if unit != "m" else f"{float(v[r]):g}"
+            why = (f"; displacements must be in metres, or give their unit: --units {'|'.join(UNITS)}"
+                   if unit == "m" else f"; are they in {unit}?")
+            raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label(c)}: {read_as} is larger than "
+                                   f"the bearing gap {gap:g} m{why}")
 
 
-def _check_speed(path, speed):
+def _check_speed(path, table, speed):
+    scale = OTHER_UNITS["speed_rpm"].get(table.unit("speed_rpm") or "rpm", 1.0)
+    speed *= scale
     if np.any(speed <= 0):
         r = int(np.nonzero(speed <= 0)[0][0])
-        raise MeasurementError(f"{path}: row {r + 2}, column 'speed_rpm': speed {float(speed[r]):g} rpm must be "
-                               f"above zero")
+        raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label('speed_rpm')}: speed "
+                               f"{float(speed[r]):g} rpm must be above zero")
+
+
+def _keyphasor(path, table, channels, meta) -> np.ndarray:
+    """The keyphasor as pulses (1 on the first sample at or after the mark passes): a 0/1
+    column of single-sample pulses as it is; anything else (an analogue voltage, or wider
+    pulses) by its threshold crossings, at --keyphasor-level or mid-level, with hysteresis,
+    on the pulses' leading edge (rising when the signal spends less than half of each
+    revolution beyond the threshold, else falling)."""
+    v = channels["keyphasor"]
+    level = table.layout.keyphasor_level
+    col = table.label("keyphasor")
+    ones = v == 1
+    if level is None and np.all((v == 0) | ones) and not np.any(ones[1:] & ones[:-1]):
+        meta["keyphasor_from"] = "pulses (0/1)"
+        return v
+    lo, hi = float(np.min(v)), float(np.max(v))
+    rows = f"rows {table.row(0)}-{table.row(len(v) - 1)}"
+    if hi - lo <= 0:
+        raise MeasurementError(f"{path}: {rows}, column {col}: the keyphasor stays at {lo:g} V: no once-per-revolution "
+                               f"pulse")
+    if level is not None and not lo < level < hi:
+        raise MeasurementError(f"{path}: {rows}, column {col}: --keyphasor-level {level:g} V is outside the "
+                               f"keyphasor's range [{lo:g}, {hi:g}] V")
+    thr = 0.5 * (lo + hi) if level is None else level
+    h = min(KEYPHASOR_HYSTERESIS * (hi - lo), 0.5 * (thr - lo), 0.5 * (hi - thr))
+    rising = np.mean(v > thr) < 0.5
+    s = v if rising else -v
+    th = thr if rising else -thr
+    state = np.where(s >= th, 1, np.where(s < th - h, -1, 0))
+    at = np.nonzero(state)[0]
+    st = state[at]
+    fired = at[1:][(st[1:] == 1) & (st[:-1] == -1)]
+    pulses = np.zeros(len(v))
+    pulses[fired] = 1.0
+    how = "mid-level" if level is None else "--keyphasor-level"
+    meta["keyphasor_from"] = (f"{'rising' if rising else 'falling'} crossings of {thr:g} V ({how}; the signal spans "
+                              f"{lo:g} to {hi:g} V): {len(fired)} pulses")
+    if len(fired) < 3 and "speed_rpm" not in channels:
+        raise MeasurementError(f"{path}: {rows}, column {col}: {len(fired)} keyphasor pulses (crossings of {thr:g} V); "
+                               f"without a speed column the record needs at least 3")
+    return pulses
 
 
 def _slip(path, channels, machine):
@@ -170,28 +438,6 @@ def _remove_offsets(channels, allow_gaps):
     return offsets
 
 
-def _parse(path, body, ncol, cols) -> np.ndarray:
-    """Numbers of the wanted columns; on any bad field, name its row and column."""
-    use = list(cols.values())
-    try:
-        arr = np.loadtxt(io.StringIO("\n".join(body)), delimiter=",", usecols=use, ndmin=2, dtype=float)
-        if arr.shape[0] == len(body):
-            return arr
-    except ValueError:
-        pass
-    names = list(cols)
-    for r, line in enumerate(body):
-        fields = line.split(",")
-        if len(fields) != ncol:
-            raise MeasurementError(f"{path}: row {r + 2}: {len(fields)} fields, the header has {ncol}")
-        for name, i in zip(names, use):
-            try:
-                float(fields[i])
-            except ValueError:
-                raise MeasurementError(f"{path}: row {r + 2}, column {name!r}: {fields[i].strip()!r} is not a number") from None
-    raise MeasurementError(f"{path}: cannot parse the samples")
-
-
 #: a straight line (or a ramp's polynomial) through the keyphasor crossings is kept unless
 #: its crossing-time residuals exceed the sampling quantisation (h^2/12 each): their sum of
 #: squares over h^2/12 must pass both this ratio to the degrees of freedom and this many
@@ -213,29 +459,39 @@ def rotor_angle(t, speed_rpm, keyphasor=None, details: dict | None = None):
     beyond the sampling quantisation (a wandering speed; see ``beyond_quantisation``), theta
     instead passes through every crossing as a smoothing spline of the revolution count
     whose residual at the crossings is the quantisation's own (h^2/12 per crossing time),
-    so it follows the wander and not the quantisation (``smooth_count``). Without a
-    keyphasor, the speed column is integrated and theta(0) = 0, so 1X phases are not
-    referenced to the mark. ``details``, if given, receives how the angle was fitted
-    (``angle_fit``) and the crossings' residual ratio."""
+    so it follows the wander and not the quantisation (``smooth_count``). Revolutions are
+    numbered pulse to pulse by the speed column, or, without one (``speed_rpm`` None), by
+    the local median of the pulse intervals; the line is then kept unless it leaves more
+    than the quantisation. Without a keyphasor, the speed column is integrated and
+    theta(0) = 0, so 1X phases are not referenced to the mark. ``details``, if given,
+    receives how the angle was fitted (``angle_fit``) and the crossings' residual ratio."""
     t = np.asarray(t, float)
     dt = float(np.median(np.diff(t)))
-    w = np.asarray(speed_rpm, float) * math.pi / 30
     details = {} if details is None else details
     if keyphasor is not None:
         idx = np.nonzero(np.asarray(keyphasor) > 0.5)[0]
         if len(idx) >= 3:
             tk = t[idx] - 0.5 * dt
-            # number the revolutions pulse to pulse: the speed column's angle over each
-            # interval, rounded, so a doubled (0) or missed (2) pulse cannot shift the count
-            th_sp = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
-            inc = np.round(np.diff(np.interp(tk, t, th_sp)) / (2 * math.pi))
+            if speed_rpm is not None:
+                # number the revolutions pulse to pulse: the speed column's angle over each
+                # interval, rounded, so a doubled (0) or missed (2) pulse cannot shift the count
+                w = np.asarray(speed_rpm, float) * math.pi / 30
+                th_sp = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
+                inc = np.round(np.diff(np.interp(tk, t, th_sp)) / (2 * math.pi))
+                steady = np.ptp(w) < 1e-3 * np.mean(w)
+            else:
+                inc = pulse_increments(tk)
+                steady = None          # the crossings decide
             k = np.concatenate([[0.0], np.cumsum(inc)])
             keep = np.concatenate([[True], inc > 0])
             tk, k = tk[keep], k[keep]
-            steady = np.ptp(w) < 1e-3 * np.mean(w)
-            deg = 1 if steady else min(5, max(2, len(tk) // 10))   # a ramp: at least constant acceleration
-            # revolution count as a polynomial of time, then theta = 2 pi count
             sc = (t[-1] - t[0]) or 1.0
+            ramp_deg = min(5, max(2, len(tk) // 10))     # a ramp: at least constant acceleration
+            if steady is None:
+                line = np.polynomial.polynomial.polyfit((tk - t[0]) / sc, k, 1)
+                steady = not beyond_quantisation(*crossing_residuals(tk, k, t[0], sc, line, dt))
+            deg = 1 if steady else ramp_deg
+            # revolution count as a polynomial of time, then theta = 2 pi count
             coef = np.polynomial.polynomial.polyfit((tk - t[0]) / sc, k, deg)
             count = np.polynomial.polynomial.polyval((t - t[0]) / sc, coef)
             ratio, dof = crossing_residuals(tk, k, t[0], sc, coef, dt)
@@ -248,8 +504,19 @@ def rotor_angle(t, speed_rpm, keyphasor=None, details: dict | None = None):
                     details["angle_fit"] = "smoothing spline through the crossings (the speed wanders)"
             return 2 * math.pi * count, "keyphasor"
     details.update(angle_fit="speed column")
+    w = np.asarray(speed_rpm, float) * math.pi / 30
     theta = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
     return theta, "speed column (no keyphasor: phases not referenced)"
+
+
+def pulse_increments(tk) -> np.ndarray:
+    """Revolutions between successive crossings, from their intervals against the running
+    median of five: 1 each, 0 for a doubled pulse, 2 for a missed one."""
+    from scipy.ndimage import median_filter
+
+    period = np.diff(tk)
+    local = median_filter(period, size=5, mode="nearest")
+    return np.maximum(np.round(period / local), 0.0)
 
 
 def _count_rate(tk, t0, sc, coef):

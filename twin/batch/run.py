@@ -30,9 +30,10 @@ SWEEP_INDEX = "index.csv"
 
 
 # the tasks (module level, so processes and Dask workers can import them) ----------------
-def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None, plugins=()) -> dict:
+def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None, plugins=(), layout=None) -> dict:
     """Diagnose one file: its row of DIAGNOSE_COLUMNS. ``plugins``: the user's effects to
-    load first (a worker process starts without them)."""
+    load first (a worker process starts without them); ``layout``: how the files differ
+    from the format (twin.analysis.measurement.Layout)."""
     from twin.analysis import measurement
     from twin.analysis.diagnosis import diagnose
     from twin.core.plugins import load_all
@@ -41,7 +42,7 @@ def diagnose_task(path: str, machine, names: list[str], rrd_dir: str | None, plu
     row["file"] = path
     try:
         load_all(plugins)
-        meas = measurement.read(path, machine)
+        meas = measurement.read(path, machine, layout=layout)
         diagnosis = diagnose(meas, machine, names)
         row.update(verdict=";".join(diagnosis.verdict), nrmse_before=_num(diagnosis.nrmse),
                    nrmse_after=_num(diagnosis.nrmse_after), noise_floor_nrmse=_num(diagnosis.noise_floor_nrmse),

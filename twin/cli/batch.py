@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from twin.batch import run as batch
-from twin.cli.options import machine_from_args, machine_opts, plugin_opt
+from twin.cli.options import daq_opts, layout_from_args, machine_from_args, machine_opts, plugin_opt
 from twin.core.errors import UsageError
 from twin.core.plugins import canonical
 
@@ -27,8 +27,9 @@ def run_diagnose(args) -> int:
     print(f"{len(files)} files" + (f", {skipped} already done" if skipped else "") + f"; {where(args)}",
           file=sys.stderr)
     plugins = [canonical(p) for p in args.plugin or []]     # as a worker in another folder loads them
-    rows, failed = run_each(args, batch.diagnose_task, [(f, machine, names, args.rrd_dir, plugins) for f in files],
-                            table)
+    layout = layout_from_args(args)
+    rows, failed = run_each(args, batch.diagnose_task,
+                            [(f, machine, names, args.rrd_dir, plugins, layout) for f in files], table)
     print(f"wrote {args.out}: {len(rows)} rows, {failed} failed")
     return failed_status(failed, len(rows), args.out)
 
@@ -92,6 +93,7 @@ def add_parser(sub) -> None:
     s.add_argument("--out", required=True, metavar="CSV",
                    help="results: file, verdict, nrmse_before, nrmse_after, noise_floor_nrmse, params, error")
     s.add_argument("--rrd-dir", metavar="DIR", help="also keep each file's Rerun recording here")
+    daq_opts(s)
     machine_opts(s)
     exec_opts(s)
     s.set_defaults(func=run_diagnose)

@@ -5,7 +5,7 @@ import numpy as np
 
 from twin.analysis.bode import bode
 from twin.analysis.evaluate import is_steady
-from twin.cli.options import allow_gaps_opt, plugin_opt, read_measurement
+from twin.cli.options import allow_gaps_opt, daq_opts, plugin_opt, read_measurement
 from twin.core.errors import UsageError
 from twin.core.machine import Machine
 from twin.io.output import refuse_overwrite, write_json
@@ -18,6 +18,7 @@ def add_parser(sub) -> None:
                        description="1X amplitude and phase lag against speed from a ramp or a spin-down "
                                    "(twin spin), and each channel's critical speeds.")
     s.add_argument("measurement", metavar="MEAS", help="measurement file of a ramp (.csv or .csv.gz)")
+    daq_opts(s)
     s.add_argument("--machine", metavar="FILE",
                    help="machine file (TOML) for the bearing gap and slip table; default: the reference machine")
     plugin_opt(s)

@@ -35,8 +35,29 @@ def run_output_opts(sp, settle: float) -> None:
 
 
 def measurement_opts(sp) -> None:
-    """The measurement file (positional)."""
+    """The measurement file (positional) and how a DAQ file differs from the format."""
     sp.add_argument("measurement", metavar="MEAS", help="measurement file (.csv or .csv.gz)")
+    daq_opts(sp)
+
+
+def daq_opts(sp) -> None:
+    """--columns, --units, --fs, --keyphasor-level: a DAQ file read as it comes."""
+    g = sp.add_argument_group("DAQ files as they come")
+    g.add_argument("--columns", metavar="x1=CH1,y1=CH2,...",
+                   help="the file's own column names for ours (t, x1, y1, x2, y2, speed_rpm, slip_hz, keyphasor)")
+    g.add_argument("--units", choices=tuple(measurement.UNITS),
+                   help="the displacements' unit (default m, or what a units row under the header says)")
+    g.add_argument("--fs", dest="daq_fs", type=float, metavar="HZ",
+                   help="sampling rate of a file without a time column, Hz")
+    g.add_argument("--keyphasor-level", type=float, metavar="V",
+                   help="threshold of an analogue keyphasor, V (default: mid-level of the signal)")
+
+
+def layout_from_args(args) -> measurement.Layout:
+    """The Layout of --columns, --units, --fs and --keyphasor-level."""
+    return measurement.Layout(columns=measurement.Layout.parse_columns(getattr(args, "columns", None)),
+                              units=getattr(args, "units", None), fs=getattr(args, "daq_fs", None),
+                              keyphasor_level=getattr(args, "keyphasor_level", None))
 
 
 def allow_gaps_opt(sp) -> None:
@@ -51,4 +72,5 @@ def machine_from_args(args):
 
 
 def read_measurement(args, machine):
-    return measurement.read(args.measurement, machine, allow_gaps=getattr(args, "allow_gaps", False))
+    return measurement.read(args.measurement, machine, allow_gaps=getattr(args, "allow_gaps", False),
+                            layout=layout_from_args(args))
