@@ -9,11 +9,11 @@ import argparse
 import os
 import sys
 
-from twin.cli import batch, bode, compare, demo, diagnose, modes, simulate, spin, view
+from twin.cli import batch, bode, campbell, compare, demo, diagnose, modes, simulate, spin, stability, view
 from twin.core import plugins
-from twin.core.errors import TwinError
+from twin.core.errors import TwinError, UnstableMachine
 
-COMMANDS = (simulate, modes, compare, diagnose, spin, bode, view, demo, batch)
+COMMANDS = (simulate, modes, stability, campbell, compare, diagnose, spin, bode, view, demo, batch)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,6 +29,9 @@ def main(argv=None) -> int:
     try:
         plugins.load_all(getattr(args, "plugin", None))   # the user's effects, before any machine is read
         return args.func(args)
+    except UnstableMachine as e:   # nothing computed of it would describe the machine
+        print(f"twin {args.command}: {e}", file=sys.stderr)
+        return 3
     except TwinError as e:
         print(f"twin {args.command}: {e}", file=sys.stderr)
         return 2

@@ -5,14 +5,18 @@ import sys
 
 from twin.analysis import measurement
 from twin.core.catalogue import lookup, origin
-from twin.sim.engine import SimulationError, simulate
+from twin.linear.stability import require_stable_over
+from twin.sim.engine import SimulationError, controller_options, simulate
 from twin.sim.sensors import add_sensor_errors
 
 
 def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, options, sidecar) -> int:
     """Run a simulation (streaming it with --connect), add the probe errors, and write the
     measurement file (--out) and recording (--rrd). A run that had to stop keeps and
-    writes what it computed, and exits with status 3."""
+    writes what it computed, and exits with status 3; a machine whose closed loop is
+    unstable is not run (UnstableMachine, status 3)."""
+    run_law = controller_options(machine, options)   # a machine whose loop is unstable is refused (exit 3)
+    require_stable_over(machine, names, rpm, rpm_end, run_law.controller_hz if run_law.controller == "digital" else 0.0)
     stopped, res = None, None
     streamer = None
     if getattr(args, "connect", None):

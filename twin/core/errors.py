@@ -1,7 +1,8 @@
 """The twin's errors: every refusal of bad input is a ``TwinError``.
 
 The command line turns a ``TwinError`` into one line on stderr and exit status 2; a run
-that had to stop (``SimulationError``, twin.sim.engine) exits with status 3.
+that had to stop (``SimulationError``, twin.sim.engine) or a machine whose closed loop is
+unstable (``UnstableMachine``) exits with status 3.
 """
 
 
@@ -27,3 +28,9 @@ class RecordTooShort(TwinError):
 
 class BatchError(TwinError):
     """A batch specification (files or sweep) that cannot be run."""
+
+
+class UnstableMachine(TwinError):
+    """A machine whose closed loop is unstable: the message names the unstable mode (its
+    frequency and growth rate). The command line exits with status 3, like a run that had
+    to stop: nothing the twin computes of such a machine would describe it."""

@@ -1,0 +1,47 @@
+"""twin stability: closed-loop poles, and each axis' sensitivity peak, ISO 14839-3 zone and margins."""
+from __future__ import annotations
+
+from twin.cli.options import machine_from_args, machine_opts
+from twin.core.errors import UnstableMachine, UsageError
+from twin.effects import ALWAYS_ON
+from twin.io.output import refuse_overwrite, write_json
+from twin.linear.stability import analyse, loop_model
+
+NAME = "stability"
+
+
+def add_parser(sub) -> None:
+    s = sub.add_parser(NAME, help="closed-loop poles, sensitivity peaks (ISO 14839-3 zones), gain and phase margins",
+                       description="The linear model's closed loop: its poles; per axis (b1x, b1y, b2x, b2y) the "
+                                   "sensitivity function S = e/v (v added to that axis' sensor signal, e what the "
+                                   "controller sees, the other loops closed), its peak and zone (ISO 14839-3: A < 3, "
+                                   "B < 4, C < 5, D above), gain and phase margins. A digital controller "
+                                   "(controller.sample_rate_hz) is analysed as it samples. Exit status 3 when the "
+                                   "closed loop is unstable.")
+    machine_opts(s)
+    s.add_argument("--rpm", type=float, default=0.0, help="spin speed, rpm (default 0)")
+    s.add_argument("--json", metavar="OUT", help="write the report as JSON")
+    s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording of |S| against frequency")
+    s.set_defaults(func=run)
+
+
+def run(args) -> int:
+    for out in (args.json, args.rrd):
+        refuse_overwrite(out, args.machine)
+    if args.rpm < 0:
+        raise UsageError(f"--rpm {args.rpm:g}: must be zero or above")
+    machine, names = machine_from_args(args)
+    model = loop_model(machine, names, args.rpm)
+    report = analyse(model, args.rpm, [*ALWAYS_ON, *names])
+    if args.json:
+        write_json(args.json, report)
+    if not report.stable:
+        raise UnstableMachine(f"at {args.rpm:g} rpm: {report.unstable_mode}")
+    print(report.format())
+    if args.json:
+        print(f"wrote {args.json}")
+    if args.rrd:
+        from twin.io import plots_amb
+        plots_amb.save_stability(report, args.rrd)
+        print(f"wrote {args.rrd}")
+    return 0
