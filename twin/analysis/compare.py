@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.analysis import signals as analysis
+from twin.analysis.currents import current_comparison, format_currents
 from twin.analysis.evaluate import evaluator_for, is_steady
 from twin.analysis.signals import CHANNELS
 from twin.core.catalogue import ALWAYS_ON
@@ -87,6 +88,7 @@ class Comparison:
     residual_lines: list[dict]
     worst_stretches: list[dict]
     model: Result = field(repr=False, compare=False)
+    currents: dict | None = None      # measured and model coil currents, when the record has them
 
     def to_dict(self) -> dict:
         return {"measurement": self.measurement, "model_effects": list(self.model_effects), "engine": self.engine,
@@ -95,7 +97,8 @@ class Comparison:
                 "masked_samples": self.masked_samples, "noise_floor_nrmse": self.noise_floor_nrmse,
                 "noise_rms_m": self.noise_rms_m, "one_x": self.one_x, "beat": self.beat,
                 "angle_alignment": self.angle_alignment, "residual_lines": self.residual_lines,
-                "worst_stretches": self.worst_stretches}
+                "worst_stretches": self.worst_stretches,
+                **({"currents": self.currents} if self.currents is not None else {})}
 
     def format(self) -> str:
         um = 1e6
@@ -126,6 +129,8 @@ class Comparison:
         L.append("largest residual")
         for s in self.worst_stretches:
             L.append(f"  {s['t_start_s']:7.2f} - {s['t_end_s']:7.2f} s   RMS {s['rms_m'] * um:.3f} um")
+        if self.currents is not None:
+            L += ["", *format_currents(self.currents)]
         return "\n".join(L)
 
 
@@ -159,4 +164,5 @@ def compare(meas, machine, names, engine: str = "auto") -> Comparison:
         one_x=one_x, beat=beat, angle_alignment=alignment,
         residual_lines=residual_lines(meas, resid),
         worst_stretches=worst_stretches(meas.t, resid),
-        model=Result(meas.t, {**dict(zip(CHANNELS, model)), "theta": th}, {"source": "model"}))
+        model=Result(meas.t, {**dict(zip(CHANNELS, model)), "theta": th}, {"source": "model"}),
+        currents=current_comparison(meas, model, machine, names))

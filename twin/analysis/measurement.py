@@ -595,17 +595,24 @@ def smooth_count(tk, k, t0, sc, coef, h, t):
 
 
 # writing ----------------------------------------------------------------------------
+#: extra columns a result may carry, written after the format's own (the coil currents, A)
+EXTRA_COLUMNS = ("i_b1x", "i_b1y", "i_b2x", "i_b2y")
+
+
 def csv_chunks(res: Result, rows: int = 20000):
-    """The measurement-format CSV of a result (t from 0), in chunks of ``rows`` lines."""
-    yield b"t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor\n"
+    """The measurement-format CSV of a result (t from 0), in chunks of ``rows`` lines; the
+    EXTRA_COLUMNS the result has follow the format's own."""
+    extra = [c for c in EXTRA_COLUMNS if c in res]
+    yield ",".join(["t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor", *extra]).encode() + b"\n"
     t0 = res.t[0] if len(res.t) else 0.0
-    fmt = "%.6f,%.6e,%.6e,%.6e,%.6e,%.3f,%.4f,%d"
+    fmt = "%.6f,%.6e,%.6e,%.6e,%.6e,%.3f,%.4f,%d" + ",%.6e" * len(extra)
     for i in range(0, len(res.t), rows):
         sl = slice(i, i + rows)
         arr = np.column_stack([res.t[sl] - t0] + [res[c][sl] for c in DISPLACEMENTS]
                               + [res["speed_rpm"][sl], res["slip_hz"][sl]])
         kp = res["keyphasor"][sl].astype(int).tolist()
-        yield "".join(fmt % (*row, k) + "\n" for row, k in zip(arr.tolist(), kp)).encode()
+        more = np.column_stack([res[c][sl] for c in extra]).tolist() if extra else [()] * len(kp)
+        yield "".join(fmt % (*row, k, *e) + "\n" for row, k, e in zip(arr.tolist(), kp, more)).encode()
 
 
 def to_csv_bytes(res: Result) -> bytes:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from twin.analysis.compare import compare
+from twin.analysis.currents import with_file_currents
 from twin.cli.options import allow_gaps_opt, machine_from_args, machine_opts, measurement_opts, read_measurement
 from twin.io.output import refuse_overwrite, write_json
 
@@ -24,7 +25,7 @@ def run(args) -> int:
     for out in (args.json, args.rrd):
         refuse_overwrite(out, args.measurement, args.machine)
     machine, names = machine_from_args(args)
-    meas = read_measurement(args, machine)
+    meas = with_file_currents(read_measurement(args, machine), args.measurement)   # the coil currents, if it has them
     comparison = compare(meas, machine, names, engine=args.engine)
     print(comparison.format())
     if args.json:

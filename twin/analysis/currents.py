@@ -1,0 +1,112 @@
+"""Coil currents held against the model: the measured control currents (a measurement
+file's columns i_b1x, i_b1y, i_b2x, i_b2y, A) beside the model's.
+
+The model's current is its controller acting on the model's probe readings
+(``controller_currents``: the PID on a cubic spline through the readings), plus the
+current that carries the weight, which the integrators settle to with the rotor centred
+on its probes: k_i (i_y1 + i_y2) = m g and z_b1 i_y1 + z_b2 i_y2 = 0.
+"""
+from __future__ import annotations
+
+import gzip
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from twin.analysis import signals as analysis
+from twin.core.errors import MeasurementError
+from twin.linear.stability import loop_model
+from twin.sim.currents import CURRENTS
+from twin.sim.mjcf import GRAVITY
+
+
+def file_currents(path, n_rows: int) -> dict[str, np.ndarray] | None:
+    """The current columns of a measurement file (all four, A), or None when it has not all of them."""
+    path = Path(path)
+    opener = gzip.open if path.read_bytes()[:2] == b"\x1f\x8b" else open
+    with opener(path, "rt") as fh:
+        header = [h.strip() for h in fh.readline().split(",")]
+    if not all(c in header for c in CURRENTS):
+        return None
+    cols = [header.index(c) for c in CURRENTS]
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=cols, ndmin=2)
+    except ValueError as e:
+        raise MeasurementError(f"{path}: the current columns {', '.join(CURRENTS)}: {e}") from None
+    if data.shape[0] != n_rows:
+        raise MeasurementError(f"{path}: {data.shape[0]} rows of currents for {n_rows} samples")
+    return {c: data[:, k] for k, c in enumerate(CURRENTS)}
+
+
+def with_file_currents(meas, path):
+    """``meas`` with its file's current columns as channels (as it is when it has them or the file has not)."""
+    if all(c in meas for c in CURRENTS):
+        return meas
+    cur = file_currents(path, len(meas))
+    return meas if cur is None else meas.with_channels(**cur)
+
+
+def weight_currents(machine) -> np.ndarray:
+    """The steady currents (x1, y1, x2, y2), A, that carry the weight with the rotor centred."""
+    g, k_i = machine["geometry"], machine.k_i
+    z1, z2 = g["bearing1_z"], g["bearing2_z"]
+    w = -GRAVITY[1] * machine["rotor"]["mass"]          # N, upward force the bearings carry
+    return np.array([0.0, w * z2 / (z2 - z1) / k_i, 0.0, -w * z1 / (z2 - z1) / k_i])
+
+
+def controller_currents(model, t: np.ndarray, readings: np.ndarray) -> np.ndarray:
+    """The control currents (4, N), A, of the model's PID acting on the readings (4, N), m,
+    sampled at t (their own DC included), less the integrators' steady part (the weight's,
+    ``weight_currents``):
+    i_a = -K_a K_c g_a K_t [r + (1/T_i) int r dt + T_d d_f], with the readings a cubic
+    spline through the samples and the derivative filter's response to it
+    d_f = r' - tau_d r'' + tau_d^2 r''' (exact on each cubic piece). A digital controller's
+    current at its ticks differs from this by its Tustin warping, (nu T)^2/12."""
+    a = model.suspension
+    spline = CubicSpline(t, np.asarray(readings, float).T, axis=0)
+    r, d1, d2, d3 = (spline(t, k).T for k in range(4))
+    integral = spline.antiderivative()(t).T
+    integral -= integral.mean(axis=1, keepdims=True)
+    bracket = r + a.inv_ti * integral + a.t_d * (d1 - a.tau_d * d2 + a.tau_d ** 2 * d3)
+    return -(a.K_ac * model.gains * a.K_t)[:, None] * bracket
+
+
+def model_currents(meas, readings: np.ndarray, machine, names) -> np.ndarray:
+    """The model's control currents (4, N), A, from its readings (4, N), m, on the record's samples."""
+    model = loop_model(machine, names, float(np.mean(meas["speed_rpm"])))
+    return controller_currents(model, meas.t, readings) + weight_currents(machine)[:, None]
+
+
+def current_comparison(meas, readings: np.ndarray, machine, names) -> dict | None:
+    """Measured against model currents per axis (mean A over whole revolutions, 1X pk-pk A
+    and lag deg, NRMSE of the variation), or None when the record has no currents."""
+    if not all(c in meas for c in CURRENTS):
+        return None
+    measured = np.vstack([meas[c] for c in CURRENTS])
+    if not np.all(np.isfinite(measured)):
+        return None
+    model = model_currents(meas, readings, machine, names)
+    th = meas["theta"]
+    rev = analysis.revolutions(th)
+    whole = slice(0, int(np.searchsorted(rev, rev[-1], side="left")) if rev[-1] >= 1 else len(th))
+    out = {"nrmse": analysis.nrmse(measured, model, meas.mask), "channels": {}}
+    for k, (c, err) in enumerate(zip(CURRENTS, analysis.nrmse_channels(measured, model, meas.mask))):
+        (am, pm), (ay, py) = (analysis.amplitude_phase(analysis.one_x(s[k] - s[k].mean(), th)) for s in (measured, model))
+        out["channels"][c] = {"measured_mean_a": float(measured[k][whole].mean()),
+                              "model_mean_a": float(model[k][whole].mean()),
+                              "measured_pkpk_a": am, "measured_lag_deg": pm, "model_pkpk_a": ay,
+                              "model_lag_deg": py, "nrmse": err}
+    return out
+
+
+def format_currents(cur: dict) -> list[str]:
+    """The terminal lines of a current comparison."""
+    L = ["coil currents (A)     mean measured  model   1X pk-pk measured   model   lag measured  model"]
+    for c, v in cur["channels"].items():
+        L.append(f"  {c:<6}              {v['measured_mean_a']:8.4f} {v['model_mean_a']:8.4f}      "
+                 f"{v['measured_pkpk_a']:8.4f} {v['model_pkpk_a']:8.4f}      {v['measured_lag_deg']:6.1f} "
+                 f"{v['model_lag_deg']:6.1f}")
+    L.append(f"  NRMSE of the currents' variation {cur['nrmse']:.4f}   "
+             + "  ".join(f"{c} {v['nrmse']:.4f}" for c, v in cur["channels"].items()))
+    return L
