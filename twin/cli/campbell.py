@@ -3,8 +3,10 @@ from __future__ import annotations
 
 from twin.analysis.campbell import campbell
 from twin.cli.options import machine_from_args, machine_opts
+from twin.cli.stability import write_outputs
 from twin.core.errors import UnstableMachine, UsageError
-from twin.io.output import refuse_overwrite, write_json
+from twin.io import plots_amb
+from twin.io.output import refuse_overwrite
 
 NAME = "campbell"
 
@@ -34,13 +36,7 @@ def run(args) -> int:
     machine, names = machine_from_args(args)
     report = campbell(machine, names, args.to_rpm, n=args.points, rpm_from=args.from_rpm)
     print(report.format())
-    if args.json:
-        write_json(args.json, report)
-        print(f"wrote {args.json}")
-    if args.rrd:
-        from twin.io import plots_amb
-        plots_amb.save_campbell(report, args.rrd)
-        print(f"wrote {args.rrd}")
+    write_outputs(args, report, plots_amb.save_campbell)
     if report.unstable:
         raise UnstableMachine(report.unstable[0])
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 from twin.cli.options import machine_from_args, machine_opts
 from twin.core.errors import UnstableMachine, UsageError
 from twin.effects import ALWAYS_ON
+from twin.io import plots_amb
 from twin.io.output import refuse_overwrite, write_json
 from twin.linear.stability import analyse, loop_model
 
@@ -33,15 +34,20 @@ def run(args) -> int:
     machine, names = machine_from_args(args)
     model = loop_model(machine, names, args.rpm)
     report = analyse(model, args.rpm, [*ALWAYS_ON, *names])
-    if args.json:
-        write_json(args.json, report)
     if not report.stable:
+        if args.json:
+            write_json(args.json, report)     # "stable": false and the unstable mode
         raise UnstableMachine(f"at {args.rpm:g} rpm: {report.unstable_mode}")
     print(report.format())
+    write_outputs(args, report, plots_amb.save_stability)
+    return 0
+
+
+def write_outputs(args, report, save_recording) -> None:
+    """A report's --json, and its --rrd by ``save_recording(report, path)``."""
     if args.json:
+        write_json(args.json, report)
         print(f"wrote {args.json}")
     if args.rrd:
-        from twin.io import plots_amb
-        plots_amb.save_stability(report, args.rrd)
+        save_recording(report, args.rrd)
         print(f"wrote {args.rrd}")
-    return 0
