@@ -1,7 +1,7 @@
 <mujoco model="amb_spindle">
   <compiler angle="radian" autolimits="true"/>
   <size nuserdata="32"/>
-  <option timestep="0.0001" integrator="RK4" gravity="0 -9.81 0">
+  <option timestep="0.0002" integrator="RK4" gravity="0 -9.81 0">
     <flag contact="disable"/>
   </option>
   <visual><global offwidth="1280" offheight="720"/></visual>

@@ -170,9 +170,10 @@ def test_ump_beats_at_the_slip_frequency(machine):
 
 
 def test_a_diverging_run_stops_with_the_time_and_keeps_the_record(machine):
-    # a step 20 times MuJoCo-RK4's limit for the derivative filter: the run blows up
+    # a step past RK4's limit for the rotor's modes (|lambda| dt ~ 6; the derivative filters,
+    # integrated exactly, no longer set a limit): the run blows up
     sim = Simulation(machine, [], QUIET)
-    sim.model.opt.timestep = 2e-3
+    sim.model.opt.timestep = 2e-2
     sim.steps_per_sample = 1
     with pytest.raises(SimulationError) as e:
         sim.run(SpeedProfile.constant(machine, 2000.0, 2.0), start="levitated")

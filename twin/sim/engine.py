@@ -32,6 +32,8 @@ from twin.core.result import Result, keyphasor_from_angle
 
 SPIN_BANDWIDTH = 200.0   # rad/s, of the reference angle follower (drive="follow")
 SPEED_BANDWIDTH = 10.0   # rad/s, of the speed-controlled drive (drive="speed")
+CHECK_EVERY_S = 0.01     # s of rotor time between Python's checks of a run
+CONTACT_CHECK_EVERY_S = 0.002   # s, in a touchdown study (contact detection goes on near the rings)
 _RUN_LOCK = threading.RLock()   # MuJoCo's control callback is global: one run at a time per process
 
 
@@ -45,7 +47,7 @@ class SimulationError(RuntimeError):
 
 @dataclass
 class Options:
-    dt: float = 1e-4                 # s, RK4 step at most; reduced for stability, adjusted to divide 1/fs
+    dt: float = 2e-4                 # s, RK4 step at most; reduced for stability, adjusted to divide 1/fs
     fs: float = 5000.0               # Hz, sampling rate of the record
     controller: str | None = None    # "continuous" or "digital"; None: the machine's (controller_options)
     controller_hz: float | None = None   # Hz, the digital controller's rate (>= 10 kHz); None: the machine's
@@ -138,15 +140,17 @@ class Simulation:
 
     def stable_step(self) -> float:
         """Largest RK4 step, s, that keeps |lambda| dt <= 2.5 for the fastest pole of the
-        linear model (RK4's real-axis limit is 2.79); the AMB's derivative filter
-        (tau_d = 50 us) sets it."""
+        linear model that RK4 integrates (its real-axis limit is 2.79). The AMB's derivative
+        filters (tau_d = 50 us, the four fastest poles by far) do not count when the kernel
+        integrates them exactly (a continuous controller); the digital one holds them between
+        ticks."""
         from twin.linear.model import LinearModel
 
         lin = {k: v for k, v in self.effects.items() if k != "touchdown"}
         if "amb" not in lin:
             return math.inf
-        lam = np.abs(LinearModel(self.machine, lin, 0.0).eigenvalues()).max()
-        return 2.5 / lam
+        lam = np.sort(np.abs(LinearModel(self.machine, lin, 0.0).eigenvalues()))
+        return 2.5 / lam[-5]
 
     # set-up ------------------------------------------------------------------------
     def _lookup(self, state_names):
@@ -177,10 +181,12 @@ class Simulation:
                             self.steps_per_sample)
             kern.set_stations(self.z_sensor, self.z_backup, self.clearance)
             kern.set_drive(self._J_p, self._drive_bw, math.inf if self._tau_max is None else self._tau_max)
-            if self.digital:
-                amb = self.effects["amb"]
+            amb = self.effects.get("amb")
+            if amb is not None and self.digital:
                 kern.set_digital(at["amb"], self.steps_per_tick, self.steps_per_tick * self.model.opt.timestep,
                                  amb.K_t, amb.tau_d)
+            elif amb is not None:
+                kern.set_filters(at["amb"], amb.K_t, amb.tau_d)
             self._kernel = kern
         return self._kernel
 
@@ -308,7 +314,7 @@ class Simulation:
         recorder = _Recorder(self, n_samples, t_record)
         kern = self.kernel
         kern.load_profile(profile)
-        kern.start_run(recorder.buffer, n_skip, n_samples, recorder.n_force_rows)
+        kern.start_run(recorder.buffer, n_skip, n_samples, recorder.n_force_rows, dt)
         blocks = _Blocks(on_block, max(1, int(round(block_s * self.opt.fs))), n_samples)
         with _RUN_LOCK:   # the control callback is global: one run at a time in a process
             try:
@@ -325,7 +331,7 @@ class Simulation:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         qpos, qvel, act = self.initial_state(profile, steady=steady)
-        d.time = profile.t_start
+        d.time = self._t_start = profile.t_start
         d.qpos[self.qadr:self.qadr + 7] = qpos
         d.qvel[self.vadr:self.vadr + 6] = qvel
         d.act[self.act0:self.act0 + self.n_states] = act
@@ -335,7 +341,11 @@ class Simulation:
         bearings, streams the new samples and shows progress."""
         m, d, kern = self.model, self.data, self.kernel
         bar = _Progress(self.opt.progress, n_total)
-        chunk = 20 if self.studies_touchdown else 100   # steps between Python's checks
+        every = CONTACT_CHECK_EVERY_S if self.studies_touchdown else CHECK_EVERY_S
+        chunk = max(1, round(every / m.opt.timestep))   # steps between Python's checks
+        report = max(chunk, round(0.2 / m.opt.timestep))   # steps between updates of the progress bar
+        centre = d.qpos[self.qadr:self.qadr + 3]
+        lim = 10 * self.machine["amb"]["gap"]
         contact_on = False
         step = 0
         try:
@@ -344,11 +354,13 @@ class Simulation:
                 mujoco.mj_step(m, d, n_steps)
                 step += n_steps
                 recorder.filled = kern.samples_recorded
-                self._check_stable(d)   # MuJoCo resets silently on instability: look every chunk
-                self._check_calls(step)
+                # MuJoCo resets the data on an instability, which stops the kernel's count: look every chunk
+                if kern.calls != STAGES_PER_STEP * step or not max(map(abs, centre.tolist())) < lim:
+                    self._check_stable(d, in_run=True)
+                    self._check_calls(step)
                 contact_on = self._watch_touchdown(recorder, contact_on)
                 blocks.send(recorder)
-                if step % 2000 < n_steps:
+                if step % report < n_steps:
                     bar.update(step)
         finally:
             bar.close()
@@ -397,14 +409,18 @@ class Simulation:
     _WARNINGS = tuple((w, int(getattr(mujoco.mjtWarning, w))) for w in
                       ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL"))
 
-    def _check_stable(self, d):
+    def _check_stable(self, d, in_run: bool = False):
         """Stop a run that diverged: MuJoCo's warnings, or the rotor out of the bearing gap."""
         bad = [w for w, i in self._WARNINGS if d.warning[i].number > 0]
         q = d.qpos[self.qadr:self.qadr + 3]
         lim = 10 * self.machine["amb"]["gap"]
         if bad or not (abs(q[0]) < lim and abs(q[1]) < lim and abs(q[2]) < lim):
+            t = d.time
+            if bad and in_run:
+                # MuJoCo reset the data (and its time): the last step the kernel saw whole
+                t = self._t_start + (self._kernel.calls // STAGES_PER_STEP) * self.model.opt.timestep
             raise SimulationError(
-                f"the simulation diverged at t = {d.time:.4f} s "
+                f"the simulation diverged at t = {t:.4f} s "
                 f"({', '.join(bad) or 'rotor left the bearing gap'}); the record up to then is kept")
 
 

@@ -16,6 +16,21 @@ named by a hash of its text and of twin's and the laws' sources, and numba keeps
 compiled callback there: a new process loads it in ~0.3 s instead of compiling (~4 s),
 and an edited law or helper makes a new composition, never a stale one.
 
+The AMB's derivative filters (tau_d = 50 us, the fastest poles of the loop by far) are
+integrated exactly, so that they do not set the step (RK4 would need |lambda| dt <= 2.8):
+in terms of the filter's output y = (e - w)/tau_d, y' = (u - y)/tau_d with u = de/dt,
+the rate of the reading. Write y = u + c: the lag c obeys c' = -c/tau_d - du/dt. At each
+stage the kernel takes the stage's own u (the probes' motion from the stage's velocities;
+what reading laws add by a central difference along that motion) and c from the exact
+solution of its equation for du/dt = P'(t), P a cubic through u at the last step starts
+and the stage (``_filter_stage``, ``lag_weights``). In the limit of a fast filter the
+rotor then sees the exact derivative at each stage, as RK4 wants, and c, the small part
+(tau_d omega of it), carries the cubic's error: at dt = 2e-4 s the first critical speed's
+steady state comes out within 1e-7 of the harmonic one (tests/test_exact_filter.py). The
+filter state w = e - tau_d y goes into x before the force laws run (the AMB law needs no
+change) and into the activation at each step's start; MuJoCo carries it through the step
+unchanged.
+
 The callback finds its arrays through the ``mjData*`` it gets: the addresses of qpos,
 qvel, act, ctrl, xfrc_applied and userdata sit at fixed offsets of the mjData struct
 (found once per process by matching known addresses, and checked for every new
@@ -24,6 +39,7 @@ qvel, act, ctrl, xfrc_applied and userdata sit at fixed offsets of the mjData st
 from __future__ import annotations
 
 import ctypes
+import functools
 import inspect
 import math
 import os
@@ -55,21 +71,25 @@ except ImportError:   # the interpreted path still works
 # common float block P -------------------------------------------------------------
 # z of probes 1, 2 and backup bearings 1, 2 m, backup clearance m, J_polar kg m^2, drive
 # bandwidth rad/s and torque limit N m, the profile's start and step s, the largest radius at
-# the backup bearings since Python last looked m, the digital tick s, its K_t V/m and tau_d s
-P_ZS1, P_ZS2, P_ZB1, P_ZB2, P_CLEAR, P_JP, P_BW, P_TAUMAX, P_T0, P_H, P_WORST, P_TICK, P_KT, P_TAUD = range(14)
+# the backup bearings since Python last looked m, the digital tick s, the controller's K_t V/m
+# and tau_d s, the step s
+P_ZS1, P_ZS2, P_ZB1, P_ZB2, P_CLEAR, P_JP, P_BW, P_TAUMAX, P_T0, P_H, P_WORST, P_TICK, P_KT, P_TAUD, P_DT = range(15)
 P_COMMON = 16
 # common int block I ---------------------------------------------------------------
 # qpos/qvel address of the rotor's joint, first state activation and ctrl, rotor body, states;
 # AMB states' offset in x, digital?, in a run?, calls so far, steps per tick and per sample,
 # steps before the record, samples wanted and taken, hold filled?, force rows recorded, no
-# reading laws (set-up)?
+# reading laws (set-up)?, derivative filters integrated exactly (a continuous controller)?,
+# the filters' history begun?, reading laws in the composition
 (I_QADR, I_VADR, I_ACT0, I_CTRL0, I_BODY, I_NSTATES, I_AMB, I_DIGITAL, I_RUN, I_CALL,
- I_TICK, I_SAMPLE, I_SKIP, I_NREC, I_IREC, I_HELD, I_NROWS, I_NOREAD) = range(18)
-N_I = 20
+ I_TICK, I_SAMPLE, I_SKIP, I_NREC, I_IREC, I_HELD, I_NROWS, I_NOREAD, I_FILTER, I_PAST, I_NREADING) = range(21)
+N_I = 24
 REC_FIXED = ("x1", "y1", "x2", "y2", "speed_rpm", "slip_hz", "theta")  # then fx, fy, fz per force row
 STAGES_PER_STEP = 4    # MuJoCo's RK4 calls the control callback once per stage
 AMB_STATES = 10        # integral and filter state of the five AMB axes (twin.effects.amb)
 N_PROBES = 5           # readings x1, y1, x2, y2, z
+N_HISTORY = 4          # step starts whose reading rates the derivative filters' lag is fitted on (a cubic)
+FD_STEP = 1e-6         # s, the central difference of what reading laws add to the readings' rates
 
 
 # the law of one stage (numba-compiled or interpreted) --------------------------------
@@ -83,26 +103,40 @@ def _inlined(fn):
     return numba.njit(error_model="numpy", inline="always")(fn)
 
 
-def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record, touchdown, laws):
+def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record, touchdown, lag, lag_w, XS,
+          laws):
     """One evaluation of the twin's laws at time t: writes xfrc (body wrench) and ctrl (state rates).
 
     ``profile``: the speed profile's table; ``held``: the digital controller's held view;
-    ``record``: the record's channels by sample; ``touchdown``: the backup-bearing watch.
+    ``record``: the record's channels by sample; ``touchdown``: the backup-bearing watch;
+    ``lag``, ``lag_w``: the derivative filters' state and weights; ``XS``: scratch states.
     The C callback passes the blocks in this order (_CALLBACK_SOURCE)."""
-    first, step = _count_call(I)
+    k, step = _count_call(I)                # RK4 stage 0-3 (-1 outside a run), step number
     _read_kinematics(t, qpos, qvel, act, x, I)
     theta_ref, omega_ref = _follow_profile(profile, P, t, x)
+    exact_filters = k >= 0 and I[I_FILTER] == 1
+    if exact_filters:                       # the readings' rates, into XS[0, READ:]
+        _motion_rates(x, qpos, qvel, XS, I)
+        _read_probes(XS[0], P)              # the probes' motion (the readings are linear in it)
+        if I[I_NREADING] > 0 and I[I_NOREAD] == 0:
+            for s in range(1, 3):           # with what reading laws add: a central difference
+                _shifted(x, XS, s)
+                _read_probes(XS[s], P)
+                laws(XS[s], P, F, DX, 0)
+            _central_difference(XS)
     _read_probes(x, P)
     if I[I_NOREAD] == 0:
         laws(x, P, F, DX, 0)                # reading laws
-    if first:
+    if k == 0:
         _sample_instant(x, DX, P, I, held, touchdown, step)
+    if exact_filters:
+        _filter_stage(x, XS, act, P, I, lag, lag_w, k)
     _hold_controller_view(x, I, held)
     _clear_forces(F)
     laws(x, P, F, DX, 1)                    # force laws and state rates
     _write_wrench(x, F, P, I, xfrc, theta_ref, omega_ref)
     _write_rates(x, DX, I, ctrl)
-    if first:
+    if k == 0:
         _record(x, F, DX, I, record, step)
 
 
@@ -111,14 +145,12 @@ _STAGE_SOURCE = inspect.getsource(stage)   # read now, while the file is the one
 
 @helper
 def _count_call(I):
-    """Count the call during a run; (first stage of a step?, step number)."""
+    """Count the call during a run: (its RK4 stage 0-3, step number); (-1, 0) outside a run."""
     if I[I_RUN] != 1:
-        return False, 0
+        return -1, 0
     call = I[I_CALL]
     I[I_CALL] = call + 1
-    if call % STAGES_PER_STEP == 0:
-        return True, call // STAGES_PER_STEP
-    return False, 0
+    return call % STAGES_PER_STEP, call // STAGES_PER_STEP
 
 
 @_inlined
@@ -134,6 +166,88 @@ def _read_kinematics(t, qpos, qvel, act, x, I):
     x[OMEGA] = qvel[vadr + 5]
     for k in range(n_states - 1):
         x[N_COMMON + k] = act[act0 + k]
+
+
+@_inlined
+def _motion_rates(x, qpos, qvel, XS, I):
+    """XS[0]: the rates of x's kinematic entries (time, centre, spin axis, angle, speed,
+    slip angle) at this stage; the others 0 (what reading laws read of them is held)."""
+    qadr, vadr = I[I_QADR], I[I_VADR]
+    qw, qx, qy, qz = qpos[qadr + 3], qpos[qadr + 4], qpos[qadr + 5], qpos[qadr + 6]
+    wx, wy = qvel[vadr + 3], qvel[vadr + 4]   # the free joint's angular velocity is in the rotor's frame
+    # d(spin axis)/dt = R (w x e_z) = wy R[:, 0] - wx R[:, 1]
+    r00, r10, r20 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)
+    r01, r11, r21 = 2 * (qx * qy - qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz + qw * qx)
+    v = XS[0]
+    for i in range(v.shape[0]):
+        v[i] = 0.0
+    v[T] = 1.0
+    v[X], v[Y], v[Z] = qvel[vadr], qvel[vadr + 1], qvel[vadr + 2]
+    v[R02], v[R12], v[R22] = wy * r00 - wx * r01, wy * r10 - wx * r11, wy * r20 - wx * r21
+    v[THETA], v[OMEGA], v[SLIP_ANGLE] = x[OMEGA], x[ALPHA], math.pi * x[SLIP_HZ]
+
+
+@helper
+def _shifted(x, XS, s):
+    """XS[s] = x moved along its rates XS[0] by FD_STEP (s = 1) or -FD_STEP (s = 2)."""
+    d = FD_STEP if s == 1 else -FD_STEP
+    for i in range(x.shape[0]):
+        XS[s, i] = x[i] + d * XS[0, i]
+
+
+@helper
+def _central_difference(XS):
+    """The readings' rates from the readings of the two shifted states."""
+    for r in range(N_PROBES):
+        XS[0, READ + r] = (XS[1, READ + r] - XS[2, READ + r]) / (2 * FD_STEP)
+
+
+@_inlined
+def _filter_stage(x, XS, act, P, I, lag, lag_w, k):
+    """The AMB's derivative filter states w at this stage (k), exactly, into x (see the module's
+    docstring): y = u + c, c = C(t) + (c_n - C(t_n)) e^{-(t - t_n)/tau_d}, C the lag on the slow
+    solution for a cubic P through u at the step starts and the stage (lag_weights), w = e - tau_d y.
+
+    lag[a] = (c_n - C(t_n), c_n, then u at t_n, t_n - h, ...) of axis a; lag_w = lag_weights.
+    At the first stage of a step the history takes u_n, c steps from t_n - h to t_n, and the
+    activation gets w_n (held through the step: _write_rates). A run's first step takes c from
+    the initial state and a past on its slow solution, du/dt = -c/tau_d."""
+    K_t, tau = P[P_KT], P[P_TAUD]
+    o = I[I_AMB]
+    j = 0 if k == 0 else (1 if k < 3 else 2)   # the stage's time: t_n, t_n + h/2, t_n + h
+    for a in range(N_PROBES):
+        e, u = K_t * x[READ + a], K_t * XS[0, READ + a]
+        if k == 0:
+            if I[I_PAST] == 0:
+                c = (e - x[o + 2 * a + 1]) / tau - u
+                for i in range(N_HISTORY):
+                    lag[a, 2 + i] = u + i * P[P_DT] * c / tau
+            else:
+                for i in range(N_HISTORY - 1, 0, -1):
+                    lag[a, 2 + i] = lag[a, 1 + i]
+                lag[a, 2] = u
+                c = (lag[a, 1] - _lag_at(lag_w, 3, lag, a, u)) * lag_w[3, N_HISTORY] + _lag_at(lag_w, 0, lag, a, u)
+            lag[a, 1] = c
+            lag[a, 0] = c - _lag_at(lag_w, 0, lag, a, u)
+            act[I[I_ACT0] + o - N_COMMON + 2 * a + 1] = e - tau * (u + c)
+        y = u + lag[a, 0] * lag_w[j, N_HISTORY] + _lag_at(lag_w, j, lag, a, u)
+        x[o + 2 * a + 1] = e - tau * y
+    I[I_PAST] = 1
+
+
+@helper
+def _lag_at(lag_w, j, lag, a, u):
+    """C at the time j of lag_weights for axis a: of the history of u at the step starts
+    (j = 0, 3), or of the stage's u and the history's newest three (j = 1, 2)."""
+    if j == 1 or j == 2:
+        c = lag_w[j, 0] * u
+        for i in range(1, N_HISTORY):
+            c += lag_w[j, i] * lag[a, 1 + i]
+        return c
+    c = 0.0
+    for i in range(N_HISTORY):
+        c += lag_w[j, i] * lag[a, 2 + i]
+    return c
 
 
 @helper
@@ -235,13 +349,16 @@ def _write_wrench(x, F, P, I, xfrc, theta_ref, omega_ref):
 @_inlined
 def _write_rates(x, DX, I, ctrl):
     """The states' rates into ctrl (act' = ctrl): the effects' (a digital controller's are
-    frozen between ticks) and the rotor angle's."""
+    frozen between ticks, the exact derivative filters' held through a step) and the rotor angle's."""
     ctrl0, n_states = I[I_CTRL0], I[I_NSTATES]
     for k in range(n_states - 1):
         ctrl[ctrl0 + k] = DX[N_COMMON + k]
     if I[I_DIGITAL] == 1:
         for k in range(AMB_STATES):
             ctrl[ctrl0 + I[I_AMB] - N_COMMON + k] = 0.0
+    if I[I_FILTER] == 1:
+        for a in range(N_PROBES):
+            ctrl[ctrl0 + I[I_AMB] - N_COMMON + 2 * a + 1] = 0.0
     ctrl[ctrl0 + n_states - 1] = x[OMEGA]
 
 
@@ -341,7 +458,9 @@ def callback(m, d):
           carray(_as_pointer(u[9]), u[6], f64), carray(_as_pointer(u[10]), u[11], f64),
           carray(_as_pointer(u[12]), N_I, i64), carray(_as_pointer(u[13]), (7, u[14]), f64),
           carray(_as_pointer(u[15]), N_PROBES + AMB_STATES, f64),
-          carray(_as_pointer(u[16]), (u[17], u[18]), f64), carray(_as_pointer(u[19]), (2, 4), f64))
+          carray(_as_pointer(u[16]), (u[17], u[18]), f64), carray(_as_pointer(u[19]), (2, 4), f64),
+          carray(_as_pointer(u[20]), (N_PROBES, 2 + N_HISTORY), f64),
+          carray(_as_pointer(u[21]), (4, N_HISTORY + 1), f64), carray(_as_pointer(u[22]), (3, u[6]), f64))
 """
 
 
@@ -350,9 +469,10 @@ def composition_source(calls, laws, compiled: bool, offsets: dict | None, cache:
     the C callback. ``laws``: (name, function) per law; a law that is a module-level function
     is imported by name, others must be put in the namespace as law_k before running it."""
     stage_src = _STAGE_SOURCE
-    head = "def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record, touchdown, laws):"
+    head = ("def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record, touchdown, lag, lag_w, XS,\n"
+            "          laws):")
     assert stage_src.startswith(head), "twin.sim.kernel.stage's signature changed: update composition_source"
-    stage_src = head.replace(", laws):", "):") + stage_src[len(head):]
+    stage_src = head.replace(",\n          laws):", "):") + stage_src[len(head):]
     g = globals()
     names = sorted(n for n in stage.__code__.co_names if n in g and n not in ("np", "math"))
     lines = ['"""twin: one composition of effect laws (generated by twin.sim.kernel; do not edit)."""',
@@ -364,7 +484,7 @@ def composition_source(calls, laws, compiled: bool, offsets: dict | None, cache:
     lines += ["", compose(calls), "", stage_src]
     if compiled:
         lines += ["from numba import carray, cfunc, njit, types",
-                  "from twin.sim.kernel import AMB_STATES, N_I, N_PROBES, N_USERDATA, _as_pointer", ""]
+                  "from twin.sim.kernel import AMB_STATES, N_HISTORY, N_I, N_PROBES, N_USERDATA, _as_pointer", ""]
         lines += [f"O_{k.upper()} = {v}" for k, v in sorted(offsets.items())]
         lines += [f"N_W = {max(offsets.values()) + 1}", ""]
         lines += [f'law_{k} = njit(error_model="numpy")(law_{k})' for k in range(len(laws))]
@@ -470,12 +590,16 @@ class Kernel:
         self.touchdown = np.zeros((2, 4))             # per backup bearing: (reached, t s, X m, Y m)
         self.record = np.zeros((1, 1))                # the record's channels (REC_FIXED, forces) by sample
         self.profile = np.zeros((7, 2))               # the speed profile's table (twin.core.profile)
+        self.lag = np.zeros((N_PROBES, 2 + N_HISTORY))   # the derivative filters' lag and history (_filter_stage)
+        self.lag_weights = np.zeros((4, N_HISTORY + 1))   # lag_weights(dt, tau_d)
+        self.scratch = np.zeros((3, n_x))             # the rates of x, and x shifted along them
         calls, p0, r0 = [], P_COMMON, 0
         for k, (name, fn, phase, params, rows) in enumerate(laws):
             self.P[p0:p0 + len(params)] = params
             calls.append((f"law_{k}", phase, p0, p0 + len(params), r0, r0 + rows))
             p0, r0 = p0 + len(params), r0 + rows
         self.source = compose(calls)
+        self.I[I_NREADING] = sum(1 for _, _, phase, _, _ in laws if phase == 0)
         key = (self.source, tuple(fn for _, fn, *_ in laws), compiled)
         if key not in _COMPOSED:
             _COMPOSED[key] = _Composition(calls, [(name, fn) for name, fn, *_ in laws], compiled)
@@ -507,10 +631,16 @@ class Kernel:
         """The drive: polar inertia kg m^2, follower bandwidth rad/s, torque limit N m (inf: none)."""
         self.P[P_JP], self.P[P_BW], self.P[P_TAUMAX] = J_polar, bandwidth, torque_max
 
+    def set_filters(self, amb_offset: int, K_t: float, tau_d: float):
+        """A continuous controller whose derivative filters the kernel integrates exactly: the
+        AMB states at x[amb_offset:], sensor gain K_t V/m and derivative filter tau_d s."""
+        self.I[I_FILTER], self.I[I_AMB] = 1, amb_offset
+        self.P[P_KT], self.P[P_TAUD] = K_t, tau_d
+
     def set_digital(self, amb_offset: int, steps_per_tick: int, tick_s: float, K_t: float, tau_d: float):
         """A digital controller: the AMB states at x[amb_offset:], a tick every steps_per_tick
         steps (tick_s s), sensor gain K_t V/m and derivative filter tau_d s."""
-        self.I[I_DIGITAL], self.I[I_AMB], self.I[I_TICK] = 1, amb_offset, steps_per_tick
+        self.I[I_DIGITAL], self.I[I_AMB], self.I[I_TICK], self.I[I_FILTER] = 1, amb_offset, steps_per_tick, 0
         self.P[P_TICK], self.P[P_KT], self.P[P_TAUD] = tick_s, K_t, tau_d
 
     def load_profile(self, profile):
@@ -519,14 +649,16 @@ class Kernel:
         self.P[P_T0] = profile.t_start
 
     # a run --------------------------------------------------------------------------
-    def start_run(self, record: np.ndarray, n_skip: int, n_samples: int, n_force_rows: int):
-        """Fresh counters, controller hold and touchdown watch; the record goes to ``record``
-        from step n_skip on, n_samples samples with n_force_rows force rows."""
-        self.record, self.held[:], self.touchdown[:] = record, 0.0, 0.0
+    def start_run(self, record: np.ndarray, n_skip: int, n_samples: int, n_force_rows: int, dt: float):
+        """Fresh counters, controller hold, filter history and touchdown watch for steps of dt s;
+        the record goes to ``record`` from step n_skip on, n_samples samples with n_force_rows force rows."""
+        self.record, self.held[:], self.touchdown[:], self.lag[:] = record, 0.0, 0.0, 0.0
         I = self.I
         I[I_SKIP], I[I_NREC], I[I_NROWS] = n_skip, n_samples, n_force_rows
-        I[I_CALL] = I[I_IREC] = I[I_HELD] = 0
-        self.P[P_WORST] = 0.0
+        I[I_CALL] = I[I_IREC] = I[I_HELD] = I[I_PAST] = 0
+        self.P[P_WORST], self.P[P_DT] = 0.0, dt
+        if I[I_FILTER] == 1:
+            self.lag_weights[:] = lag_weights(dt, float(self.P[P_TAUD]))
 
     @contextmanager
     def running(self, m, d):
@@ -593,7 +725,8 @@ class Kernel:
                 return self.callback.ctypes
             warnings.warn("twin: unexpected mjData layout; the laws run interpreted (slow)")
             self.compiled, self.why_interpreted = False, "unexpected mjData layout"
-        arrays = (self.x, self.F, self.DX, self.P, self.I, self.profile, self.held, self.record, self.touchdown)
+        arrays = (self.x, self.F, self.DX, self.P, self.I, self.profile, self.held, self.record, self.touchdown,
+                  self.lag, self.lag_weights, self.scratch)
         stage_fn = self.stage
 
         def callback(m, d):
@@ -603,7 +736,7 @@ class Kernel:
     def _write_userdata(self, m, d):
         """userdata: 0-4 the sizes of qpos, qvel, act, ctrl and the bodies; then address (and
         size) of x 5-6, F 7-8, DX 9, P 10-11, I 12, profile 13-14, held 15, record 16-18,
-        touchdown 19 (read by _CALLBACK_SOURCE)."""
+        touchdown 19, lag 20, lag_weights 21, scratch 22 (read by _CALLBACK_SOURCE)."""
         u = d.userdata.view(np.int64)
         u[:] = 0
         u[0:5] = m.nq, m.nv, m.na, m.nu, m.nbody
@@ -616,6 +749,31 @@ class Kernel:
         u[15] = self.held.ctypes.data
         u[16], u[17], u[18] = self.record.ctypes.data, self.record.shape[0], self.record.shape[1]
         u[19] = self.touchdown.ctypes.data
+        u[20], u[21], u[22] = self.lag.ctypes.data, self.lag_weights.ctypes.data, self.scratch.ctypes.data
+
+
+@functools.lru_cache(maxsize=32)
+def lag_weights(h: float, tau: float) -> np.ndarray:
+    """The derivative filters' weights for steps of h s and tau = tau_d s, (4, N_HISTORY + 1).
+
+    C = -tau (dP - tau d2P + tau^2 d3P) is the lag y - u of the filter's output on its slow
+    solution when u follows P, a cubic (dkP its k-th derivative; exact for a cubic). Row j
+    gives C at t_n + s_j, s = (0, h/2, h, -h) in weights on the rates u that P goes through:
+    for j = 0, 3 those of the last step starts t_n - i h (i < N_HISTORY), for j = 1, 2 the
+    stage's own at t_n + s_j, then those of t_n, t_n - h, ... W[j, N_HISTORY] = exp(-|s_j|/tau),
+    the decay of the rest of the lag."""
+    r = tau / h                                     # in steps
+    history = -np.arange(N_HISTORY, dtype=float)
+    W = np.zeros((4, N_HISTORY + 1))
+    for j, s in enumerate((0.0, 0.5, 1.0, -1.0)):
+        nodes = np.concatenate([[s], history[:-1]]) if j in (1, 2) else history
+        for i in range(N_HISTORY):
+            others = np.delete(nodes, i)
+            basis = np.poly1d(others, r=True) / np.prod(nodes[i] - others)   # Lagrange: 1 at node i
+            W[j, i] = -r * (basis.deriv(1)(s) - r * basis.deriv(2)(s) + r * r * basis.deriv(3)(s))
+        W[j, N_HISTORY] = math.exp(-abs(s) / r)
+    W.setflags(write=False)
+    return W
 
 
 class _Composition:

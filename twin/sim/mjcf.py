@@ -21,7 +21,7 @@ RING_THICKNESS = 2e-3            # m, radial
 RING_HALF_WIDTH_AXIAL = 5e-3     # m
 CONTACT_SOLREF = "0.0005 1"      # s, damping ratio: a stiff steel-on-steel touchdown
 GRAVITY = (0.0, -9.81, 0.0)      # m/s^2, horizontal spindle, y up
-TIMESTEP = 1e-4                  # s, the default; the engine may change it
+TIMESTEP = 2e-4                  # s, the default (twin.sim.engine.Options.dt); the engine may change it
 N_USERDATA = 32                  # userdata words: where the compiled callback finds its blocks
 
 
