@@ -2,6 +2,8 @@
 
 - the harmonic one (twin.analysis.harmonic_evaluator) for a steady record and a model
   whose effects all have a harmonic form: a trial costs milliseconds;
+- for a ramp slow against the modes' damping and such a model, the ramp one
+  (twin.analysis.ramp_evaluator): quasi-steady windows, each a harmonic steady state;
 - the time-domain one (twin.analysis.time_domain_evaluator) otherwise: MuJoCo runs.
 """
 from __future__ import annotations
@@ -10,6 +12,7 @@ import numpy as np
 
 from twin.analysis.evaluator import Evaluator
 from twin.analysis.harmonic_evaluator import HarmonicEvaluator
+from twin.analysis.ramp_evaluator import QUASI_STEADY_ETA, RampEvaluator, sweep_rate
 from twin.analysis.time_domain_evaluator import TimeDomainEvaluator
 from twin.effects import lookup
 
@@ -58,29 +61,41 @@ class Evaluators:
     shifts), so a shift fitted on it holds for ``whole_record``'s evaluator too; an error
     reported beside the record's noise floor comes from ``whole_record``."""
 
-    def __init__(self, meas, window: float | None = None):
+    def __init__(self, meas, window: float | None = None, machine=None):
+        """``machine``: the machine a ramp is judged quasi-steady for (without it, a ramp
+        goes to MuJoCo runs)."""
         self.meas = meas
         self.steady = is_steady(meas)
         self.window = window if self.steady else None
         self._harmonic = HarmonicEvaluator(meas) if self.steady else None
-        self._time_domain = None if self.steady else TimeDomainEvaluator(meas)
+        #: a ramp's sweep rate through the modes (twin.analysis.ramp_evaluator), None for a steady record
+        self.sweep_rate = None if self.steady or machine is None else sweep_rate(meas, machine)
+        self._ramp = (RampEvaluator(meas) if self.sweep_rate is not None and self.sweep_rate <= QUASI_STEADY_ETA
+                      else None)
+        self._time_domain = None if self.steady or self._ramp is not None else TimeDomainEvaluator(meas)
         self._whole_record_time_domain = None
 
     @property
     def engine(self) -> str:
         """The engine of the record's main evaluator (harmonic for a steady record)."""
-        return (HarmonicEvaluator if self.steady else TimeDomainEvaluator).kind
+        return self.main.kind
+
+    @property
+    def main(self) -> Evaluator:
+        """The evaluator of models with a harmonic form."""
+        return next(e for e in (self._harmonic, self._ramp, self._time_domain) if e is not None)
 
     @property
     def measured_power(self) -> float:
         """The record's power, as its main evaluator sums it."""
-        main = self._harmonic if self._harmonic is not None else self._time_domain
-        return main.measured_power
+        return self.main.measured_power
 
     def for_names(self, names) -> Evaluator:
         """The evaluator a fit of a model with these effects uses."""
         if self._harmonic is not None and has_harmonic_form(names):
             return self._harmonic
+        if self._ramp is not None and has_harmonic_form(names):
+            return self._ramp
         if self._time_domain is None:
             self._time_domain = TimeDomainEvaluator(self.meas, window=self.window)
         return self._time_domain

@@ -104,7 +104,9 @@ class HarmonicEvaluator(Evaluator):
     refine_starts = 2
     max_trials = 600
 
-    def __init__(self, meas, M: int = M_DEFAULT):
+    def __init__(self, meas, M: int = M_DEFAULT, bounds: tuple[float, float] | None = None):
+        """``bounds``: the alignment's bounds when they come from a longer record than
+        ``meas`` (a window of a ramp); by default from ``meas``'s own keyphasor."""
         self.meas = meas
         self.omega, self.theta0, self.slip = operating_point(meas)
         self.omega_kp, self.theta0_kp = self.omega, self.theta0
@@ -123,7 +125,7 @@ class HarmonicEvaluator(Evaluator):
         self.tc = 0.5 * (t[0] + t[-1])
         self.h = meas.step
         self.shift = (0.0, 0.0)
-        self._bounds = None
+        self._bounds = bounds
         self._G_masked = None
         self.wander = angle_wander(meas, self.omega, self.theta0)    # None: theta(t) is a line
         if self.wander is not None:
@@ -328,8 +330,11 @@ class HarmonicEvaluator(Evaluator):
         """Align the model's rotor angle: x = (angle shift, omega shift) in units of
         ``shift_bounds``, each within [-1, 1]. Costs no new projections."""
         dth_max, dw_max = self.shift_bounds()
-        dth, dw = float(x[0]) * dth_max, float(x[1]) * dw_max
         self.shift = (float(x[0]), float(x[1]))
+        self.set_alignment(float(x[0]) * dth_max, float(x[1]) * dw_max)
+
+    def set_alignment(self, dth: float, dw: float) -> None:
+        """Align by an angle shift at mid-record ``dth`` (rad) and an omega shift ``dw`` (rad/s)."""
         self.B = self._shift(dw)
         self.nu = self._nu(self._omega0 + dw)
         self.G = self._gram(self.meas.t) if self.wander is None else self._gram_wander(dw)
@@ -381,7 +386,13 @@ class HarmonicEvaluator(Evaluator):
         ss = self.steady_state(machine, names)
         if self.wander is None:
             return ss.readings(self.meas.t)
-        Y, t = self.coefficients(ss), self.meas.t
+        return self.readings_of(self.coefficients(ss))
+
+    def readings_of(self, Y: np.ndarray) -> np.ndarray:
+        """The readings (4, N) of line coefficients Y (nodes, 4) at the record's samples."""
+        t = self.meas.t
+        if self.wander is None:
+            return (np.exp(1j * np.outer(t, self.nu)) @ Y).real.T
         out = np.empty((4, len(t)))
         for a in range(0, len(t), CHUNK):
             b = min(a + CHUNK, len(t))

@@ -1,11 +1,14 @@
-"""twin diagnose: find, name and fit the effect the model lacks."""
+"""twin diagnose: find, name and fit the effect the model lacks, in one record or in
+several records of one machine fitted together."""
 from __future__ import annotations
 
-import sys
+import argparse
 import time
 
-from twin.analysis.diagnosis import applied_machine, diagnose
+from twin.analysis.diagnosis import applied_machine, diagnose, diagnose_records
 from twin.cli.options import allow_gaps_opt, machine_from_args, machine_opts, measurement_opts, read_measurement
+from twin.cli.progress import StageProgress
+from twin.core.errors import UsageError
 from twin.core.files import atomic_write_bytes
 from twin.io.output import refuse_overwrite, write_json
 
@@ -15,24 +18,36 @@ NAME = "diagnose"
 def add_parser(sub) -> None:
     s = sub.add_parser(NAME, help="find, name and fit the effect the model lacks")
     measurement_opts(s)
+    s.add_argument("more", nargs="*", metavar="MEAS",
+                   help="more records of the same machine (other speeds, a slow roll, ramps), fitted together "
+                        "with the first: one set of effect parameters, each record its own alignment and offsets")
     machine_opts(s)
     s.add_argument("--json", metavar="OUT", help="write the diagnosis as JSON")
     s.add_argument("--apply", metavar="FITTED.toml", help="write the machine file with every effect of the verdict, jointly fitted "
                         "(a fitted unbalance goes into [unbalance])")
     s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording")
+    s.add_argument("--ramp-windows", action="store_true",
+                   help="fit a ramp slow against the modes' damping on quasi-steady harmonic windows instead of "
+                        "MuJoCo runs (exact to the sweep's lag, counted in the model's floor)")
     allow_gaps_opt(s)
     s.set_defaults(func=run)
 
 
 def run(args) -> int:
+    paths = [args.measurement, *args.more]
     for out in (args.json, args.apply, args.rrd):
-        refuse_overwrite(out, args.measurement, args.machine)
+        refuse_overwrite(out, *paths, args.machine)
+    if args.rrd and args.more:
+        raise UsageError("--rrd records one record's diagnosis; give one measurement file with it")
     machine, names = machine_from_args(args)
-    meas = read_measurement(args, machine)
+    records = [read_measurement(argparse.Namespace(**{**vars(args), "measurement": p}), machine) for p in paths]
+    meas = records[0]
     t0 = time.monotonic()
-    progress = (lambda s: print(f"  {s}", file=sys.stderr)) if sys.stderr.isatty() else None
-    diagnosis = diagnose(meas, machine, names, progress=progress)
-    print(diagnosis.format())
+    progress = StageProgress()     # a bar on a terminal, one line per stage otherwise
+    diagnosis = (diagnose_records(records, machine, names, progress=progress, ramp_windows=args.ramp_windows)
+                 if args.more else diagnose(meas, machine, names, progress=progress, ramp_windows=args.ramp_windows))
+    progress.close()
+    print(report_text(diagnosis))
     print(f"({time.monotonic() - t0:.1f} s)")
     if args.json:
         write_json(args.json, diagnosis)
@@ -48,3 +63,10 @@ def run(args) -> int:
         recording.save_diagnosis(meas, diagnosis, args.rrd)
         print(f"wrote {args.rrd}")
     return 0
+
+
+def report_text(diagnosis) -> str:
+    """The diagnosis as text, with every note of its JSON (a note the text lacks is added)."""
+    text = diagnosis.format()
+    missing = [n for n in diagnosis.to_dict().get("notes", []) if n not in text]
+    return "\n".join([text, *(f"note          {n}" for n in missing)])

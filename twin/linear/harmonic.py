@@ -32,13 +32,18 @@ M_DEFAULT = 4
 class SteadyState:
     """Steady state at spin omega (rad/s), slip (Hz), rotor angle theta(t) = theta0 + omega t.
 
+    ``alpha`` (rad/s^2): the quasi-steady state of a slow ramp at that speed, the spin
+    force then (omega^2 - j alpha / k) U e^{j k theta} (PHYSICS.md's unbalance force at
+    order k = 1; a body turning at k theta in general); 0 at constant speed.
+
     Built from the effects' declared terms (twin.effects.linear_terms): the linear model,
     the SpinForce and ReadingAtOrder terms as direct inputs at their orders, and the
     turning part of every TurningPull as the coupling between lines."""
 
     def __init__(self, machine, effects: dict, omega: float, slip_hz: float, theta0: float = 0.0,
-                 M: int = M_DEFAULT):
+                 M: int = M_DEFAULT, alpha: float = 0.0):
         self.omega, self.slip_hz, self.theta0 = float(omega), float(slip_hz), float(theta0)
+        self.alpha = float(alpha)
         self.model = LinearModel(machine, effects, omega, slip_hz)
         self.Omega = omega + np.pi * slip_hz      # speed of the pull's axis, rad/s
         self._place_nodes(M)
@@ -65,7 +70,7 @@ class SteadyState:
         inputs = np.zeros((len(self.nodes), NS), complex)
         readings = np.zeros((len(self.nodes), 4), complex)
         for t in model.declared(SpinForce):    # F = Re([F_c, -j F_c] e^{j k omega t})
-            F_c = self.omega ** 2 * t.U * np.exp(1j * t.order * theta0)
+            F_c = (self.omega ** 2 - 1j * self.alpha / t.order) * t.U * np.exp(1j * t.order * theta0)
             B = model.B_force(t.z)
             inputs[self.index[(t.order, 0)]] += B @ np.array([F_c / 2, -1j * F_c / 2])
             inputs[self.index[(-t.order, 0)]] += B @ np.conj(np.array([F_c / 2, -1j * F_c / 2]))

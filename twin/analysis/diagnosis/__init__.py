@@ -15,6 +15,6 @@ Modules: ``problem`` (the measurement, base model and noise statistics), ``fitti
 words, unexplained lines), ``report`` (Candidate, Diagnosis), ``search`` (diagnose).
 """
 from twin.analysis.diagnosis.report import Candidate, Diagnosis, Variant, applied_machine, variant_signals
-from twin.analysis.diagnosis.search import diagnose
+from twin.analysis.diagnosis.search import diagnose, diagnose_records
 
-__all__ = ["Candidate", "Diagnosis", "Variant", "applied_machine", "diagnose", "variant_signals"]
+__all__ = ["Candidate", "Diagnosis", "Variant", "applied_machine", "diagnose", "diagnose_records", "variant_signals"]

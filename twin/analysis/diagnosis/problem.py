@@ -18,6 +18,7 @@ from twin.analysis.compare import frequencies, noise_floor
 from twin.analysis.evaluate import Evaluators
 from twin.analysis.evaluator import Evaluator
 from twin.analysis.joint_evaluator import JointEvaluator
+from twin.analysis.ramp_evaluator import RampEvaluator
 from twin.core.errors import RecordTooShort
 from twin.effects import ALWAYS_ON, REGISTRY, Effect, lookup
 
@@ -60,6 +61,20 @@ def model_floor_rms(meas) -> np.ndarray:
     omega_h = 2 * np.pi * float(np.mean(meas["speed_rpm"])) / 60 / meas.fs
     timing = omega_h / np.sqrt(12 * max(pulses, 1))
     return rms * np.hypot(MODEL_FLOOR, timing)
+
+
+#: the quasi-steady windows' error on a ramp, as a share of each channel's RMS per unit
+#: of sweep rate eta (twin.analysis.ramp_evaluator): against the independent plant
+#: (tests/plant.py) a spin-down through the 33 Hz modes leaves 0.97% at eta = 0.0052 and
+#: 2.7% at eta = 0.021, the response's lag behind the sweep, which the windows leave out
+QUASI_STEADY_ERROR = 2.0
+
+
+def quasi_steady_floor_rms(meas, eta: float) -> np.ndarray:
+    """The ramp windows' error per channel, m, at sweep rate ``eta``."""
+    measured = meas.displacements()
+    rms = np.sqrt(np.mean((measured - measured.mean(axis=1, keepdims=True)) ** 2, axis=1))
+    return rms * QUASI_STEADY_ERROR * eta
 
 
 class ModelSpace:
@@ -105,14 +120,17 @@ class Problem(ModelSpace):
     level, or the level near the shaft orders where it is higher: coloured noise) and the
     model's own floor. ``noise_floor_nrmse`` is the probe noise alone, as the report gives it."""
 
-    def __init__(self, meas, machine, model_names):
+    def __init__(self, meas, machine, model_names, ramp_windows: bool = False):
         self.meas, self.machine = meas, machine
         self.base = [n for n in model_names if n not in (*ALWAYS_ON, "touchdown")]
         self.probe_noise_rms, self.noise_floor_nrmse = noise_floor(meas)
         self.floor_rms = model_floor_rms(meas)
         self.n_kept = len(meas) if meas.mask is None else int(np.sum(meas.mask))
         self.hear_noise(self.probe_noise_rms)
-        self.evaluators = Evaluators(meas, window=TIME_DOMAIN_WINDOW_S)
+        self.evaluators = Evaluators(meas, window=TIME_DOMAIN_WINDOW_S, machine=machine if ramp_windows else None)
+        if self.evaluators.engine == RampEvaluator.kind:     # the quasi-steady windows' own error
+            self.floor_rms = np.hypot(self.floor_rms, quasi_steady_floor_rms(meas, self.evaluators.sweep_rate))
+            self.hear_noise(self.probe_noise_rms)
         self.engine = self.evaluators.engine
         self.measured_power = self.evaluators.measured_power
 
@@ -165,8 +183,8 @@ class JointProblem(ModelSpace):
     a ``Problem`` of its own (its noise, its evaluators, its alignment), the squared errors
     summed with the weights of twin.analysis.joint_evaluator."""
 
-    def __init__(self, records, machine, model_names):
-        self.parts = [Problem(meas, machine, model_names) for meas in records]
+    def __init__(self, records, machine, model_names, ramp_windows: bool = False):
+        self.parts = [Problem(meas, machine, model_names, ramp_windows) for meas in records]
         self.machine, self.base = machine, self.parts[0].base
         self.engine = "+".join(dict.fromkeys(p.engine for p in self.parts))
         self._joint: dict[tuple, JointEvaluator] = {}

@@ -15,7 +15,7 @@ import numpy as np
 from twin.analysis import signals as analysis
 from twin.analysis.diagnosis.evidence import alternatives, evidence, unexplained_lines
 from twin.analysis.diagnosis.fitting import Fit, fit_candidate
-from twin.analysis.diagnosis.judging import judge, nested, ranked
+from twin.analysis.diagnosis.judging import contained, judge, nested, ranked
 from twin.analysis.diagnosis.problem import JointProblem, Problem, candidates_for, long_enough
 from twin.analysis.diagnosis.report import Candidate, Diagnosis, RecordFit, Variant
 from twin.analysis.diagnosis.separability import inseparable
@@ -23,17 +23,26 @@ from twin.core.threads import one_blas_thread
 from twin.effects import ALWAYS_ON
 
 
+def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=None,
+             ramp_windows: bool = False) -> Diagnosis:
+    """Find, name and fit the effects the model lacks in the record ``meas``
+    (``model_names``: the model's effects, by default the machine's).
+    ``ramp_windows``: fit a ramp slow against the modes' damping on quasi-steady windows
+    (twin.analysis.ramp_evaluator) instead of by MuJoCo runs."""
+    return diagnose_records([meas], machine, model_names, max_effects, progress, ramp_windows)
+
+
 @one_blas_thread
-def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=None) -> Diagnosis:
-    """Find, name and fit the effects the model lacks (``model_names``: the model's
-    effects, by default the machine's). ``meas`` is one record, or a list of records of
-    the machine (at several speeds, a slow roll, ramps) fitted together: one set of effect
-    parameters, each record with its own alignment, probe offsets and slip."""
-    records = list(meas) if isinstance(meas, (list, tuple)) else [meas]
+def diagnose_records(records, machine, model_names=None, max_effects: int = 3, progress=None,
+                     ramp_windows: bool = False) -> Diagnosis:
+    """As ``diagnose``, for several records of the machine (at several speeds, a slow
+    roll, ramps) fitted together: one set of effect parameters, each record with its own
+    alignment, probe offsets and slip."""
+    records = list(records)
     model_names = list(machine.effects) if model_names is None else list(model_names)
     model_names = [n for n in model_names if n not in ALWAYS_ON]
-    problem = (Problem(records[0], machine, model_names) if len(records) == 1
-               else JointProblem(records, machine, model_names))
+    problem = (Problem(records[0], machine, model_names, ramp_windows) if len(records) == 1
+               else JointProblem(records, machine, model_names, ramp_windows))
     baseline = fit_candidate(problem, None, {})
     sse_given = given_sse(problem)
     given_per_record = record_sse(problem, problem.machine_with({}), problem.names_with({}))
@@ -62,7 +71,8 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         angle_alignment=angle_alignment,
         applied=found.applied,
         notes=[*found.notes, *alternatives(problem, found.verdict, found.chosen, found.sse, found.first_round),
-               *inseparable(problem, found.verdict, found.chosen, found.shift, found.first_round)],
+               *inseparable(problem, found.verdict, found.chosen, found.shift, found.first_round),
+               *untested(skipped, found.verdict)],
         skipped=skipped,
         residual_white=white,
         residual_left=left,
@@ -70,6 +80,21 @@ def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=Non
         evaluators=None if joint else problem.evaluators,
         records=(record_fits(problem, given_per_record, record_sse(problem, final.machine, final.names, final.shift))
                  if joint else []))
+
+
+def untested(skipped, verdict: list[str]) -> list[str]:
+    """Notes on the effects the records are too short to test: the verdict (or its
+    absence) holds only for the effects that were fitted."""
+    if not skipped:
+        return []
+    names = ", ".join(s.effect for s in skipped)
+    need = max(s.needs_s for s in skipped)
+    if verdict:
+        return [f"not tested: {names} (the record is too short for them). They change lines a record this "
+                f"short cannot tell from those of {', '.join(verdict)}, so the verdict holds only if they are absent "
+                f"or already modelled; a record of at least {need:.1f} s would test them"]
+    return [f"not tested: {names} (the record is too short for them): nothing significant is missing among the "
+            f"effects that were fitted; a record of at least {need:.1f} s would test the others"]
 
 
 def given_sse(problem) -> float:
@@ -151,7 +176,11 @@ def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: 
         results = fit_round(problem, todo, chosen, verdict, sse, base_sse_of_stretch, say)
         if round_ == 0:
             first_round = results
-            candidates = [r.effect for r in results if r.significant]
+            # later rounds try the effects significant in the first, or all of them when the
+            # first named the balance state: an effect hidden by a wrong balance state (its
+            # fit on top of it raises the error) shows once the balance is fitted
+            if not (results and results[0].significant and results[0].effect in ALWAYS_ON):
+                candidates = [r.effect for r in results if r.significant]
         elif round_ == 1:
             held_on_top = {r.effect for r in results if r.significant}
         significant = [r for r in results if r.significant]
@@ -181,7 +210,25 @@ def fit_round(problem: Problem, effects: list[str], chosen: dict, verdict: list[
         say(f"fitting {effect}" + (f" on top of {', '.join(verdict)}" if verdict else ""))
         fit = fit_candidate(problem, effect, chosen)
         out.append(assess(problem, fit, chosen, sse, base_sse_of_stretch))
+    out = refit_contained(problem, out, chosen, sse, base_sse_of_stretch)
     return ranked(nested(out, lambda c: problem.noise_seen_by(problem.evaluator(c.fit.names))))
+
+
+def refit_contained(problem: Problem, out: list[Candidate], chosen: dict, sse: float,
+                    base_sse_of_stretch: dict) -> list[Candidate]:
+    """An effect of the round that another contains (``ump`` in ``ump_eddy``) and that
+    fitted worse than its container is fitted again from the container's values of its
+    parameters: the nesting test then compares the container with the contained effect's
+    best fit, not with a fit that stalled short of it."""
+    by_effect = {c.effect: c for c in out}
+    for c in list(out):
+        for inner in (e for e in contained(c.effect) if e in by_effect):
+            if c.fit.sse >= by_effect[inner].fit.sse or inner not in c.fit.fitted:
+                continue
+            again = fit_candidate(problem, inner, {**chosen, inner: dict(c.fit.fitted[inner])})
+            if again.sse < by_effect[inner].fit.sse:
+                by_effect[inner] = assess(problem, again, chosen, sse, base_sse_of_stretch)
+    return [by_effect[c.effect] for c in out]
 
 
 def assess(problem: Problem, fit: Fit, chosen: dict, sse: float, base_sse_of_stretch: dict) -> Candidate:

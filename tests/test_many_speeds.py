@@ -1,0 +1,103 @@
+"""Several records of one machine diagnosed together, on records of the independent plant
+(tests/plant.py): a wrong balance state and a 1X runout, which one speed cannot tell
+apart, are both found from two speeds, each within 15%; from one speed the report names
+the unbalance and says, from the Jacobian of the fit, which quantities it cannot separate."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from test_unbalance_fit import balance_state, write_record
+from twin.analysis import measurement
+from twin.analysis.diagnosis import diagnose, diagnose_records
+from twin.cli.main import main
+from twin.core.machine import Machine
+
+RUNOUT_M, RUNOUT_PHASE = 3e-6, 0.5     # 1X runout of plane 1's probe track
+SCALE = 1.25                           # the true balance state: the machine file's times this
+SPEEDS = (1230.0, 2610.0)              # rpm; neither a whole number of samples per revolution at 5 kHz
+
+
+def runout(theta):
+    """rho_1(phi) = a cos(phi + psi) at plane 1: the x probe reads it at theta, the y probe at theta - pi/2."""
+    out = np.zeros((4, len(theta)))
+    out[0] = RUNOUT_M * np.cos(theta + RUNOUT_PHASE)
+    out[1] = RUNOUT_M * np.cos(theta - math.pi / 2 + RUNOUT_PHASE)
+    return out
+
+
+@pytest.fixture(scope="module")
+def two_speeds(tmp_path_factory):
+    root = tmp_path_factory.mktemp("speeds")
+    m = balance_state(SCALE)
+    return [write_record(root / f"r{rpm:.0f}.csv", rpm, m, seed=i + 3, runout=runout) for i, rpm in enumerate(SPEEDS)]
+
+
+def truth_unbalance():
+    m = balance_state(SCALE)
+    return [complex(*m["unbalance"][f"plane{j}_g_mm"]) for j in (1, 2)]
+
+
+def test_one_speed_names_what_it_cannot_separate(two_speeds):
+    machine = Machine.reference()
+    d = diagnose(measurement.read(two_speeds[1], machine), machine, [])
+    assert d.verdict == ["unbalance"]
+    said = [n for n in d.notes if "not separable" in n]
+    assert len(said) == 1
+    assert all(q in said[0] for q in ("unbalance at plane 1", "1X runout at plane 1", "add a record at another speed"))
+
+
+@pytest.mark.slow
+def test_two_speeds_find_the_balance_state_and_the_runout(two_speeds, tmp_path):
+    out = tmp_path / "joint.json"
+    assert main(["diagnose", *map(str, two_speeds), "--json", str(out), "--apply", str(tmp_path / "fit.toml")]) == 0
+    d = json.loads(out.read_text())
+    assert sorted(d["verdict"]) == ["runout", "unbalance"]
+    assert d["measurement"] == list(map(str, two_speeds))
+    assert [r["rpm_min"] for r in d["records"]] == list(SPEEDS)
+    for r in d["records"]:      # each record down to its own noise
+        assert r["nrmse_after"] < 1.25 * r["noise_floor_nrmse"]
+    fitted = d["fitted"]["unbalance"]
+    for j, truth in zip((1, 2), truth_unbalance()):
+        got = complex(fitted[f"plane{j}_x_gmm"], fitted[f"plane{j}_y_gmm"])
+        assert abs(got - truth) < 0.15 * abs(truth), j
+    run = d["fitted"]["runout"]
+    got = run["a11"] * complex(math.cos(run["psi11"]), math.sin(run["psi11"]))
+    assert abs(got - RUNOUT_M * complex(math.cos(RUNOUT_PHASE), math.sin(RUNOUT_PHASE))) < 0.15 * RUNOUT_M
+    assert run["a21"] < 0.15 * RUNOUT_M
+    # the shared fit, written by --apply, holds each record at its noise floor
+    fit_machine = Machine.load(tmp_path / "fit.toml")
+    for path, r in zip(two_speeds, d["records"]):
+        again = diagnose_records([measurement.read(path, fit_machine)], fit_machine, None, max_effects=0)
+        assert again.nrmse == pytest.approx(r["nrmse_after"], rel=0.05)
+
+
+def test_ramp_windows_hold_the_independent_plant(tmp_path):
+    """A spin-down of the plant through the 33 Hz modes, held against the true model on the
+    quasi-steady windows: the error is the sweep's lag, within the floor the diagnosis counts
+    for it (QUASI_STEADY_ERROR times the sweep rate), and the windows cover every sample."""
+    import plant
+    from twin.analysis.diagnosis.problem import QUASI_STEADY_ERROR
+    from twin.analysis.ramp_evaluator import RampEvaluator, sweep_rate
+    from twin.core.units import RPM
+
+    fs, duration, w0 = 5000.0, 4.0, 2300 * RPM
+    alpha = -600 * RPM / duration
+    theta = lambda t: w0 * t + 0.5 * alpha * t * t
+    readings = plant.record(fs, duration, theta, lambda t: w0 + alpha * t, lambda t: np.full_like(t, alpha),
+                            gain_factors=(0.9, 1.1, 1.05, 0.95), settle=1.0)
+    t = np.arange(readings.shape[1]) / fs
+    path = tmp_path / "ramp.csv"
+    plant.write_csv(path, t, readings, (w0 + alpha * t) / RPM, np.full_like(t, 0.05), plant.keyphasor(theta(t)))
+    machine = Machine.reference()
+    meas = measurement.read(path, machine)
+    ramp = RampEvaluator(meas)
+    assert sum(len(w.meas) for w in ramp.windows) == len(meas)
+    model = machine.with_effects({"anisotropy": {"delta1": 0.1, "delta2": -0.05}})
+    eta = sweep_rate(meas, machine)
+    error = ramp.nrmse(model, ["anisotropy"])
+    assert 0 < eta < 0.05
+    assert error < QUASI_STEADY_ERROR * eta
+    wrong = machine.with_effects({"anisotropy": {"delta1": 0.08, "delta2": -0.05}})
+    assert ramp.nrmse(wrong, ["anisotropy"]) > 3 * error      # and it sees a 20% error of delta1

@@ -1,0 +1,250 @@
+"""The ramp evaluator: a spin-up or spin-down as a chain of quasi-steady windows.
+
+The record is cut into short windows (at most REVS_PER_WINDOW revolutions, and short
+enough that the speed changes by at most WINDOW_SPEED_CHANGE within one). In each, the
+model is the harmonic steady state at the window's own speed, slip and angular
+acceleration (twin.linear.harmonic, with the unbalance force's -j alpha U term), held
+against the window's samples as the harmonic evaluator holds a steady record (its
+projections and Gram matrix computed once, the rotor angle within it following the
+keyphasor). The squared errors of the windows add.
+
+The steady state is computed at anchor windows only, spaced by ANCHOR_SPEED_STEP of
+relative speed, and interpolated linearly in speed between them, each line's coefficient
+brought to a common rotor angle first: line (k, m) of a steady state at rotor angle
+theta0 is that at 0 times e^{j (k + 2 m) theta0}, and a window whose pull axis is ahead
+of what its own slip implies (the slip's integral since the record's start) by phi
+gains e^{2 j m phi}. Anchors 2% apart in speed leave ~(2%)^2/8 of a line's second
+derivative in speed; against the independent plant (tests/plant.py) they add under 5e-4
+of the signal to the windows' error, which is the response's lag behind the sweep (the
+diagnosis counts it in the model's floor, twin.analysis.diagnosis.problem).
+
+The alignment is that of the whole ramp (the keyphasor's bounds for all of it; an angle
+at mid-record and a drift of omega), which each window reads at its own time.
+
+Quasi-steady holds while a mode's transient (decaying in 1/(zeta omega_n)) is short
+against the time the 1X line takes to cross its half-power band (2 zeta omega_n / alpha):
+the sweep rate eta = alpha / (2 zeta^2 omega_n^2) small (``sweep_rate``). Above
+QUASI_STEADY_ETA the diagnosis falls back to MuJoCo runs (twin.analysis.evaluate).
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+from scipy.optimize import minimize
+
+from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds
+from twin.analysis.harmonic_evaluator import HarmonicEvaluator
+from twin.effects import build_effects
+from twin.linear.harmonic import M_DEFAULT, SteadyState
+from twin.linear.model import LinearModel
+
+REVS_PER_WINDOW = 4          # a window holds at most this many revolutions,
+WINDOW_SPEED_CHANGE = 0.005  # and the speed changes by at most this share within it,
+MIN_WINDOW_SAMPLES = 32      # but it holds at least this many samples
+ANCHOR_SPEED_STEP = 0.02     # relative speed between the windows the steady state is computed at
+QUASI_STEADY_ETA = 0.05      # the largest sweep rate alpha / (2 zeta^2 omega_n^2) served
+ANCHOR_MODELS_KEPT = 64      # models whose anchor coefficients are remembered
+
+
+def window_bounds(meas) -> list[tuple[int, int]]:
+    """Sample ranges [a, b) of the windows, covering the record."""
+    theta, t = meas["theta"], meas.t
+    omega = np.maximum(np.abs(np.gradient(theta, t)), 1e-9)
+    out, a, n = [], 0, len(t)
+    while a < n:
+        revs = np.abs(theta[a:] - theta[a]) / (2 * np.pi)
+        change = np.abs(omega[a:] - omega[a]) / omega[a]
+        over = np.nonzero((revs > REVS_PER_WINDOW) | (change > WINDOW_SPEED_CHANGE))[0]
+        b = a + max(int(over[0]) if len(over) else n - a, MIN_WINDOW_SAMPLES)
+        b = n if n - b < MIN_WINDOW_SAMPLES else min(b, n)
+        out.append((a, b))
+        a = b
+    return out
+
+
+def sweep_rate(meas, machine) -> float:
+    """eta = |alpha| / (2 zeta^2 omega_n^2), the largest over the rotor modes the ramp's
+    1X line passes (their damped frequency within its speed range) and the ramp's
+    steepest acceleration near each; 0 when it passes none."""
+    theta, t = meas["theta"], meas.t
+    omega = np.gradient(theta, t)
+    alpha = np.gradient(omega, t)
+    w_mid = float(np.median(np.abs(omega)))
+    model = LinearModel(machine, build_effects(machine, []), w_mid, float(np.mean(meas["slip_hz"])))
+    worst = 0.0
+    for mode in model.rotor_modes():
+        w_n = 2 * np.pi * mode.freq_hz
+        near = np.abs(np.abs(omega) - w_n) < 3 * mode.zeta * w_n
+        if np.any(near):
+            worst = max(worst, float(np.max(np.abs(alpha[near]))) / (2 * mode.zeta ** 2 * w_n ** 2))
+    return worst
+
+
+class RampEvaluator(Evaluator):
+    kind = "harmonic windows"
+    fast = True
+    refine_starts = 2
+    max_trials = 600
+
+    def __init__(self, meas, M: int = M_DEFAULT):
+        self.meas, self.M = meas, M
+        self._bounds = keyphasor_shift_bounds(meas)
+        self.tc = 0.5 * float(meas.t[0] + meas.t[-1])
+        self.windows = [self.window(a, b) for a, b in window_bounds(meas)]
+        self.t_windows = np.array([w.tc for w in self.windows])
+        self.speeds = np.array([w.omega for w in self.windows])
+        self.alphas = self.accelerations()
+        self.pull_phase = self.pull_offsets()
+        self.anchors = self.anchor_windows()
+        self.measured_power = float(sum(w.measured_power for w in self.windows))
+        nodes = self.windows[0].nodes
+        self.angle_order = np.array([k + 2 * m for k, m in nodes], float)    # line (k, m) turns as e^{j (k + 2 m) theta0}
+        self.pull_order = np.array([2 * m for _, m in nodes], float)
+        self.power_channels = np.sum([w.measured_power_channels for w in self.windows], axis=0)
+        self.weights = self.interpolation()
+        self._anchor_cache: dict[tuple, np.ndarray] = {}
+        self.stack()
+        self.shift = (0.0, 0.0)
+
+    def window(self, a: int, b: int) -> HarmonicEvaluator:
+        meas = self.meas
+        part = meas.slice(float(meas.t[a]), float(meas.t[b - 1]) + 0.5 * meas.step)
+        if meas.mask is not None:
+            part.meta["mask"] = meas.mask[a:b]
+        return HarmonicEvaluator(part, self.M, bounds=self._bounds)
+
+    def accelerations(self) -> np.ndarray:
+        """Each window's angular acceleration, rad/s^2: a parabola through its rotor angle."""
+        return np.array([2 * np.polyfit(w.meas.t - w.tc, w.meas["theta"], 2)[0] if len(w.meas) > 3 else 0.0
+                         for w in self.windows])
+
+    def pull_offsets(self) -> np.ndarray:
+        """phi per window: how far the pull axis (pi times the slip's integral since the
+        record's start) is ahead of what the window's own line of it holds."""
+        t, f = self.meas.t, np.asarray(self.meas["slip_hz"], float)
+        F = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
+        out, a = [], 0
+        for w in self.windows:
+            b = a + len(w.meas)
+            tw, Fw = t[a:b], F[a:b] - F[a]
+            out.append(math.pi * F[a] + math.pi * float(np.mean(Fw - w.slip * tw)))
+            a = b
+        return np.array(out)
+
+    def anchor_windows(self) -> list[int]:
+        """The windows the steady state is computed at: the first, the last, and one each
+        ANCHOR_SPEED_STEP of relative speed between."""
+        out = [0]
+        for i, w in enumerate(self.speeds):
+            if abs(w - self.speeds[out[-1]]) > ANCHOR_SPEED_STEP * abs(self.speeds[out[-1]]):
+                out.append(i)
+        if out[-1] != len(self.windows) - 1:
+            out.append(len(self.windows) - 1)
+        return out
+
+    # the model -----------------------------------------------------------------------
+    def interpolation(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the anchor below each window, the window's fraction of the way to the next), in speed."""
+        speeds = self.speeds[self.anchors]
+        order = np.argsort(speeds)
+        sorted_speeds = speeds[order]
+        j = np.clip(np.searchsorted(sorted_speeds, self.speeds) - 1, 0, max(len(order) - 2, 0))
+        if len(order) == 1:
+            return order[np.zeros(len(self.speeds), int)], np.zeros(len(self.speeds)), order[np.zeros(len(self.speeds), int)]
+        frac = np.clip((self.speeds - sorted_speeds[j]) / (sorted_speeds[j + 1] - sorted_speeds[j]), 0.0, 1.0)
+        return order[j], frac, order[j + 1]
+
+    def phases(self) -> np.ndarray:
+        """e^{j ((k + 2 m) theta0 + 2 m phi)} per window and line (windows, nodes)."""
+        theta0 = np.array([w.theta0 for w in self.windows])
+        return np.exp(1j * (np.outer(theta0, self.angle_order) + np.outer(self.pull_phase, self.pull_order)))
+
+    def anchor_coefficients(self, machine, names) -> np.ndarray:
+        """The steady state's line coefficients at each anchor, at rotor angle 0
+        (anchors, nodes, 4). They do not move with the alignment, so the last few models'
+        are kept: a fit that aligns at fixed parameters computes them once."""
+        key = (tuple(names), json.dumps(machine.data, sort_keys=True, default=str))
+        if key not in self._anchor_cache:
+            eff = build_effects(machine, added_effects(names))
+            first = self.windows[0]
+            self._anchor_cache[key] = np.array([first.coefficients(SteadyState(
+                machine, eff, self.speeds[i], self.windows[i].slip, 0.0, self.M, alpha=self.alphas[i]))
+                for i in self.anchors])
+            while len(self._anchor_cache) > ANCHOR_MODELS_KEPT:
+                self._anchor_cache.pop(next(iter(self._anchor_cache)))
+        return self._anchor_cache[key]
+
+    def coefficients(self, machine, names) -> np.ndarray:
+        """Each window's line coefficients (windows, nodes, 4) at its aligned rotor angle."""
+        at_anchor = self.anchor_coefficients(machine, names)
+        below, frac, above = self.weights
+        Y = at_anchor[below] * (1 - frac)[:, None, None] + at_anchor[above] * frac[:, None, None]
+        return Y * self._phases[:, :, None]
+
+    def stack(self) -> None:
+        """The windows' projections and Gram matrices as arrays (after each alignment)."""
+        self._B = np.array([w.B for w in self.windows])
+        self._G = np.array([w.G for w in self.windows])
+        self._phases = self.phases()
+
+    def sse(self, machine, names) -> np.ndarray:
+        return self.sse_of(self.coefficients(machine, names))
+
+    def sse_of(self, Y: np.ndarray) -> np.ndarray:
+        """Squared error per channel of the windows' coefficients Y (windows, nodes, 4), summed."""
+        cross = np.real(np.einsum("wnc,wnc->c", self._B.conj(), Y))
+        quad = np.real(np.einsum("wnc,wnc->c", Y.conj(), self._G @ Y))
+        return self.power_channels - 2 * cross + quad
+
+    def signals(self, machine, names) -> np.ndarray:
+        return np.concatenate([w.readings_of(Y) for w, Y in zip(self.windows, self.coefficients(machine, names))],
+                              axis=1)
+
+    def lines(self, machine, names):
+        """The lines of the window where the record is largest (the evidence reads them)."""
+        i = int(np.argmax([w.measured_power for w in self.windows]))
+        return self.windows[i].nu / (2 * np.pi), self.coefficients(machine, names)[i]
+
+    # the alignment: the whole ramp's ---------------------------------------------------
+    def shift_bounds(self) -> tuple[float, float]:
+        return self._bounds
+
+    def set_shift(self, x) -> None:
+        dth_max, dw_max = self._bounds
+        self.shift = (float(x[0]), float(x[1]))
+        dth, dw = self.shift[0] * dth_max, self.shift[1] * dw_max
+        for w in self.windows:
+            w.set_alignment(dth + dw * (w.tc - self.tc), dw)
+        self.stack()
+
+    def alignment(self) -> dict:
+        dth_max, dw_max = self._bounds
+        return {"angle_shift_rad": self.shift[0] * dth_max, "omega_shift_rad_s": self.shift[1] * dw_max}
+
+    def align(self, machine, names) -> dict:
+        def sse(x):
+            self.set_shift(x)
+            return float(np.sum(self.sse(machine, names)))
+
+        r = minimize(sse, np.zeros(2), method="Nelder-Mead", bounds=[(-1, 1), (-1, 1)],
+                     options={"initial_simplex": [[0, 0], [0.3, 0], [0, 0.3]], "xatol": 1e-3, "fatol": 0})
+        self.set_shift(r.x)
+        return self.alignment()
+
+    # linear parameters -----------------------------------------------------------------
+    def normal_equations(self, model, names, n, step):
+        """As the harmonic evaluator's, summed over the windows."""
+        zero = np.zeros(n)
+        Y0 = self.coefficients(model(zero), names)
+        columns = []
+        for k in range(n):
+            x = zero.copy()
+            x[k] = step
+            columns.append((self.coefficients(model(x), names) - Y0) / step)
+        D = np.array(columns)                                # (n, windows, nodes, 4)
+        GD = np.einsum("wab,iwbc->iwac", self._G, D)
+        H = np.real(np.einsum("iwac,jwac->ij", D.conj(), GD))
+        g = np.real(np.einsum("iwac,wac->i", D.conj(), self._B - self._G @ Y0))
+        return H, g
