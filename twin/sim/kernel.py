@@ -12,9 +12,10 @@ If a law does not compile, the same composition runs as a Python callback (slow 
 the same numbers): see ``Kernel.compiled``.
 
 Each composition is written as a small module to the cache folder (``cache_dir``),
-named by a hash of its text and of twin's and the laws' sources, and numba keeps its
-compiled callback there: a new process loads it in ~0.3 s instead of compiling (~4 s),
-and an edited law or helper makes a new composition, never a stale one.
+named by a hash of its text and of the sources it is made of (this module, the laws'
+modules and every helper they reach), and numba keeps its compiled callback there: a new
+process loads it in ~0.3 s instead of compiling (~4 s), and an edited law or helper makes
+a new composition, never a stale one.
 
 The AMB's derivative filters (tau_d = 50 us, the fastest poles of the loop by far) are
 integrated exactly, so that they do not set the step (RK4 would need |lambda| dt <= 2.8):
@@ -38,6 +39,7 @@ qvel, act, ctrl, xfrc_applied and userdata sit at fixed offsets of the mjData st
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import inspect
@@ -515,16 +517,38 @@ def cache_dir() -> Path | None:
 
 
 def _source_fingerprint(laws) -> str:
-    """A hash of twin's sources and the laws' modules: a changed law or helper is a new composition."""
+    """A hash of the sources a composition is made of (_reached_files): a changed law or
+    helper is a new composition, an edit elsewhere in twin is not."""
     import hashlib
 
     h = hashlib.sha1(f"{numba.__version__} {mujoco.__version__}".encode())
-    files = sorted(Path(__file__).parents[1].rglob("*.py"))   # all of twin: helpers live in core and effects too
-    files += sorted({Path(inspect.getfile(fn)) for _, fn in laws if _importable(fn)})
-    for f in files:
+    for f in sorted(_reached_files([fn for _, fn in laws] + [stage])):
         h.update(str(f).encode())
         h.update(f.read_bytes())
     return h.hexdigest()
+
+
+def _reached_files(functions) -> set[Path]:
+    """The files of the functions, and of every function, numba helper and module they reach
+    through their global names (a law's module, the helpers it calls and theirs)."""
+    files, seen, todo = {Path(__file__).resolve()}, set(), list(functions)
+    while todo:
+        fn = todo.pop()
+        fn = getattr(fn, "py_func", fn)                     # a numba dispatcher's Python function
+        code = getattr(fn, "__code__", None)
+        if code is None or id(fn) in seen:
+            continue
+        seen.add(id(fn))
+        with contextlib.suppress(TypeError, OSError):
+            files.add(Path(inspect.getfile(fn)).resolve())
+        names = set(code.co_names).union(*(c.co_names for c in code.co_consts if inspect.iscode(c)))
+        for name in names:
+            v = fn.__globals__.get(name)
+            if inspect.ismodule(v) and str(getattr(v, "__file__", "")).endswith(".py"):
+                files.add(Path(v.__file__).resolve())
+            elif inspect.isfunction(v) or hasattr(v, "py_func"):
+                todo.append(v)
+    return files
 
 
 # the mjData struct ---------------------------------------------------------------------
