@@ -154,7 +154,7 @@ class Diagnosis:
             | ({"records": [r.to_dict() for r in self.records]} if self.records else {})
 
     def format(self) -> str:
-        measurement = ", ".join(map(str, self.measurement)) if isinstance(self.measurement, list) else self.measurement
+        measurement = ", ".join(map(str, self.measurement)) if self.records else self.measurement
         L = [f"measurement   {measurement}",
              f"model         {' + '.join(self.model_effects)}",
              f"NRMSE         {self.nrmse:.4f}   noise floor {self.noise_floor_nrmse:.4f}"
