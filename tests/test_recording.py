@@ -5,6 +5,7 @@ import socket
 import subprocess
 import sys
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -124,23 +125,25 @@ def _free_port():
 
 
 def stop_group(process, timeout=30):
-    """Stop a process started with start_new_session=True and all its children."""
-    try:
-        os.killpg(process.pid, signal.SIGTERM)
-        process.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.wait(timeout=timeout)
-    except ProcessLookupError:
-        pass
-    deadline = time.time() + timeout
-    while time.time() < deadline:      # the children go a moment after the wrapper
+    """Stop a process started with start_new_session=True and all its children: Ctrl-C
+    first (Rerun's server then stops cleanly and its binary child goes with it), SIGTERM
+    and at last SIGKILL only if the group lingers."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         try:
-            os.killpg(process.pid, 0)
+            os.killpg(process.pid, sig)
         except ProcessLookupError:
-            return
-        time.sleep(0.1)
-    os.killpg(process.pid, signal.SIGKILL)
+            break
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            continue
+        deadline = time.time() + timeout
+        while time.time() < deadline:      # the children go a moment after the wrapper
+            try:
+                os.killpg(process.pid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.1)
 
 
 def test_live_streaming_to_a_headless_server_on_loopback(tmp_path):
@@ -164,8 +167,12 @@ def test_live_streaming_to_a_headless_server_on_loopback(tmp_path):
         time.sleep(1.5)
     finally:
         stop_group(server)
-    r = rr_chunk.RrdReader(str(saved))
-    chunks = [c for c in r.stream() if c.entity_path == "/signals/x1/model" and not c.is_static]
+    with warnings.catch_warnings():
+        # the server's --save streams chunks as they come: Rerun 0.41 writes that file without
+        # the footer (manifest) of a finished recording, and the reader says so; stream() reads it
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        chunks = [c for c in rr_chunk.RrdReader(str(saved)).stream()
+                  if c.entity_path == "/signals/x1/model" and not c.is_static]
     assert sum(c.num_rows for c in chunks) == 3000
     assert len(chunks) >= 2           # it came block by block, not at the end
 

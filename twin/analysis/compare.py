@@ -31,7 +31,7 @@ def frequencies(meas) -> tuple[float, float]:
 
 
 def residual_lines(meas, residual: np.ndarray, n: int = 8, floor: float = 0.0):
-    """Largest lines of the residual's full spectrum per plane, labelled."""
+    """Largest lines of the residual's full spectrum per plane, labelled (line_label)."""
     f_rot, f_slip = frequencies(meas)
     out = []
     res_hz = 2.0 / meas.duration
@@ -39,9 +39,21 @@ def residual_lines(meas, residual: np.ndarray, n: int = 8, floor: float = 0.0):
         f, A = analysis.full_spectrum(residual[a], residual[b], meas.fs)
         for fr, amp in analysis.spectral_lines(f, A, n=n, floor=floor, min_sep_hz=res_hz):
             out.append({"plane": p, "frequency_hz": fr, "amplitude_m": amp,
-                        "label": analysis.label_frequency(fr, f_rot, f_slip, max(res_hz, 0.01))})
+                        "label": line_label(fr, f_rot, f_slip, meas.duration, f[1] - f[0])})
     out.sort(key=lambda l: -l["amplitude_m"])
     return out
+
+
+def line_label(fr: float, f_rot: float, f_slip: float, duration: float, step_hz: float) -> str | None:
+    """A residual line's name: the known frequency within half the record's resolution
+    (0.5/T; an isolated line's peak lies within 1/(8T) of it); one only within 1/T is
+    "near" it, as two lines closer than the resolution merge into one peak between them."""
+    tol = max(0.5 / duration, step_hz)
+    name = analysis.label_frequency(fr, f_rot, f_slip, tol)
+    if name is not None:
+        return name
+    near = analysis.label_frequency(fr, f_rot, f_slip, max(1.0 / duration, 2 * step_hz))
+    return None if near is None else f"near {near} (not resolved in {duration:.0f} s)"
 
 
 def worst_stretches(t, residual: np.ndarray, n: int = 3, window_s: float | None = None):
@@ -58,12 +70,33 @@ def worst_stretches(t, residual: np.ndarray, n: int = 3, window_s: float | None 
     return [{"t_start_s": a, "t_end_s": b, "rms_m": r} for a, b, r in out[:n]]
 
 
-def beat_of(meas, x) -> dict:
+BEAT_DEPTH_MIN = 5e-4    # an amplitude modulation below this is no beat (the revolution windows leave ~1e-5)
+BEAT_Z = 5.0             # and it must stand this many standard errors of the record's noise above zero
+
+
+def beat_of(meas, x, noise_rms: float = 0.0) -> dict:
+    """The beat of a channel's 1X track, or none: a modulation of the 1X amplitude over at
+    least one whole period of the record (a slower change is a drift, not a beat), at least
+    BEAT_DEPTH_MIN deep and BEAT_Z standard errors above what the record's probe noise
+    (``noise_rms``, m) leaves in it. The model's track is held to the same record's noise, so
+    a model with no pull, whose 1X only turns slowly with the alignment, has none."""
+    none = {"frequency_hz": None, "depth": None}
     f_rot, f_slip = frequencies(meas)
     tm, X = analysis.one_x_track(meas.t, x, meas["theta"])
     if len(tm) < 8:
-        return {"frequency_hz": None, "depth": None}
-    return analysis.beat(tm, X, f_max=min(2.0, f_rot / 4))
+        return none
+    f_min, f_max = 1.0 / (tm[-1] - tm[0]), min(2.0, f_rot / 4)
+    if f_min >= f_max:
+        return none
+    found = analysis.beat(tm, X, f_max=f_max, f_min=f_min)
+    w = 2 * np.pi * found["frequency_hz"] * tm
+    c, *_ = np.linalg.lstsq(np.column_stack([np.ones_like(tm), np.cos(w), np.sin(w)]), np.abs(X), rcond=None)
+    per_rev = len(meas) / max(len(tm), 1)                        # samples in each revolution's 1X
+    error = noise_rms * np.sqrt(2.0 / per_rev) * np.sqrt(2.0 / len(tm))   # of the modulation's amplitude
+    swing = float(np.hypot(c[1], c[2]))
+    if c[0] <= 0 or swing < BEAT_DEPTH_MIN * c[0] or swing < BEAT_Z * error:
+        return none
+    return found
 
 
 @dataclass(frozen=True)
@@ -80,6 +113,7 @@ class Comparison:
     nrmse: float
     nrmse_channels: dict[str, float]
     masked_samples: int
+    phases_referenced: bool           # False without a keyphasor: 1X lags from an arbitrary angle
     noise_floor_nrmse: float
     noise_rms_m: dict[str, float]
     one_x: dict[str, dict]            # per channel: measured and model pk-pk (m) and lag (deg)
@@ -94,7 +128,8 @@ class Comparison:
         return {"measurement": self.measurement, "model_effects": list(self.model_effects), "engine": self.engine,
                 "speed_rpm": self.speed_rpm, "steady": self.steady, "f_rot_hz": self.f_rot_hz,
                 "f_slip_hz": self.f_slip_hz, "nrmse": self.nrmse, "nrmse_channels": self.nrmse_channels,
-                "masked_samples": self.masked_samples, "noise_floor_nrmse": self.noise_floor_nrmse,
+                "masked_samples": self.masked_samples, "phases_referenced": self.phases_referenced,
+                "noise_floor_nrmse": self.noise_floor_nrmse,
                 "noise_rms_m": self.noise_rms_m, "one_x": self.one_x, "beat": self.beat,
                 "angle_alignment": self.angle_alignment, "residual_lines": self.residual_lines,
                 "worst_stretches": self.worst_stretches,
@@ -109,7 +144,8 @@ class Comparison:
              + (f"   {self.masked_samples} samples masked" if self.masked_samples else ""),
              "             " + "  ".join(f"{c} {v:.4f}" for c, v in self.nrmse_channels.items()),
              "",
-             "1X (pk-pk um, lag deg)   measured          model",
+             "1X (pk-pk um, lag deg)   measured          model"
+             + ("" if self.phases_referenced else "   (phases not referenced: the file has no keyphasor)"),
              ]
         for c, v in self.one_x.items():
             L.append(f"  {c:<4}                  {v['measured_pkpk_m'] * um:7.2f} {v['measured_lag_deg']:6.1f}   "
@@ -149,7 +185,7 @@ def compare(meas, machine, names, engine: str = "auto") -> Comparison:
         Xm, Xy = analysis.one_x(measured[i], th), analysis.one_x(model[i], th)
         (am, pm), (ay, py) = analysis.amplitude_phase(Xm), analysis.amplitude_phase(Xy)
         one_x[c] = {"measured_pkpk_m": am, "measured_lag_deg": pm, "model_pkpk_m": ay, "model_lag_deg": py}
-        beat[c] = {"measured": beat_of(meas, measured[i]), "model": beat_of(meas, model[i])}
+        beat[c] = {"measured": beat_of(meas, measured[i], noise_rms[i]), "model": beat_of(meas, model[i], noise_rms[i])}
     return Comparison(
         measurement=meas.meta.get("source"),
         model_effects=[*ALWAYS_ON, *[n for n in names if n not in ALWAYS_ON]],
@@ -159,6 +195,7 @@ def compare(meas, machine, names, engine: str = "auto") -> Comparison:
         nrmse=analysis.nrmse(measured, model, meas.mask),
         nrmse_channels=dict(zip(CHANNELS, analysis.nrmse_channels(measured, model, meas.mask))),
         masked_samples=int(meas.meta.get("masked_samples", 0)),
+        phases_referenced=meas.meta.get("angle_from") == "keyphasor",
         noise_floor_nrmse=noise_floor_nrmse,
         noise_rms_m=dict(zip(CHANNELS, map(float, noise_rms))),
         one_x=one_x, beat=beat, angle_alignment=alignment,

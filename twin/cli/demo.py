@@ -7,7 +7,12 @@ from pathlib import Path
 from twin.analysis import measurement
 from twin.analysis.compare import compare
 from twin.analysis.diagnosis import applied_machine, diagnose
+from twin.cli.options import plugin_opt
+from twin.cli.progress import StageProgress
+from twin.cli.running import check_speeds
+from twin.core.errors import UsageError
 from twin.core.machine import Machine
+from twin.core.slip import slip_hz
 from twin.sim.engine import Options, simulate
 from twin.sim.sensors import add_sensor_errors
 
@@ -17,17 +22,28 @@ HIDDEN_PULL = {"scale": 1.3, "field_angle": 1.0}
 
 def add_parser(sub) -> None:
     s = sub.add_parser(NAME, help="the main job on the reference machine: simulate, diagnose, record")
-    s.add_argument("--out-dir", default="twin-demo", help="folder for the demo's files (default twin-demo)")
-    s.add_argument("--rpm", type=float, default=2304.0)
-    s.add_argument("--duration", type=float, default=16.0, help="recorded time, s")
+    s.add_argument("--out-dir", default="twin-demo",
+                   help="folder for the demo's files (default twin-demo; it ignores itself in a git checkout)")
+    s.add_argument("--rpm", type=float, default=2304.0, help="shaft speed, rpm (default 2304)")
+    s.add_argument("--duration", type=float, default=16.0,
+                   help="recorded time, s (default 16; at least one beat period 1/f_slip of the hidden pull)")
+    plugin_opt(s)
     s.set_defaults(func=run)
 
 
 def run(args) -> int:
     """Simulate the reference machine with a hidden pull, diagnose it, and show the error fall."""
+    ref = Machine.reference()
+    check_speeds(ref, [], rpm=args.rpm)
+    beat_s = 1.0 / slip_hz(ref, args.rpm)
+    if not args.duration >= beat_s:
+        raise UsageError(f"--duration {args.duration:g}: shorter than one beat period of the hidden pull "
+                         f"(1/f_slip = {beat_s:.1f} s at {args.rpm:g} rpm); the diagnosis cannot find it in less")
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    ref = Machine.reference()
+    ignore = out / ".gitignore"
+    if not ignore.exists():      # the demo's outputs never show up as untracked files of a checkout
+        ignore.write_text("# written by twin demo: everything here is an output\n*\n")
     meas_path = simulate_hidden_pull(ref, args.rpm, args.duration, out / "demo_measurement.csv.gz")
     meas = measurement.read(meas_path, ref)
     print("2/4 comparing with the plain model (amb + unbalance)")
@@ -35,7 +51,8 @@ def run(args) -> int:
     print("    " + before.format().replace("\n", "\n    "))
     print("3/4 diagnosing")
     t0 = time.monotonic()
-    diagnosis = diagnose(meas, ref, [])
+    with StageProgress(prefix="    ") as progress:
+        diagnosis = diagnose(meas, ref, [], progress=progress)
     print("    " + diagnosis.format().replace("\n", "\n    "))
     print(f"    ({time.monotonic() - t0:.1f} s)")
     fitted = applied_machine(diagnosis, ref)

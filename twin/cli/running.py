@@ -5,13 +5,14 @@ import sys
 
 from twin.analysis import measurement
 from twin.core.catalogue import lookup, origin
+from twin.core.errors import UsageError
 from twin.linear.stability import require_stable_over
 from twin.sim.currents import with_currents
 from twin.sim.engine import SimulationError, controller_options, simulate
 from twin.sim.sensors import add_sensor_errors
 
 
-def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, options, sidecar) -> int:
+def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, options, sidecar, after=None) -> int:
     """Run a simulation (streaming it with --connect), add the coil currents and the probe
     errors, and write the measurement file (--out) and recording (--rrd). A run that had to
     stop keeps and writes what it computed, and exits with status 3; a machine whose closed
@@ -22,6 +23,7 @@ def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, opt
     streamer = None
     if getattr(args, "connect", None):
         from twin.io import recording
+        recording.check_viewer(args.connect)     # before the run: no viewer is one line, not a lost run
         streamer = recording.Streamer(args.connect)
     try:
         res = simulate(machine, names, rpm=rpm, duration=duration, rpm_end=rpm_end,
@@ -32,6 +34,7 @@ def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, opt
         if streamer is not None:
             streamer.close()
     res = add_sensor_errors(with_currents(res, machine, names), args.noise_um, args.offset_um, args.seed)
+    said = after(res) if after is not None and res is not None and len(res) else None   # may add to the sidecar
     if res is not None and len(res) and args.out:
         if stopped is not None:
             sidecar["stopped"] = str(stopped)
@@ -43,10 +46,53 @@ def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, opt
         from twin.io import recording
         recording.save_simulation(res, args.rrd, machine)
         print(f"wrote {args.rrd}")
+    if said:
+        print(f"twin {command}: {said}", file=sys.stderr)
     if stopped is not None:
         print(f"twin {command}: stopped: {stopped}", file=sys.stderr)
         return 3
+    if streamer is not None and streamer.error:
+        print(f"twin {command}: {streamer.error}; the outputs were written", file=sys.stderr)
+        return 2
     return 0
+
+
+def check_run_opts(args) -> None:
+    """The options every run has: none below zero (settling, noise, offsets), a rate above."""
+    for name, v in (("--settle", args.settle), ("--noise-um", args.noise_um), ("--offset-um", args.offset_um)):
+        if not v >= 0:
+            raise UsageError(f"{name} must be zero or more, not {v:g}")
+    if not args.fs > 0:
+        raise UsageError(f"--fs must be above zero, not {args.fs:g}")
+
+
+def speed_limit_rpm(machine, names) -> float:
+    """The highest speed a run may ask of the machine, rpm: 10% past the larger of its slip
+    table's last speed and its highest rotor mode at standstill (beyond both the machine
+    file describes nothing: no measured slip, no modes it was made for)."""
+    from twin.effects import build_effects
+    from twin.linear.model import LinearModel
+
+    top = max(machine["slip"]["speed_rpm"])
+    modes = LinearModel(machine, build_effects(machine, names), 0.0).rotor_modes()
+    highest = max((m.freq_hz * 60 for m in modes), default=0.0)
+    return 1.1 * max(top, highest)
+
+
+def check_speeds(machine, names, **speeds) -> None:
+    """Each speed (option name -> rpm) above zero and within speed_limit_rpm."""
+    for opt, rpm in speeds.items():
+        if rpm is not None and not rpm > 0:
+            raise UsageError(f"--{opt.replace('_', '-')} must be above zero, not {rpm:g}")
+    top = max(machine["slip"]["speed_rpm"])
+    asked = {k: v for k, v in speeds.items() if v is not None and v > top}
+    if asked:
+        limit = speed_limit_rpm(machine, names)
+        for opt, rpm in asked.items():
+            if rpm > limit:
+                raise UsageError(f"--{opt.replace('_', '-')} {rpm:g}: beyond what the machine describes (its slip "
+                                 f"table ends at {top:g} rpm, and no rotor mode lies that high); allowed up to "
+                                 f"{limit:.0f} rpm")
 
 
 def plugin_origins(names) -> dict[str, str]:

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from twin.cli.options import machine_from_args, machine_opts, run_output_opts
-from twin.cli.running import effect_values, plugin_origins, run_to_outputs
+from twin.cli.running import check_run_opts, check_speeds, effect_values, plugin_origins, run_to_outputs
 from twin.core.errors import UsageError
 from twin.io.output import refuse_overwrite
 from twin.sim.engine import DEFAULT_CONTROLLER_HZ, Options, controller_options
@@ -32,8 +32,15 @@ def run(args) -> int:
     refuse_overwrite(args.out, args.machine)
     refuse_overwrite(args.rrd, args.machine, args.out)
     machine, names = machine_from_args(args)
-    if args.duration <= 0 or args.fs <= 0 or args.rpm <= 0 or args.dt <= 0:
-        raise UsageError("--rpm, --duration, --fs and --dt must be above zero")
+    for name, v in (("--duration", args.duration), ("--dt", args.dt)):
+        if not v > 0:
+            raise UsageError(f"{name} must be above zero, not {v:g}")
+    check_run_opts(args)
+    check_speeds(machine, names, rpm=args.rpm, rpm_end=args.rpm_end)
+    if args.controller_hz is not None and (args.controller or ("digital" if machine.controller_hz else "continuous")) \
+            != "digital":
+        raise UsageError(f"--controller-hz {args.controller_hz:g} is the digital controller's rate, but the run's "
+                         f"controller is continuous; add --controller digital")
     opts = controller_options(machine, Options(fs=args.fs, controller=args.controller,
                                                controller_hz=args.controller_hz, dt=args.dt))
     return run_to_outputs(args, machine, names, NAME, rpm=args.rpm, rpm_end=args.rpm_end,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 
-from twin.core.catalogue import ALWAYS_ON, REGISTRY
+from twin.core.catalogue import ALWAYS_ON, REGISTRY, known
 from twin.core.errors import UsageError
 from twin.core.machine import SCHEMA, Machine
 
@@ -17,7 +17,7 @@ def effect_list(text: str | None) -> list[str]:
     """Effect names of a comma-separated list, each checked against the catalogue."""
     names = [n.strip() for n in (text or "").split(",") if n.strip()]
     for n in names:
-        if n not in REGISTRY:
+        if not known(n):
             raise UsageError(f"unknown effect {n!r}; valid effects: {', '.join(sorted(REGISTRY))}")
     return names
 
@@ -42,7 +42,13 @@ def configure(machine_path, effects: list[str] | None = None,
     raw = {k: dict(v) for k, v in machine.data.items() if k != "effects"}
     for item in settings or []:
         head, param, value = split_setting(item)
-        if head in REGISTRY:
+        if head in REGISTRY and head in raw and param not in REGISTRY[head].params:
+            # amb and unbalance are effects and machine sections: a key the effect lacks is the section's
+            if param not in SCHEMA.get(head, raw[head]):
+                keys = [*(f"{head}.{k}" for k in REGISTRY[head].params), *(f"{head}.{k}" for k in SCHEMA[head])]
+                raise UsageError(f"--set {item!r}: unknown key {head}.{param}; valid keys: {', '.join(keys)}")
+            raw[head][param] = value
+        elif head in REGISTRY:
             if head in ALWAYS_ON:
                 eff.setdefault(head, {})[param] = value
             elif head not in eff:

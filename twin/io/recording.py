@@ -227,21 +227,55 @@ def write_simulation(R, res, t_offset: float = 0.0):
 
 class Streamer:
     """Streams a running simulation to a viewer block by block: signals, envelope,
-    orbits and operating point of each new block as it is computed."""
+    orbits and operating point of each new block as it is computed. A viewer that stops
+    answering ends the streaming, not the run: ``error`` then says what happened."""
 
     def __init__(self, url: str):
+        self.url, self.error = url, ""
         self.R = Recording("simulate", url=url)
         self.R.rec.send_blueprint(blueprint(kinds=("model",)))
 
     def __call__(self, res, i0: int, i1: int):
-        # whole revolutions only: start the block at the first pulse at or after i0
+        if self.error:
+            return
         part = res.slice(res.t[i0], res.t[i1 - 1] + 0.5 / res.fs)
-        write_simulation(self.R, part)
-        self.R.rec.flush()
+        try:
+            write_simulation(self.R, part)
+            self.R.rec.flush(timeout_sec=STREAM_TIMEOUT_S)
+        except RuntimeError as e:          # the gRPC sink gave up: keep running, say so at the end
+            self.error = (f"the viewer at {self.url} stopped answering at t = {res.t[i0]:.2f} s "
+                          f"({str(e).splitlines()[0] if str(e) else type(e).__name__})")
 
     def close(self):
-        self.R.rec.flush()
-        self.R.rec.disconnect()
+        try:
+            if not self.error:
+                self.R.rec.flush(timeout_sec=STREAM_TIMEOUT_S)
+        except RuntimeError as e:
+            self.error = f"the viewer at {self.url} did not take the last block ({str(e).splitlines()[0]})"
+        finally:
+            self.R.rec.disconnect()
+
+
+STREAM_TIMEOUT_S = 10.0   # s a block may wait for the viewer
+
+
+def check_viewer(url: str, timeout_s: float = 2.0) -> None:
+    """Refuse (UsageError, one line) a viewer URL where nothing listens, before a run."""
+    import socket
+    from urllib.parse import urlsplit
+
+    from twin.core.errors import UsageError
+
+    parts = urlsplit(url.removeprefix("rerun+"))
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise UsageError(f"--connect {url}: expected a Rerun viewer URL such as {DEFAULT_URL}")
+    port = parts.port or (443 if parts.scheme == "https" else 9876)
+    try:
+        with socket.create_connection((parts.hostname, port), timeout=timeout_s):
+            pass
+    except OSError as e:
+        raise UsageError(f"--connect {url}: no Rerun viewer is listening at {parts.hostname}:{port} "
+                         f"({e.strerror or e}); start one with 'rerun', or leave out --connect") from None
 
 
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
