@@ -52,6 +52,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from twin.sim import native
 from twin.sim.mjcf import N_USERDATA
 from twin.effects.base import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, T, THETA, X, Y, Z,
                                helper, station)
@@ -630,8 +631,7 @@ class Kernel:
         self._composition = _COMPOSED[key]
         self.compiled = self._composition.compiled
         self.why_interpreted = self._composition.why_interpreted
-        self.stage = self._composition.stage
-        self.callback = self._composition.callback   # the numba cfunc (None: interpreted)
+        self.callback = self._composition.callback   # the numba cfunc (None: interpreted, or loaded natively)
 
     # the engine's settings, by name ---------------------------------------------------
     def set_layout(self, qadr: int, vadr: int, act0: int, ctrl0: int, body: int, n_states: int,
@@ -746,12 +746,12 @@ class Kernel:
             off = data_offsets(d)
             if off == data_offsets(None) and m.nuserdata >= N_USERDATA:
                 self._write_userdata(m, d)
-                return self.callback.ctypes
+                return self._composition.c_callback
             warnings.warn("twin: unexpected mjData layout; the laws run interpreted (slow)")
             self.compiled, self.why_interpreted = False, "unexpected mjData layout"
         arrays = (self.x, self.F, self.DX, self.P, self.I, self.profile, self.held, self.record, self.touchdown,
                   self.lag, self.lag_weights, self.scratch)
-        stage_fn = self.stage
+        stage_fn = self._composition.python_stage()
 
         def callback(m, d):
             stage_fn(d.time, d.qpos, d.qvel, d.act, d.ctrl, d.xfrc_applied.reshape(-1), *arrays)
@@ -800,14 +800,20 @@ def lag_weights(h: float, tau: float) -> np.ndarray:
     return W
 
 
+_C_CALLBACK = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)   # MuJoCo's mjfGeneric
+
+
 class _Composition:
     """The laws of one structure, bound into ``stage`` (and compiled into ``callback``),
     shared by every run with that structure: the numbers live in P, so a fit's trials
     compile nothing. A compiled composition whose laws are module-level functions is
-    written to the cache folder and its callback kept by numba's cache, so a new process
-    loads it instead of compiling (~2 s)."""
+    written to the cache folder and its callback kept by numba's cache and as machine code
+    (twin.sim.native), which a new process links in ~0.02 s instead of compiling (~4 s) or
+    loading through numba (~0.3 s). ``c_callback`` is what MuJoCo calls."""
 
     def __init__(self, calls, laws, compiled: bool = True):
+        self._calls, self._laws = calls, laws
+        self.stage = self.callback = self.c_callback = None
         self.why_interpreted = "" if compiled else "asked for (Options.compiled = False)"
         if numba is None:
             self.why_interpreted = "numba is not installed"
@@ -826,9 +832,15 @@ class _Composition:
         if compiled:
             warnings.warn(f"twin: {self.why_interpreted}; the laws run interpreted (slow)")
         self.compiled = False
-        ns = {f"law_{k}": fn for k, (_, fn) in enumerate(laws)}
-        exec(compile(composition_source(calls, laws, False, None, False), "<twin laws>", "exec"), ns)
-        self.stage, self.callback = ns["stage"], None
+        self.python_stage()
+
+    def python_stage(self):
+        """``stage`` as Python calls it: numba's (compiled), or the laws interpreted."""
+        if self.stage is None:
+            ns = {f"law_{k}": fn for k, (_, fn) in enumerate(self._laws)}
+            exec(compile(composition_source(self._calls, self._laws, False, None, False), "<twin laws>", "exec"), ns)
+            self.stage = ns["stage"]
+        return self.stage
 
     def _build(self, calls, laws, offsets):
         import importlib.util
@@ -840,7 +852,11 @@ class _Composition:
         if cacheable:
             import hashlib
             key = hashlib.sha1((src + _source_fingerprint(laws)).encode()).hexdigest()[:20]
-            path = where / f"laws_{key}.py"
+            path, kept = where / f"laws_{key}.py", where / f"laws_{key}.native"
+            address = native.load(kept) if kept.exists() else None
+            if address is not None:
+                self.c_callback = _C_CALLBACK(address)
+                return
             if not path.exists():
                 from twin.core.files import atomic_write_bytes
                 atomic_write_bytes(path, src.encode())
@@ -854,6 +870,9 @@ class _Composition:
             ns = {f"law_{k}": fn for k, (_, fn) in enumerate(laws)}
             exec(compile(src, "<twin laws>", "exec"), ns)
         self.stage, self.callback = ns["stage"], ns["callback"]
+        self.c_callback = self.callback.ctypes
+        if cacheable and not kept.exists():
+            native.save(kept, self.callback)
 
 
 def _which_law_fails(laws) -> str:
