@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from twin.core.errors import UnstableMachine, UsageError
 from twin.effects import ALWAYS_ON
@@ -93,6 +92,7 @@ def _mac(a: np.ndarray, b: np.ndarray) -> float:
 
 def _track(speeds_modes, rpm):
     """Assign each speed's modes to tracks; returns tracks as lists of modes (None where missing)."""
+    from scipy.optimize import linear_sum_assignment
     n_tracks = max(len(m) for m in speeds_modes)
     first = next(m for m in speeds_modes if len(m) == n_tracks)
     tracks = [[None] * len(rpm) for _ in range(n_tracks)]

@@ -12,7 +12,6 @@ import gzip
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from twin.analysis import signals as analysis
 from twin.core.errors import MeasurementError
@@ -63,6 +62,7 @@ def controller_currents(model, t: np.ndarray, readings: np.ndarray) -> np.ndarra
     spline through the samples and the derivative filter's response to it
     d_f = r' - tau_d r'' + tau_d^2 r''' (exact on each cubic piece). A digital controller's
     current at its ticks differs from this by its Tustin warping, (nu T)^2/12."""
+    from scipy.interpolate import CubicSpline
     a = model.suspension
     spline = CubicSpline(t, np.asarray(readings, float).T, axis=0)
     r, d1, d2, d3 = (spline(t, k).T for k in range(4))

@@ -32,7 +32,6 @@ import json
 import math
 
 import numpy as np
-from scipy.optimize import minimize
 
 from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds
 from twin.analysis.harmonic_evaluator import HarmonicEvaluator
@@ -224,6 +223,7 @@ class RampEvaluator(Evaluator):
         return {"angle_shift_rad": self.shift[0] * dth_max, "omega_shift_rad_s": self.shift[1] * dw_max}
 
     def align(self, machine, names) -> dict:
+        from scipy.optimize import minimize
         def sse(x):
             self.set_shift(x)
             return float(np.sum(self.sse(machine, names)))

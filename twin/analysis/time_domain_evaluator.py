@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds
 from twin.analysis.signals import residual
@@ -202,6 +201,7 @@ class TimeDomainEvaluator(Evaluator):
         error of the signals linearised about the run ``y`` at the present shift; the
         residual (4, N) there): y(theta + d(t)) = y + d(t) d y / d theta, with
         d(t) = dtheta + domega (t - t_c)."""
+        from scipy.optimize import lsq_linear
         r = residual(self.meas.displacements(), y, self.meas.mask)
         use = [i for i, b in enumerate(self._bounds) if b > 0]
         if not use:

@@ -31,7 +31,6 @@ from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import expm
 
 from twin.effects.linear_terms import GainFactors, PullFactor, Stiffness, Suspension, TurningPull
 
@@ -188,6 +187,7 @@ class LinearModel:
         matrix exponential); the controller steps as twin.sim.kernel's ``_tick``:
         I_n+1 = I_n + T/2 (e_n + e_n+1), w_n+1 = ((1 - h) w_n + h (e_n + e_n+1))/(1 + h),
         h = T/(2 tau_d), e = K_t x_s."""
+        from scipy.linalg import expm
         a, T = self.suspension, self.T
         Ki_q, Ki_I, Ki_w = self._Ki
         aug = np.zeros((12, 12))                         # (q, q', current) with the current held

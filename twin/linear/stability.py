@@ -29,7 +29,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 from twin.core.errors import UnstableMachine
 from twin.core.machine import Machine
@@ -218,6 +217,7 @@ def _crossings(f, g):
 
 def axis_margins(model, axis: int, f: np.ndarray, S: np.ndarray) -> AxisMargins:
     """Peak, zone and margins of one axis from S on the grid f, each refined on the model."""
+    from scipy.optimize import brentq, minimize_scalar
     def s_at(fr):
         return complex(sensitivities(model, [fr])[axis, 0])
 

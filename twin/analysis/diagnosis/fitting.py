@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 
 from twin.analysis.diagnosis.problem import Problem
 from twin.analysis.evaluator import Evaluator
@@ -192,6 +191,7 @@ def starting_points(space: FitSpace, refit: set[Variable]) -> list[np.ndarray]:
 def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> np.ndarray:
     """The best searched values and shifts: every start scored (shifts at zero), the best
     ``refine_starts`` of them refined by a bounded simplex."""
+    from scipy.optimize import minimize
     n_shift = objective.n_shift
     start = [np.concatenate([x, np.zeros(n_shift)]) for x in starts]
     if not space.nonlinear and not n_shift:

@@ -15,8 +15,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from scipy.stats import chi2
-
 from twin.analysis.diagnosis.problem import NoiseStatistics
 
 P_FALSE = 1e-6
@@ -32,6 +30,7 @@ class Judgement:
 def judge(noise: NoiseStatistics, base_sse: float, sse: float, n_params: int) -> Judgement:
     """Significance and rank of a fit of ``n_params`` parameters that takes the squared
     error from ``base_sse`` to ``sse``, against the noise of the stretch it was fitted on."""
+    from scipy.stats import chi2
     drop = base_sse - sse
     stat = drop / noise.noise_var
     n = 4 * noise.n_samples

@@ -15,7 +15,6 @@ separate them.
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import chi2
 
 from twin.analysis.diagnosis.evidence import speeds_held
 from twin.analysis.diagnosis.fitting import FitSpace, complex_value, fit_variables
@@ -30,6 +29,7 @@ SHIFT_STEP = 0.05       # finite-difference step of an alignment shift, in units
 def inseparable(problem, verdict: list[str], chosen: dict[str, dict], shift, first_round) -> list[str]:
     """Notes naming the parameter combinations the records cannot separate (empty when
     every direction is seen, or when the fit runs by MuJoCo: a Jacobian would cost runs)."""
+    from scipy.stats import chi2
     if not verdict or not first_round:
         return []
     best = next((c for c in first_round if c.effect == verdict[0]), None)
