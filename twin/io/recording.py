@@ -24,13 +24,23 @@ from pathlib import Path
 import numpy as np
 
 from twin.analysis import signals as analysis
+from twin.analysis.compare import line_label
 from twin.analysis.signals import CHANNELS
 
 UM_PER_M = 1e6
 COLOURS = {"measured": (31, 119, 180), "model": (255, 127, 14), "residual": (214, 39, 40)}
 VARIANT_COLOURS = [(44, 160, 44), (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127)]
-SPECTRUM_SPAN = 4.0     # show the full spectrum out to +- this many shaft orders
 ORBIT_REVS = 2          # revolutions per orbit strip
+# the spectrum panels: the full spectrum of x + j y zoomed onto the lines about +1X (1X,
+# f +- f_slip, 1X + 2 f_slip, ...), drawn in a box of PLOT_W x PLOT_H units (a 2-D view
+# scales x and y alike) with its own frequency and dB ticks
+SPECTRUM_HALF_WIDTH_SLIPS = 5.0    # +- this many slip frequencies about 1X,
+SPECTRUM_HALF_WIDTH_MIN_HZ = 0.3   # and no less than this (nor than 6 of the record's resolution 1/T)
+PLOT_W, PLOT_H = 200.0, 100.0
+DB_RANGE = 100.0                   # dB shown below the top (the probe noise's floor included)
+LABEL_W = 80.0                     # plot units a peak's label takes: closer labels go up a row
+PEAKS, PEAK_DB = 5, 40.0           # label at most this many lines, each within this many dB of the largest
+BAR_W, BAR_ROW = 300.0, 10.0       # the NRMSE panel: the longest bar, and the height of a row
 
 
 def available() -> bool:
@@ -67,10 +77,13 @@ class Recording:
         else:
             raise ValueError("a recording needs a path or a viewer url")
 
-    def scalars(self, entity, t, values, colour=None, name=None):
+    def scalars(self, entity, t, values, colour=None, name=None, envelope=False):
+        """A time series; ``envelope``: drawn as each pixel's min and max (a signal of many
+        cycles per pixel then shows its envelope instead of aliasing into a false beat)."""
         rr = self.rr
         if colour is not None:
-            self.rec.log(entity, rr.SeriesLines(colors=[colour], names=[name or entity.rsplit("/", 1)[-1]]),
+            self.rec.log(entity, rr.SeriesLines(colors=[colour], names=[name or entity.rsplit("/", 1)[-1]],
+                                                aggregation_policy="MinMax" if envelope else None),
                          static=True)
         self.rec.send_columns(entity, indexes=[rr.TimeColumn("time", duration=np.asarray(t, float))],
                               columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
@@ -115,7 +128,8 @@ def _revolution_windows(theta, revs=ORBIT_REVS):
 
 def log_signals(R: Recording, t, signals: np.ndarray, kind: str):
     for i, c in enumerate(CHANNELS):
-        R.scalars(f"/signals/{c}/{kind}", t, signals[i] * UM_PER_M, COLOURS.get(kind), f"{c} {kind} (um)")
+        R.scalars(f"/signals/{c}/{kind}", t, signals[i] * UM_PER_M, COLOURS.get(kind), f"{c} {kind} (um)",
+                  envelope=True)
 
 
 def log_orbits(R: Recording, t, signals: np.ndarray, theta, kind: str):
@@ -138,6 +152,8 @@ def log_orbits(R: Recording, t, signals: np.ndarray, theta, kind: str):
 
 def log_envelope(R: Recording, t, signals: np.ndarray, theta, kind: str):
     wins = _revolution_windows(theta, revs=1)
+    if len(wins) > 2 and wins[-1][1] - wins[-1][0] < 0.9 * np.median([b - a for a, b in wins]):
+        wins = wins[:-1]          # whole revolutions only: a last, partial one reads a false drop
     if not wins:
         return
     tm = np.array([0.5 * (t[s] + t[e - 1]) for s, e in wins])
@@ -146,25 +162,107 @@ def log_envelope(R: Recording, t, signals: np.ndarray, theta, kind: str):
         R.scalars(f"/envelope/{c}/{kind}", tm, pp, COLOURS.get(kind), f"{c} {kind} pk-pk (um)")
 
 
-def log_spectrum(R: Recording, signals: np.ndarray, fs: float, f_rot: float, f_slip: float, kind: str, peaks=False):
+def log_spectrum(R: Recording, signals: np.ndarray, fs: float, f_rot: float, f_slip: float, kind: str, peaks=False,
+                 tops=None) -> dict:
+    """The full spectrum of x + j y per plane about +1X (spectrum_window), in the plot box
+    of spectrum_xy; ``peaks``: its largest lines labelled, the labels in rows so that none
+    overlaps another, and the box's frequency and dB ticks. ``tops``: the box's top level
+    per plane, dB (default: a little above this spectrum's highest); returns them, so
+    that the model and the residual are drawn on the measured one's scale."""
     rr = R.rr
-    span = SPECTRUM_SPAN * f_rot
+    duration = signals.shape[1] / fs
+    lo, hi = spectrum_window(f_rot, f_slip, duration)
+    tops = dict(tops or {})
     for p, (a, b) in ((1, (0, 1)), (2, (2, 3))):
-        f, A = analysis.full_spectrum(signals[a], signals[b], fs, pad=2)
-        m = np.abs(f) <= span
+        f, A = analysis.full_spectrum(signals[a], signals[b], fs, pad=4)
+        m = (f >= lo) & (f <= hi)
         f, A = f[m], A[m] * UM_PER_M
-        step = max(1, len(f) // 20000)
-        db = 20 * np.log10(np.maximum(A, 1e-4))          # dB re 1 um; screen y points down
-        R.static(f"/spectrum/plane{p}/{kind}",
-                 rr.LineStrips2D([np.column_stack([f[::step], -db[::step]])], colors=[COLOURS.get(kind)],
-                                 radii=[0.1]))
+        if not len(f):
+            continue
+        db = 20 * np.log10(np.maximum(A, 1e-4))          # dB re 1 um
+        top = tops.setdefault(p, 10 * np.ceil((float(db.max()) + 3) / 10))
+        x, y = spectrum_xy(f, db, lo, hi, top)
+        R.static(f"/spectrum/plane{p}/{kind}", rr.LineStrips2D([np.column_stack([x, y])], colors=[COLOURS.get(kind)],
+                                                               radii=[0.25]))
         if peaks:
-            lines = analysis.spectral_lines(f, A, n=6, min_sep_hz=0.05)
-            labels = [analysis.label_frequency(fr, f_rot, f_slip, 0.05) or f"{fr:.2f} Hz" for fr, _ in lines]
-            R.static(f"/spectrum/plane{p}/peaks",
-                     rr.Points2D([(fr, -20 * np.log10(max(amp, 1e-4))) for fr, amp in lines], labels=[f"{l} {amp:.2f} um" for l, (_, amp)
-                                                                             in zip(labels, lines)],
-                                 colors=[COLOURS.get(kind)], radii=[0.3], show_labels=True))
+            lines = analysis.spectral_lines(f, A, n=PEAKS, floor=float(A.max()) * 10 ** (-PEAK_DB / 20),
+                                            min_sep_hz=1.0 / duration)
+            names = [(line_label(fr, f_rot, f_slip, duration, f[1] - f[0]) or f"{fr:.3f} Hz").split(" (")[0]
+                     for fr, _ in lines]
+            _log_peaks(R, f"/spectrum/plane{p}/peaks", lines, names, lo, hi, top, COLOURS.get(kind))
+            _log_frame(R, f"/spectrum/plane{p}/frame", lo, hi, top)
+    return tops
+
+
+def spectrum_window(f_rot: float, f_slip: float, duration: float) -> tuple[float, float]:
+    """The frequencies the spectrum panels show, Hz: +1X +- the larger of 8 slip
+    frequencies, 0.3 Hz and 6/T, so the pull's lines (f +- f_slip, 1X + 2 f_slip) stand apart."""
+    half = max(SPECTRUM_HALF_WIDTH_SLIPS * abs(f_slip), SPECTRUM_HALF_WIDTH_MIN_HZ, 6.0 / duration)
+    return f_rot - half, f_rot + half
+
+
+def spectrum_xy(f, db, lo: float, hi: float, top: float):
+    """Plot coordinates of (Hz, dB) in the box [0, PLOT_W] x [-PLOT_H, 0] (screen y points
+    down, so higher levels have more negative y); levels below the box sit on its floor."""
+    x = (np.asarray(f, float) - lo) / (hi - lo) * PLOT_W
+    y = -np.clip((np.asarray(db, float) - (top - DB_RANGE)) / DB_RANGE, 0.0, 1.0) * PLOT_H
+    return x, y
+
+
+def label_rows(xs, width: float = LABEL_W) -> list[int]:
+    """A row for each label at x (plot units) so that labels of one row are at least
+    ``width`` apart: the lowest row each fits in, taken in order of x."""
+    rows: list[list[float]] = []
+    out = [0] * len(xs)
+    for i in sorted(range(len(xs)), key=lambda k: xs[k]):
+        for r, taken in enumerate(rows):
+            if all(abs(xs[i] - x) >= width for x in taken):
+                taken.append(xs[i])
+                out[i] = r
+                break
+        else:
+            rows.append([xs[i]])
+            out[i] = len(rows) - 1
+    return out
+
+
+def _log_peaks(R, entity, lines, names, lo, hi, top, colour):
+    rr = R.rr
+    if not lines:
+        return
+    x, y = spectrum_xy([fr for fr, _ in lines], [20 * np.log10(max(a, 1e-4)) for _, a in lines], lo, hi, top)
+    rows = label_rows(list(x))
+    above = [-PLOT_H - 8.0 - 9.0 * r for r in rows]           # label rows above the box
+    R.static(entity, rr.Points2D(np.column_stack([x, above]), radii=[0.5], colors=[colour], show_labels=True,
+                                 labels=[f"{n} {a:.2f} um" for n, (_, a) in zip(names, lines)]))
+    R.static(entity + "/leaders", rr.LineStrips2D([[(xi, yi), (xi, yl)] for xi, yi, yl in zip(x, y, above)],
+                                                  colors=[(150, 150, 150)], radii=[0.12]))
+
+
+def nice_ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
+    """Round values between lo and hi, about n of them (steps of 1, 2 or 5 times a power of ten)."""
+    raw = (hi - lo) / n
+    mag = 10 ** np.floor(np.log10(raw))
+    step = min((k * mag for k in (1, 2, 5, 10)), key=lambda s: abs(s - raw))
+    return np.arange(np.ceil(lo / step) * step, hi + 1e-9 * step, step)
+
+
+def _log_frame(R, entity, lo, hi, top):
+    """The plot box, its frequency ticks (Hz) below and dB ticks (re 1 um) at the left."""
+    rr = R.rr
+    box = [[(0, 0), (PLOT_W, 0), (PLOT_W, -PLOT_H), (0, -PLOT_H), (0, 0)]]
+    ft = nice_ticks(lo, hi, 6)
+    xt, _ = spectrum_xy(ft, np.zeros_like(ft), lo, hi, top)
+    dbt = np.arange(top - DB_RANGE, top + 1e-9, 20.0)
+    _, yt = spectrum_xy(np.full_like(dbt, lo), dbt, lo, hi, top)
+    grey = (120, 120, 120)
+    R.static(entity, rr.LineStrips2D(box + [[(x, 0), (x, 2.5)] for x in xt] + [[(0, y), (-2.5, y)] for y in yt],
+                                     colors=[grey], radii=[0.15]))
+    digits = max(0, int(-np.floor(np.log10(max(ft[1] - ft[0], 1e-9)))) if len(ft) > 1 else 2)
+    R.static(entity + "/hz", rr.Points2D(np.column_stack([xt, np.full_like(xt, 7.0)]), radii=[0.01], colors=[grey],
+                                         labels=[f"{v:.{digits}f}" for v in ft], show_labels=True))
+    R.static(entity + "/db", rr.Points2D(np.column_stack([np.full_like(yt, -14.0), yt]), radii=[0.01], colors=[grey],
+                                         labels=[f"{v:.0f} dB" for v in dbt], show_labels=True))
 
 
 def log_operating(R: Recording, t, res):
@@ -172,10 +270,40 @@ def log_operating(R: Recording, t, res):
     R.scalars("/operating/slip_hz", t, res["slip_hz"], (148, 103, 189), "slip (Hz)")
 
 
-def blueprint(kinds=("measured", "model", "residual"), with_error=False):
+def operating_ranges(res) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The speed and slip panels' ranges: the speed within +-5% of its own (a steady record
+    is a line across, not flat on a +-1 rpm scale), the slip from 0 to 1.5 times its largest."""
+    sp, sl = np.asarray(res["speed_rpm"], float), np.asarray(res["slip_hz"], float)
+    lo, hi = float(sp.min()), float(sp.max())
+    return (0.95 * lo, 1.05 * hi), (0.0, 1.5 * max(float(np.max(np.abs(sl))), 1e-3))
+
+
+def log_nrmse_bars(R: Recording, names, nrmse):
+    """NRMSE per model variant as labelled bars, one row each, the baseline first (a 2-D
+    view: Rerun's bar chart carries no names)."""
+    rr = R.rr
+    top = max(max(nrmse), 1e-12)
+    lengths = [BAR_W * v / top for v in nrmse]
+    rows = [k * BAR_ROW for k in range(len(nrmse))]
+    colours = [(200, 200, 200)] + [VARIANT_COLOURS[k % len(VARIANT_COLOURS)] for k in range(len(nrmse) - 1)]
+    R.static("/error/nrmse_bars", rr.Boxes2D(mins=[(0.0, y) for y in rows], sizes=[(w, 0.7 * BAR_ROW) for w in lengths],
+                                            colors=colours, radii=[0.6]))
+    R.static("/error/nrmse_bars/labels", rr.Points2D(
+        [(w + 40.0, y - 0.1 * BAR_ROW) for w, y in zip(lengths, rows)], radii=[0.01], colors=colours,
+        labels=[f"{n}  {v:.4f}" for n, v in zip(names, nrmse)], show_labels=True))
+
+
+def blueprint(kinds=("measured", "model", "residual"), with_error=False, operating=None):
+    """The views: the four channels (min/max per pixel, so that many cycles show as their
+    envelope), the orbits, the 1X envelope per plane, the spectra about 1X with their own
+    ticks, speed and slip on their own scales (``operating``: (speed range, slip range)),
+    and with the diagnosis the NRMSE of each variant by name."""
     _, rrb = _rr()
-    main = rrb.Vertical(*[rrb.TimeSeriesView(name=f"{c} (um)", origin=f"/signals/{c}",
-                                             contents=[f"/signals/{c}/{k}" for k in kinds])
+    key = ", ".join(f"{k} {n}" for k, n in zip(kinds, ("blue", "orange", "red")) if k in COLOURS) \
+        if kinds == ("measured", "model", "residual") else ", ".join(kinds)
+    hidden = rrb.PlotLegend(visible=False)
+    main = rrb.Vertical(*[rrb.TimeSeriesView(name=f"{c} (um): {key}", origin=f"/signals/{c}",
+                                             contents=[f"/signals/{c}/{k}" for k in kinds], plot_legend=hidden)
                           for c in CHANNELS], name="measured, model, residual")
     if with_error:
         variants = rrb.Vertical(*[rrb.TimeSeriesView(name=f"{c}: model variants (um)", origin=f"/signals/{c}",
@@ -186,15 +314,25 @@ def blueprint(kinds=("measured", "model", "residual"), with_error=False):
         signals = main
     orbits = rrb.Horizontal(rrb.Spatial2DView(name="orbit plane 1 (um)", origin="/orbit/plane1"),
                             rrb.Spatial2DView(name="orbit plane 2 (um)", origin="/orbit/plane2"))
-    right = [orbits,
-             rrb.TimeSeriesView(name="envelope pk-pk (um)", origin="/envelope"),
-             rrb.Horizontal(rrb.Spatial2DView(name="full spectrum plane 1 (Hz, dB re 1 um)", origin="/spectrum/plane1"),
-                            rrb.Spatial2DView(name="full spectrum plane 2 (Hz, dB re 1 um)", origin="/spectrum/plane2")),
-             rrb.Horizontal(rrb.TimeSeriesView(name="speed (rpm)", origin="/operating/speed_rpm"),
-                            rrb.TimeSeriesView(name="slip (Hz)", origin="/operating/slip_hz"))]
+    envelope = rrb.Horizontal(*[rrb.TimeSeriesView(name=f"envelope plane {p}: 1X pk-pk per revolution (um)",
+                                                   origin="/envelope", plot_legend=hidden,
+                                                   contents=[f"/envelope/{c}/**" for c in pair])
+                                for p, pair in ((1, ("x1", "y1")), (2, ("x2", "y2")))])
+    bounds = rrb.VisualBounds2D(x_range=[-22.0, PLOT_W + 6.0], y_range=[-PLOT_H - 48.0, 20.0])
+    spectra = rrb.Horizontal(*[rrb.Spatial2DView(name=f"spectrum of x{p} + j y{p} about 1X (Hz; dB re 1 um)",
+                                                 origin=f"/spectrum/plane{p}", visual_bounds=bounds)
+                               for p in (1, 2)])
+    (speed_range, slip_range) = operating if operating is not None else (None, None)
+    right = [orbits, envelope, spectra,
+             rrb.Horizontal(rrb.TimeSeriesView(name="speed (rpm)", origin="/operating/speed_rpm", plot_legend=hidden,
+                                               axis_y=rrb.ScalarAxis(range=speed_range) if speed_range else None),
+                            rrb.TimeSeriesView(name="slip (Hz)", origin="/operating/slip_hz", plot_legend=hidden,
+                                               axis_y=rrb.ScalarAxis(range=slip_range) if slip_range else None))]
     if with_error:
-        right.append(rrb.BarChartView(name="NRMSE by model variant (baseline first)", origin="/error/nrmse_by_variant"))
-    return rrb.Blueprint(rrb.Horizontal(signals, rrb.Vertical(*right, row_shares=[3, 2, 3, 2] + ([2] if with_error else [])),
+        right.append(rrb.Spatial2DView(name="NRMSE by model variant (baseline first)", origin="/error/nrmse_bars",
+                                       visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, BAR_W + 110.0],
+                                                                        y_range=[-3.0, 6 * BAR_ROW + 2.0])))
+    return rrb.Blueprint(rrb.Horizontal(signals, rrb.Vertical(*right, row_shares=[3, 2, 4, 2] + ([2] if with_error else [])),
                                         column_shares=[2, 3]),
                          collapse_panels=True)
 
@@ -210,7 +348,7 @@ def save_simulation(res, path, machine=None, url=None):
     R = Recording("simulate", path, url)
     try:
         write_simulation(R, res)
-        R.close(blueprint(kinds=("model",)))
+        R.close(blueprint(kinds=("model",), operating=operating_ranges(res)))
     except BaseException:
         R.abort()
         raise
@@ -287,7 +425,7 @@ def save_compare(meas, comparison, path, url=None):
     R = Recording("compare", path, url)
     try:
         _write_compare(R, meas, comparison.model.displacements())
-        R.close(blueprint())
+        R.close(blueprint(operating=operating_ranges(meas)))
     except BaseException:
         R.abort()
         raise
@@ -310,8 +448,9 @@ def _write_compare(R, meas, model):
     for kind, s in (("measured", m), ("model", model)):
         log_orbits(R, t, s, th, kind)
         log_envelope(R, t, s, th, kind)
-    for kind, s in (("measured", m), ("model", model), ("residual", resid)):
-        log_spectrum(R, s, meas.fs, f_rot, f_slip, kind, peaks=kind == "measured")
+    tops = log_spectrum(R, m, meas.fs, f_rot, f_slip, "measured", peaks=True)
+    for kind, s in (("model", model), ("residual", resid)):
+        log_spectrum(R, s, meas.fs, f_rot, f_slip, kind, tops=tops)
     log_operating(R, t, meas)
 
 
@@ -338,9 +477,10 @@ def save_diagnosis(meas, diagnosis, path, url=None):
         R.rec.send_columns("/error/nrmse", indexes=[rr.TimeColumn("variant", sequence=np.arange(len(nrmse)))],
                            columns=rr.Scalars.columns(scalars=np.array(nrmse)))
         R.static("/error/nrmse_by_variant", rr.BarChart(np.array(nrmse)))
+        log_nrmse_bars(R, [n for n, _ in variants], nrmse)
         R.static("/error/variants", rr.TextDocument(
             "\n".join(f"{k}: {n}  NRMSE {v:.4f}" for k, ((n, _), v) in enumerate(zip(variants, nrmse)))))
-        R.close(blueprint(with_error=True))
+        R.close(blueprint(with_error=True, operating=operating_ranges(meas)))
     except BaseException:
         R.abort()
         raise
