@@ -248,3 +248,24 @@ def test_every_option_has_help():
                 missing.append(f"{' '.join(path)} {a.option_strings or a.dest}")
     walk(build_parser(), ["twin"])
     assert not missing, missing
+
+
+def test_the_viewers_spectrum_labels_never_overlap_and_its_scales_are_the_datas():
+    from twin.io.recording import LABEL_W, label_rows, operating_ranges, spectrum_window, spectrum_xy
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        xs = list(rng.uniform(0, 200, rng.integers(1, 8)))
+        rows = label_rows(xs)
+        for i in range(len(xs)):
+            for j in range(i):
+                assert rows[i] != rows[j] or abs(xs[i] - xs[j]) >= LABEL_W
+    f_rot, f_slip = 38.4, 0.068
+    lo, hi = spectrum_window(f_rot, f_slip, 32.0)
+    for line in (f_rot, f_rot + f_slip, f_rot - f_slip, f_rot + 2 * f_slip):    # the pull's lines are in view
+        assert lo < line < hi
+    assert hi - lo < 1.0                                                         # and apart, not 300 Hz wide
+    x, y = spectrum_xy([lo, hi], [30.0, -200.0], lo, hi, 30.0)
+    assert list(x) == [0.0, 200.0] and y[0] == -100.0 and y[1] == 0.0
+    res = {"speed_rpm": np.full(10, 2304.0), "slip_hz": np.full(10, 0.068)}
+    (s_lo, s_hi), (f_lo, f_hi) = operating_ranges(res)
+    assert s_lo < 2304 < s_hi and s_hi - s_lo > 100 and f_lo == 0 and f_hi == pytest.approx(0.102)
