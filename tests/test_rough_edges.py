@@ -92,20 +92,24 @@ def test_the_machine_file_refuses_what_no_machine_has(tmp_path):
             Machine.load(p)
 
 
+def plant_file(path, rpm, duration, seed, slip=0.068, **kw):
+    """A steady plant record (0.3 um probe noise, 5 kHz) written as a measurement file."""
+    w = rpm * RPM
+    readings = plant.record(5000.0, duration, lambda t: w * t, lambda t: np.full_like(t, w),
+                            lambda t: np.zeros_like(t), settle=2.0, **kw)
+    readings += np.random.default_rng(seed).normal(0, 0.3e-6, readings.shape)
+    t = np.arange(readings.shape[1]) / 5000.0
+    plant.write_csv(path, t, readings, np.full_like(t, rpm), np.full_like(t, slip), plant.keyphasor(w * t))
+    return path
+
+
 @pytest.fixture(scope="module")
 def steady(tmp_path_factory):
     """A plant record at 2304 rpm, 1 s, with and without its keyphasor column."""
     d = tmp_path_factory.mktemp("steady")
-    w = 2304 * RPM
-    readings = plant.record(5000.0, 1.0, lambda t: w * t, lambda t: np.full_like(t, w), lambda t: np.zeros_like(t),
-                            settle=2.0)
-    readings += np.random.default_rng(1).normal(0, 0.3e-6, readings.shape)
-    t = np.arange(readings.shape[1]) / 5000.0
-    p = d / "steady.csv"
-    plant.write_csv(p, t, readings, np.full_like(t, 2304.0), np.full_like(t, 0.068), plant.keyphasor(w * t))
-    lines = p.read_text().splitlines()
+    p = plant_file(d / "steady.csv", 2304.0, 1.0, seed=1)
     q = d / "no_keyphasor.csv"
-    q.write_text("\n".join(ln.rsplit(",", 1)[0] for ln in lines) + "\n")
+    q.write_text("\n".join(ln.rsplit(",", 1)[0] for ln in p.read_text().splitlines()) + "\n")
     return p, q
 
 
@@ -127,14 +131,9 @@ def test_a_beat_only_where_there_is_one(machine, tmp_path):
     and more; the plain model has no beat, the pull's model and the record have it at f_slip."""
     from twin.analysis.compare import compare
     rpm = 4205.0
-    w, f_slip = rpm * RPM, slip_hz(machine, rpm)
-    readings = plant.record(5000.0, 4.0, lambda t: w * t, lambda t: np.full_like(t, w), lambda t: np.zeros_like(t),
-                            k_pull=1.3 * machine.k_m, field_angle=1.0, slip_hz=f_slip, settle=2.0)
-    readings += np.random.default_rng(2).normal(0, 0.3e-6, readings.shape)
-    t = np.arange(readings.shape[1]) / 5000.0
-    p = tmp_path / "pull.csv"
-    plant.write_csv(p, t, readings, np.full_like(t, rpm), np.full_like(t, f_slip), plant.keyphasor(w * t))
-    meas = measurement.read(p, machine)
+    f_slip = slip_hz(machine, rpm)
+    meas = measurement.read(plant_file(tmp_path / "pull.csv", rpm, 4.0, seed=2, slip=f_slip, k_pull=1.3 * machine.k_m,
+                                       field_angle=1.0, slip_hz=f_slip), machine)
     plain = compare(meas, machine, [])
     pull = compare(meas, machine.with_effects({"ump": {"scale": 1.3, "field_angle": 1.0}}), ["ump"])
     for c in ("x1", "y1", "x2", "y2"):
@@ -144,20 +143,9 @@ def test_a_beat_only_where_there_is_one(machine, tmp_path):
         assert found is None or found == pytest.approx(f_slip, rel=0.1)     # 0.2% deep at plane 1
     for c in ("x2", "y2"):       # plane 2 beats 1.7% deep here; plane 1 only 0.2%, within 5 standard errors
         assert plain.beat[c]["measured"]["frequency_hz"] == pytest.approx(f_slip, rel=0.02)
-    plain_record = compare(measurement.read(plant_plain(tmp_path, machine), machine), machine, [])
+    no_pull = measurement.read(plant_file(tmp_path / "plain.csv", rpm, 4.0, seed=3, slip=f_slip), machine)
+    plain_record = compare(no_pull, machine, [])
     assert all(plain_record.beat[c]["measured"]["frequency_hz"] is None for c in plain_record.beat)
-
-
-def plant_plain(tmp_path, machine):
-    w = 4205.0 * RPM
-    readings = plant.record(5000.0, 4.0, lambda t: w * t, lambda t: np.full_like(t, w), lambda t: np.zeros_like(t),
-                            settle=2.0)
-    readings += np.random.default_rng(3).normal(0, 0.3e-6, readings.shape)
-    t = np.arange(readings.shape[1]) / 5000.0
-    p = tmp_path / "plain.csv"
-    plant.write_csv(p, t, readings, np.full_like(t, 4205.0), np.full_like(t, slip_hz(machine, 4205.0)),
-                    plant.keyphasor(w * t))
-    return p
 
 
 def test_residual_lines_are_named_only_within_the_records_resolution():
