@@ -75,11 +75,11 @@ def test_two_speeds_find_the_balance_state_and_the_runout(two_speeds, tmp_path):
 
 def test_ramp_windows_hold_the_independent_plant(tmp_path):
     """A spin-down of the plant through the 33 Hz modes, held against the true model on the
-    quasi-steady windows: the error is the sweep's lag, within the floor the diagnosis counts
-    for it (QUASI_STEADY_ERROR times the sweep rate), and the windows cover every sample."""
+    quasi-steady windows: the error is within the floor the diagnosis counts for it
+    (quasi_steady_share of the sweep rate), and the windows cover every sample."""
     import plant
-    from twin.analysis.diagnosis.problem import QUASI_STEADY_ERROR
-    from twin.analysis.ramp_evaluator import RampEvaluator, sweep_rate
+    from twin.analysis.diagnosis.problem import quasi_steady_share
+    from twin.analysis.ramp_evaluator import RampEvaluator, sweep_rate, window_speed_change
     from twin.core.units import RPM
 
     fs, duration, w0 = 5000.0, 4.0, 2300 * RPM
@@ -92,12 +92,12 @@ def test_ramp_windows_hold_the_independent_plant(tmp_path):
     plant.write_csv(path, t, readings, (w0 + alpha * t) / RPM, np.full_like(t, 0.05), plant.keyphasor(theta(t)))
     machine = Machine.reference()
     meas = measurement.read(path, machine)
-    ramp = RampEvaluator(meas)
+    ramp = RampEvaluator(meas, max_change=window_speed_change(meas, machine))
     assert sum(len(w.meas) for w in ramp.windows) == len(meas)
     model = machine.with_effects({"anisotropy": {"delta1": 0.1, "delta2": -0.05}})
     eta = sweep_rate(meas, machine)
     error = ramp.nrmse(model, ["anisotropy"])
     assert 0 < eta < 0.05
-    assert error < QUASI_STEADY_ERROR * eta
+    assert error < 0.5 * quasi_steady_share(eta)
     wrong = machine.with_effects({"anisotropy": {"delta1": 0.08, "delta2": -0.05}})
     assert ramp.nrmse(wrong, ["anisotropy"]) > 3 * error      # and it sees a 20% error of delta1

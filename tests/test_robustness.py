@@ -114,10 +114,20 @@ def test_a_record_too_short_for_any_effect_is_refused(tmp_path, capsys):
     assert "too short" in err and "needs at least 0.25 s" in err and err.count("\n") == 1
 
 
-def test_an_unstable_machine_stops_with_the_time_and_keeps_the_record(tmp_path, capsys):
-    # a tenth of the controller gain cannot hold the negative stiffness: the rotor falls
+def test_an_unstable_machine_is_refused_before_it_runs(tmp_path, capsys):
+    # a tenth of the controller gain cannot hold the negative stiffness: the closed loop is unstable
     p = tmp_path / "fall.csv"
     code = main(["simulate", "--rpm", "2000", "--duration", "2", "--settle", "0", "--set", "controller.gain=0.1",
+                 "--out", str(p)])
+    err = capsys.readouterr().err
+    assert code == 3 and "unstable" in err and len(err.strip().splitlines()) == 1
+    assert not p.exists()
+
+
+def test_a_touchdown_stops_the_run_with_the_time_and_keeps_the_record(tmp_path, capsys):
+    # thirty times the unbalance throws the rotor onto its backup bearings at once
+    p = tmp_path / "fall.csv"
+    code = main(["simulate", "--rpm", "2000", "--duration", "2", "--settle", "0", "--set", "unbalance.scale=30",
                  "--out", str(p)])
     err = capsys.readouterr().err
     assert code == 3 and "touchdown at t = " in err

@@ -107,7 +107,9 @@ def test_the_right_balance_state_gives_an_empty_verdict(records):
     d = diagnosed(records("null_at_2304", 2304.0))
     assert d.verdict == [], d.format()
     assert not any(c.significant for c in d.candidates)
-    assert d.to_dict()["balancing"] is None and d.notes == []
+    assert d.to_dict()["balancing"] is None
+    # the only notes: the pull and its attenuation, which a 3 s record is too short to test
+    assert d.notes and all(n.startswith("not tested: ump, ump_eddy") for n in d.notes), d.notes
 
 
 def test_a_scale_setting_is_still_the_balance_state(records):

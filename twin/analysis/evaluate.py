@@ -12,7 +12,7 @@ import numpy as np
 
 from twin.analysis.evaluator import Evaluator
 from twin.analysis.harmonic_evaluator import HarmonicEvaluator
-from twin.analysis.ramp_evaluator import QUASI_STEADY_ETA, RampEvaluator, sweep_rate
+from twin.analysis.ramp_evaluator import QUASI_STEADY_ETA, RampEvaluator, sweep_rate, window_speed_change
 from twin.analysis.time_domain_evaluator import TimeDomainEvaluator
 from twin.effects import lookup
 
@@ -70,8 +70,8 @@ class Evaluators:
         self._harmonic = HarmonicEvaluator(meas) if self.steady else None
         #: a ramp's sweep rate through the modes (twin.analysis.ramp_evaluator), None for a steady record
         self.sweep_rate = None if self.steady or machine is None else sweep_rate(meas, machine)
-        self._ramp = (RampEvaluator(meas) if self.sweep_rate is not None and self.sweep_rate <= QUASI_STEADY_ETA
-                      else None)
+        self._ramp = (RampEvaluator(meas, max_change=window_speed_change(meas, machine))
+                      if self.sweep_rate is not None and self.sweep_rate <= QUASI_STEADY_ETA else None)
         self._time_domain = None if self.steady or self._ramp is not None else TimeDomainEvaluator(meas)
         self._whole_record_time_domain = None
 

@@ -104,9 +104,14 @@ class HarmonicEvaluator(Evaluator):
     refine_starts = 2
     max_trials = 600
 
-    def __init__(self, meas, M: int = M_DEFAULT, bounds: tuple[float, float] | None = None):
+    def __init__(self, meas, M: int = M_DEFAULT, bounds: tuple[float, float] | None = None,
+                 offset: np.ndarray | None = None):
         """``bounds``: the alignment's bounds when they come from a longer record than
-        ``meas`` (a window of a ramp); by default from ``meas``'s own keyphasor."""
+        ``meas`` (a window of a ramp); by default from ``meas``'s own keyphasor.
+        ``offset``: the probe offsets (4,), m, when they are known from a longer record (a
+        window of a ramp, shorter than a revolution, is not de-meaned: its mean holds
+        the lines too); by default the record's mean, and the lines de-meaned with it."""
+        self.demeaned = offset is None
         self.meas = meas
         self.omega, self.theta0, self.slip = operating_point(meas)
         self.omega_kp, self.theta0_kp = self.omega, self.theta0
@@ -118,7 +123,8 @@ class HarmonicEvaluator(Evaluator):
         w = np.ones(len(meas)) if self.mask is None else self.mask.astype(float)
         self.weights = w
         measured = meas.displacements()
-        self.measured = (measured - (measured * w).sum(axis=1, keepdims=True) / w.sum()) * w   # de-meaned, kept
+        mean = (measured * w).sum(axis=1, keepdims=True) / w.sum() if offset is None else np.asarray(offset)[:, None]
+        self.measured = (measured - mean) * w   # less the offsets, kept
         self.measured_power_channels = np.sum(self.measured ** 2, axis=1)
         self.measured_power = float(self.measured_power_channels.sum())
         t = meas.t
@@ -182,7 +188,7 @@ class HarmonicEvaluator(Evaluator):
                     G += E.conj().T @ E
                     mu += E.sum(axis=0)
                 n = w.sum()
-                self._G_masked = G - np.outer(mu.conj(), mu) / n
+                self._G_masked = G - np.outer(mu.conj(), mu) / n if self.demeaned else G
             return self._G_masked
         N, h, t0 = len(t), self.h, float(t[0])
 
@@ -197,7 +203,7 @@ class HarmonicEvaluator(Evaluator):
 
         D = self.nu[None, :] - self.nu[:, None]
         Sn = S(self.nu)
-        return S(D) - np.outer(Sn.conj(), Sn) / N
+        return S(D) - np.outer(Sn.conj(), Sn) / N if self.demeaned else S(D)
 
     # the lines of a wandering angle -----------------------------------------------------
     def _prepare_wander(self) -> None:
@@ -293,7 +299,7 @@ class HarmonicEvaluator(Evaluator):
         Tw *= np.exp(x * self.tc)
         G = Tw[self._T_pair]
         mu = Tw[self._T_line]
-        return G - np.outer(mu.conj(), mu) / self._T_n
+        return G - np.outer(mu.conj(), mu) / self._T_n if self.demeaned else G
 
     # the rotor-angle alignment ----------------------------------------------------------
     def shift_bounds(self) -> tuple[float, float]:

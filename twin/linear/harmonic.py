@@ -34,7 +34,13 @@ class SteadyState:
 
     ``alpha`` (rad/s^2): the quasi-steady state of a slow ramp at that speed, the spin
     force then (omega^2 - j alpha / k) U e^{j k theta} (PHYSICS.md's unbalance force at
-    order k = 1; a body turning at k theta in general); 0 at constant speed.
+    order k = 1; a body turning at k theta in general); 0 at constant speed. The response
+    then lags the sweep: with x = X(t) e^{j phi(t)}, phi' = nu(t), the loop's operator
+    L(nu - j d/dt) X = B U(t) gives to first order in the rates
+    X = R B U + j R L' (d/dt)(R B U), R = L(nu)^-1, L' = dL/dnu (j I for the continuous
+    law), d/dt(R B U) = -R L' R nu' B U + R B U', nu' = (k + 2 m) alpha, U' the spin
+    force's 2 omega alpha U. It is added to each line's direct response (the pull's
+    coupling of the lines then carries it; the coupling's own lag is left out).
 
     Built from the effects' declared terms (twin.effects.linear_terms): the linear model,
     the SpinForce and ReadingAtOrder terms as direct inputs at their orders, and the
@@ -50,6 +56,8 @@ class SteadyState:
         inputs, self.reading_added = self._direct_inputs()
         pulls = self.model.pulls
         X_direct, X_per_pull_force = self._solve_at_nodes(inputs, pulls)
+        if self.alpha:
+            X_direct = X_direct + self._sweep_lag(X_direct, self._spin_input_rates())
         self.X = X_direct if not pulls else X_direct + self._pull_coupling(pulls, X_direct, X_per_pull_force)
         self.Y = self.X @ self.model.C_sensors.T + self.reading_added   # reading coefficients (x1, y1, x2, y2)
 
@@ -82,6 +90,33 @@ class SteadyState:
         if added:    # the controller acts on the reading
             inputs += model.reading_inputs(self.nu, readings)
         return inputs, readings
+
+    def _spin_input_rates(self) -> np.ndarray:
+        """d/dt of the spin forces' inputs on a ramp (nodes, 16): (omega^2)' = 2 omega alpha."""
+        model, rates = self.model, np.zeros((len(self.nodes), NS), complex)
+        for t in model.declared(SpinForce):
+            F_c = 2 * self.omega * self.alpha * t.U * np.exp(1j * t.order * self.theta0)
+            B = model.B_force(t.z)
+            rates[self.index[(t.order, 0)]] += B @ np.array([F_c / 2, -1j * F_c / 2])
+            rates[self.index[(-t.order, 0)]] += B @ np.conj(np.array([F_c / 2, -1j * F_c / 2]))
+        return rates
+
+    def _sweep_lag(self, X0: np.ndarray, input_rates: np.ndarray) -> np.ndarray:
+        """The first-order lag of the direct response behind a ramp (see the class): (nodes, 16)."""
+        nu = self.nu
+        L = self.model.loop_matrix(nu)
+        eps = 1e-6 * max(abs(self.omega), 1.0)
+        dL = (self.model.loop_matrix(nu + eps) - self.model.loop_matrix(nu - eps)) / (2 * eps)
+        nu_rate = np.array([(k + 2 * m) * self.alpha for k, m in self.nodes])
+
+        def R(v):
+            return np.linalg.solve(L, v[:, :, None])[:, :, 0]
+
+        def RdL(v):      # R L' v
+            return R(np.einsum("nab,nb->na", dL, v))
+
+        X0_rate = -nu_rate[:, None] * RdL(X0) + R(input_rates)
+        return 1j * RdL(X0_rate)
 
     def _solve_at_nodes(self, inputs, pulls):
         """The resolvent (j nu I - A)^-1 (the model's ``loop_matrix``, a digital controller's

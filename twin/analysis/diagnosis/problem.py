@@ -63,18 +63,25 @@ def model_floor_rms(meas) -> np.ndarray:
     return rms * np.hypot(MODEL_FLOOR, timing)
 
 
-#: the quasi-steady windows' error on a ramp, as a share of each channel's RMS per unit
-#: of sweep rate eta (twin.analysis.ramp_evaluator): against the independent plant
-#: (tests/plant.py) a spin-down through the 33 Hz modes leaves 0.97% at eta = 0.0052 and
-#: 2.7% at eta = 0.021, the response's lag behind the sweep, which the windows leave out
-QUASI_STEADY_ERROR = 2.0
+#: the quasi-steady windows' error on a ramp, as a share of each channel's RMS: a part
+#: that stays (the windows' held coefficients) and one per unit of sweep rate eta
+#: (twin.analysis.ramp_evaluator). Against the independent plant (tests/plant.py) a
+#: spin-down 3000 -> 1500 rpm through the 33 Hz modes leaves 0.36% at eta = 0.0052 and
+#: 0.56% at eta = 0.021 (with the lag correction of twin.linear.harmonic); these give
+#: twice that
+RAMP_WINDOW_FLOOR, QUASI_STEADY_ERROR = 0.005, 0.5
+
+
+def quasi_steady_share(eta: float) -> float:
+    """The ramp windows' error, as a share of the signal, at sweep rate ``eta``."""
+    return RAMP_WINDOW_FLOOR + QUASI_STEADY_ERROR * eta
 
 
 def quasi_steady_floor_rms(meas, eta: float) -> np.ndarray:
     """The ramp windows' error per channel, m, at sweep rate ``eta``."""
     measured = meas.displacements()
     rms = np.sqrt(np.mean((measured - measured.mean(axis=1, keepdims=True)) ** 2, axis=1))
-    return rms * QUASI_STEADY_ERROR * eta
+    return rms * quasi_steady_share(eta)
 
 
 class ModelSpace:

@@ -266,6 +266,8 @@ def adopt(problem: Problem, best: Candidate, chosen: dict) -> tuple[Candidate, d
         best = replace(best, nrmse=math.sqrt(max(sse, 0) / problem.measured_power))
     if not evaluator.fast:
         return best, chosen, shift, sse
+    if not evaluator.n_shift:     # aligned apart from the fits (ramp windows): for the model with it
+        evaluator.align(problem.machine_with(chosen), best.fit.names)
     polish = fit_candidate(problem, None, chosen)
     if polish.sse >= best.fit.sse:
         return best, chosen, shift, sse
