@@ -297,13 +297,16 @@ class Simulation:
         return "rotor.angle"
 
     def run(self, profile: SpeedProfile, t_record: float = 0.0, start: str = "steady",
-            on_block=None, block_s: float = 0.25) -> Result:
+            on_block=None, block_s: float = 0.25, keep: bool = True) -> Result:
         """Integrate from the profile's start to its end; record from t_record on.
 
         ``start``: "steady" begins in the harmonic steady state of the start speed (a
         machine that has been running), "levitated" at the centred rotor.
-        ``on_block(result_so_far, i0, i1)`` is called with each new block of samples
-        (every ``block_s`` s of record), for live streaming."""
+        ``on_block(result, i0, i1)`` is called with each new block of samples i0 to i1
+        (every ``block_s`` s of record, and the last, also when the run stops early):
+        ``result`` is the record so far, or with ``keep=False`` the block's own samples.
+        ``keep=False`` streams: the run holds only a few blocks, whatever its length, and
+        the Result it returns has no samples (its meta and events)."""
         if start not in ("steady", "levitated"):
             raise UsageError(f"start must be 'steady' or 'levitated', not {start!r}")
         self._start(profile, steady=start == "steady")
@@ -311,20 +314,23 @@ class Simulation:
         n_total = int(round((profile.t_end - profile.t_start) / dt))
         n_skip = int(round((t_record - profile.t_start) / dt))
         n_samples = max(0, (n_total - n_skip) // self.steps_per_sample)
-        recorder = _Recorder(self, n_samples, t_record)
+        block = max(1, int(round(block_s * self.opt.fs)))
+        chunk = math.ceil(self._check_every() / self.steps_per_sample) + 1   # samples between Python's looks
+        recorder = _Recorder(self, n_samples, t_record, ring=0 if keep else 2 * (block + chunk) + 1)
         kern = self.kernel
         kern.load_profile(profile)
         kern.start_run(recorder.buffer, n_skip, n_samples, recorder.n_force_rows, dt)
-        blocks = _Blocks(on_block, max(1, int(round(block_s * self.opt.fs))), n_samples)
+        blocks = _Blocks(on_block, block, n_samples)
         with _RUN_LOCK:   # the control callback is global: one run at a time in a process
             try:
                 with kern.running(self.model, self.data):
                     self._integrate(n_total, recorder, blocks)
             except SimulationError as e:
-                e.result = recorder.result()
+                blocks.send(recorder, last=True)
+                e.result = recorder.result() if keep else recorder.result(recorder.filled, recorder.filled)
                 raise
         self._check_stable(self.data)
-        return recorder.result()
+        return recorder.result() if keep else recorder.result(recorder.filled, recorder.filled)
 
     def _start(self, profile: SpeedProfile, steady: bool):
         """MuJoCo's data reset to the initial state at the profile's first instant."""
@@ -341,8 +347,7 @@ class Simulation:
         bearings, streams the new samples and shows progress."""
         m, d, kern = self.model, self.data, self.kernel
         bar = _Progress(self.opt.progress, n_total)
-        every = CONTACT_CHECK_EVERY_S if self.studies_touchdown else CHECK_EVERY_S
-        chunk = max(1, round(every / m.opt.timestep))   # steps between Python's checks
+        chunk = self._check_every()
         report = max(chunk, round(0.2 / m.opt.timestep))   # steps between updates of the progress bar
         centre = d.qpos[self.qadr:self.qadr + 3]
         lim = 10 * self.machine["amb"]["gap"]
@@ -364,6 +369,11 @@ class Simulation:
                     bar.update(step)
         finally:
             bar.close()
+
+    def _check_every(self) -> int:
+        """Steps between Python's checks of a run."""
+        every = CONTACT_CHECK_EVERY_S if self.studies_touchdown else CHECK_EVERY_S
+        return max(1, round(every / self.model.opt.timestep))
 
     def _check_calls(self, step: int):
         calls = self.kernel.calls
@@ -392,8 +402,7 @@ class Simulation:
     def _stop_at_touchdown(self, recorder, event: TouchdownEvent):
         """A run that does not study touchdown ends at the first contact, its record cut there."""
         t = event.time_s
-        kept = int(np.searchsorted(recorder.t[:recorder.filled], t, side="right"))   # the samples up to t
-        recorder.filled = min(recorder.filled, kept)
+        recorder.filled = min(recorder.filled, recorder.samples_until(t))
         raise SimulationError(
             f"touchdown at t = {t:.4f} s on backup bearing {event.bearing} at {event.angle_deg:.0f} deg (radius "
             f"{event.radius_m * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um); add the effect "
@@ -425,11 +434,12 @@ class Simulation:
 
 
 class _Recorder:
-    """The record's channels: one buffer the kernel fills at each sample instant."""
+    """The record's channels: one buffer the kernel fills at each sample instant, the whole
+    record (kept) or a ring of ``ring`` samples that the blocks are taken from (streamed)."""
 
-    def __init__(self, sim: Simulation, n: int, t_record: float):
+    def __init__(self, sim: Simulation, n: int, t_record: float, ring: int = 0):
         self.sim, self.n_samples, self.filled = sim, n, 0   # samples wanted, and filled so far
-        self.t = t_record + np.arange(n) / sim.opt.fs
+        self.t_record, self.fs = t_record, sim.opt.fs
         self.force_columns = {}
         rows = 0
         if sim.opt.record_forces:
@@ -439,15 +449,27 @@ class _Recorder:
                         self.force_columns[f"force.{e.name}.{p}.{a}"] = len(REC_FIXED) + 3 * rows + "xyz".index(a)
                     rows += 1
         self.n_force_rows = rows
-        self.buffer = np.zeros((len(REC_FIXED) + 3 * rows, n))
-        self.events: list[TouchdownEvent] = []
+        self.kept = not ring or ring >= n
+        self.buffer = np.zeros((len(REC_FIXED) + 3 * rows, n if self.kept else ring))   # the kernel writes
+        self.events: list[TouchdownEvent] = []                                        # sample i at i % width
         self.touched = [False, False]
 
-    def result(self) -> Result:
-        n = self.filled
-        channels = {k: self.buffer[r, :n] for r, k in enumerate(REC_FIXED)}
-        channels.update({k: self.buffer[r, :n] for k, r in self.force_columns.items()})
-        channels["keyphasor"] = keyphasor_from_angle(channels["theta"])
+    def samples_until(self, t: float) -> int:
+        """How many samples the record has at times <= t."""
+        return int(np.clip(math.floor((t - self.t_record) * self.fs * (1 + 1e-12)) + 1, 0, self.n_samples))
+
+    def result(self, i0: int = 0, i1: int | None = None) -> Result:
+        """Samples i0 to i1 (default: all so far); streamed, only those still in the ring."""
+        i1 = self.filled if i1 is None else i1
+        cols = np.arange(i0, i1) % self.buffer.shape[1] if not self.kept else slice(i0, i1)
+        channels = {k: self.buffer[r, cols] for r, k in enumerate(REC_FIXED)}
+        channels.update({k: self.buffer[r, cols] for k, r in self.force_columns.items()})
+        theta = channels["theta"]
+        if i0 > 0 and len(theta):   # a pulse at the block's first sample needs the sample before it
+            before = self.buffer[REC_FIXED.index("theta"), (i0 - 1) % self.buffer.shape[1]]
+            channels["keyphasor"] = keyphasor_from_angle(np.concatenate([[before], theta]))[1:]
+        else:
+            channels["keyphasor"] = keyphasor_from_angle(theta)
         sim = self.sim
         meta = {"machine": sim.machine.source,
                 "effects": {k: dict(v.p) for k, v in sim.effects.items()
@@ -455,21 +477,23 @@ class _Recorder:
                 "fs": sim.opt.fs, "dt": sim.model.opt.timestep, "controller": sim.opt.controller,
                 "start": sim.start_note, "compiled": sim.kernel.compiled,
                 "interpreted_because": sim.kernel.why_interpreted,
-                "complete": n == self.n_samples}
-        return Result(self.t[:n], channels, meta, list(self.events))
+                "complete": self.filled == self.n_samples}
+        return Result(self.t_record + np.arange(i0, i1) / self.fs, channels, meta, list(self.events))
 
 
 class _Blocks:
     """Hands each new block of samples (every ``size`` samples, and the last) to
-    ``on_block(result so far, i0, i1)``, for live streaming."""
+    ``on_block(result, i0, i1)``: the record so far when it is kept, the block's own samples
+    when it is streamed."""
 
     def __init__(self, on_block, size: int, n_samples: int):
         self.on_block, self.size, self.n_samples, self.sent = on_block, size, n_samples, 0
 
-    def send(self, recorder: _Recorder):
+    def send(self, recorder: _Recorder, last: bool = False):
         i = recorder.filled
-        if self.on_block is not None and (i - self.sent >= self.size or (i == self.n_samples and self.sent < i)):
-            self.on_block(recorder.result(), self.sent, i)
+        due = i - self.sent >= self.size or ((last or i == self.n_samples) and self.sent < i)
+        if self.on_block is not None and due:
+            self.on_block(recorder.result() if recorder.kept else recorder.result(self.sent, i), self.sent, i)
             self.sent = i
 
 
@@ -495,14 +519,15 @@ class _Progress:
 
 
 def simulate(machine, effects=(), rpm=2000.0, duration=1.0, rpm_end=None, settle=3.0,
-             options: Options | None = None, on_block=None) -> Result:
+             options: Options | None = None, on_block=None, keep: bool = True) -> Result:
     """Run the spindle at constant ``rpm`` (or a ramp to ``rpm_end``) and record ``duration`` s
-    after ``settle`` s of settling. Record time starts at 0 with the rotor angle at 0."""
+    after ``settle`` s of settling. Record time starts at 0 with the rotor angle at 0.
+    ``on_block``, ``keep``: see Simulation.run (keep=False streams the record to on_block)."""
     sim = Simulation(machine, effects, options)
     if rpm_end is None or rpm_end == rpm:
         prof = SpeedProfile.constant(machine, rpm, duration, settle)
     else:
         prof = SpeedProfile.ramp(machine, rpm, rpm_end, duration, settle)
-    res = sim.run(prof, t_record=0.0, on_block=on_block)
+    res = sim.run(prof, t_record=0.0, on_block=on_block, keep=keep)
     res.meta.update({"rpm": rpm, "rpm_end": rpm_end, "duration": duration, "settle": settle})
     return res

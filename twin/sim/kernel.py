@@ -406,13 +406,14 @@ def _record(x, F, DX, I, record, step):
     i = I[I_IREC]
     if step < I[I_SKIP] or (step - I[I_SKIP]) % I[I_SAMPLE] != 0 or i >= I[I_NREC]:
         return
+    j = i % record.shape[1]   # the whole record, or a ring the engine streams from
     for r in range(4):
-        record[r, i] = DX[READ + r]
-    record[4, i] = x[OMEGA] * 30 / math.pi
-    record[5, i] = x[SLIP_HZ]
-    record[6, i] = x[THETA]
+        record[r, j] = DX[READ + r]
+    record[4, j] = x[OMEGA] * 30 / math.pi
+    record[5, j] = x[SLIP_HZ]
+    record[6, j] = x[THETA]
     for r in range(I[I_NROWS]):
-        record[7 + 3 * r, i], record[8 + 3 * r, i], record[9 + 3 * r, i] = F[r, 1], F[r, 2], F[r, 3]
+        record[7 + 3 * r, j], record[8 + 3 * r, j], record[9 + 3 * r, j] = F[r, 1], F[r, 2], F[r, 3]
     I[I_IREC] = i + 1
 
 
@@ -523,8 +524,10 @@ def _source_fingerprint(laws) -> str:
     import hashlib
 
     h = hashlib.sha1(f"{numba.__version__} {mujoco.__version__}".encode())
+    package = Path(__file__).resolve().parents[1]
     for f in sorted(_reached_files([fn for _, fn in laws] + [stage])):
-        h.update(str(f).encode())
+        # twin's own files by their place in the package: another checkout of the same sources shares the cache
+        h.update(str(f.relative_to(package.parent) if f.is_relative_to(package) else f).encode())
         h.update(f.read_bytes())
     return h.hexdigest()
 
@@ -849,10 +852,16 @@ class _Composition:
         where = cache_dir()
         cacheable = where is not None and all(_importable(fn) for _, fn in laws)
         src = composition_source(calls, laws, True, offsets, cacheable)
-        if cacheable:
-            import hashlib
-            key = hashlib.sha1((src + _source_fingerprint(laws)).encode()).hexdigest()[:20]
-            path, kept = where / f"laws_{key}.py", where / f"laws_{key}.native"
+        if not cacheable:
+            ns = {f"law_{k}": fn for k, (_, fn) in enumerate(laws)}
+            exec(compile(src, "<twin laws>", "exec"), ns)
+            self.stage, self.callback = ns["stage"], ns["callback"]
+            self.c_callback = self.callback.ctypes
+            return
+        import hashlib
+        key = hashlib.sha1((src + _source_fingerprint(laws)).encode()).hexdigest()[:20]
+        path, kept = where / f"laws_{key}.py", where / f"laws_{key}.native"
+        with _one_at_a_time(where / f"laws_{key}.lock"):   # another process compiling it: wait, then link it
             address = native.load(kept) if kept.exists() else None
             if address is not None:
                 self.c_callback = _C_CALLBACK(address)
@@ -865,14 +874,28 @@ class _Composition:
             mod = importlib.util.module_from_spec(spec)
             sys.modules[name] = mod
             spec.loader.exec_module(mod)
-            ns = vars(mod)
-        else:
-            ns = {f"law_{k}": fn for k, (_, fn) in enumerate(laws)}
-            exec(compile(src, "<twin laws>", "exec"), ns)
-        self.stage, self.callback = ns["stage"], ns["callback"]
-        self.c_callback = self.callback.ctypes
-        if cacheable and not kept.exists():
-            native.save(kept, self.callback)
+            self.stage, self.callback = mod.stage, mod.callback
+            self.c_callback = self.callback.ctypes
+            if not kept.exists():
+                native.save(kept, self.callback)
+
+
+@contextmanager
+def _one_at_a_time(lock: Path):
+    """An exclusive lock on a file for the block (POSIX; elsewhere none): processes that build
+    the same composition at once (test workers, batch workers) compile it once."""
+    try:
+        import fcntl
+        f = open(lock, "a")
+    except (ImportError, OSError):
+        yield
+        return
+    with f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def _which_law_fails(laws) -> str:
