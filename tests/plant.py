@@ -26,7 +26,8 @@ def machine_values(path=REFERENCE) -> dict:
 @numba.njit(cache=True)
 def _rate(s, th, wr, al, extra, p, ds):
     """ds/dt. p: z_b1 z_b2 z_s1 z_s2 z_m, k_s k_i, K_x1 K_y1 K_x2 K_y2, K_t 1/T_i T_d tau_d,
-    m J_t J_p, (z, Re U, Im U) x 2, k_pull, field angle, slip angle rate (rad/s)."""
+    m J_t J_p, (z, Re U, Im U) x 2, k_pull, field angle, slip angle rate (rad/s), Re g, Im g
+    (the pull's factor: the force k (u . d) u turned and scaled by g)."""
     zb, zs = (p[0], p[1]), (p[2], p[3])
     k_s, k_i, K_t, inv_ti, t_d, tau_d = p[5], p[6], p[11], p[12], p[13], p[14]
     m, J_t, J_p = p[15], p[16], p[17]
@@ -82,7 +83,8 @@ def _integrate(grid_t, theta, omega, alpha, extra, p, every, settle_steps):
                 th_s = p[25] + theta[g] + p[26] * grid_t[g]
                 ux, uy = math.cos(th_s), math.sin(th_s)
                 d = ux * (x[0] + z_m * x[2]) + uy * (x[1] + z_m * x[3])
-                for c, u in ((0, ux), (1, uy)):
+                gr, gi = p[27], p[28]
+                for c, u in ((0, ux * gr - uy * gi), (1, uy * gr + ux * gi)):   # g (u_x + j u_y)
                     Q[c] += k_pull * d * u
                     Q[2 + c] += z_m * k_pull * d * u
             wr = omega[g]
@@ -97,12 +99,13 @@ def _integrate(grid_t, theta, omega, alpha, extra, p, every, settle_steps):
 
 
 def record(fs, duration, theta, omega, alpha, *, m=None, unbalance_scale=1.0, k_pull=0.0, field_angle=0.0,
-           slip_hz=0.0, gain_factors=(1, 1, 1, 1), runout=None, substeps=4, settle=3.0):
+           slip_hz=0.0, pull_factor=1.0, gain_factors=(1, 1, 1, 1), runout=None, substeps=4, settle=3.0):
     """Probe readings (4, N), m, sampled at fs (Hz) over [0, duration) s, for a rotor angle
     theta(t) (rad), speed omega(t) (rad/s) and acceleration alpha(t) (rad/s^2), vectorised
     callables valid from -settle on. k_pull: pull stiffness, N/m (k_m times the scale), its
-    axis at field_angle + theta + pi slip_hz t. runout(theta) -> (4, len) additions to the
-    readings, m. ``substeps`` RK4 steps per sample."""
+    axis at field_angle + theta + pi slip_hz t; pull_factor (complex) turns and scales its
+    force (rotor-cage currents: 1/(1 + j 2 pi f_slip tau_r)). runout(theta) -> (4, len)
+    additions to the readings, m. ``substeps`` RK4 steps per sample."""
     m = m or machine_values()
     r, g, a, c = m["rotor"], m["geometry"], m["amb"], m["controller"]
     k_s = 4 * a["magnet_gain"] * a["bias_current"] ** 2 / a["gap"] ** 3
@@ -114,7 +117,8 @@ def record(fs, duration, theta, omega, alpha, *, m=None, unbalance_scale=1.0, k_
                   *(c["amplifier_gain"] * c["gain"] * np.asarray(gain_factors, float)),
                   c["sensor_gain"], 1 / c["reset_time"], c["prediction_time"], c["derivative_time_constant"],
                   r["mass"], r["J_transverse"], r["J_polar"], u["plane1_z"], U1.real, U1.imag,
-                  u["plane2_z"], U2.real, U2.imag, k_pull, field_angle, math.pi * slip_hz])
+                  u["plane2_z"], U2.real, U2.imag, k_pull, field_angle, math.pi * slip_hz,
+                  complex(pull_factor).real, complex(pull_factor).imag])
     h = 1.0 / (fs * substeps)
     settle_steps = int(round(settle / h))
     n = int(round(duration * fs))

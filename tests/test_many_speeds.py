@@ -101,3 +101,31 @@ def test_ramp_windows_hold_the_independent_plant(tmp_path):
     assert error < 0.5 * quasi_steady_share(eta)
     wrong = machine.with_effects({"anisotropy": {"delta1": 0.08, "delta2": -0.05}})
     assert ramp.nrmse(wrong, ["anisotropy"]) > 3 * error      # and it sees a 20% error of delta1
+
+
+@pytest.mark.slow
+def test_an_attenuated_pull_at_two_speeds_is_the_rotor_cage(tmp_path):
+    """The plant's pull turned and weakened by 1/(1 + j 2 pi f_slip tau) (Arkkio), at two
+    speeds with two slips: the joint verdict is exactly ump_eddy, tau within 20%."""
+    import plant
+    from twin.core.units import RPM
+
+    machine = Machine.reference()
+    tau, scale, field_angle = 0.2, 1.5, 1.0
+    records = []
+    for i, (rpm, slip) in enumerate(((1800.0, 0.5), (2600.0, 1.0))):
+        w = rpm * RPM
+        readings = plant.record(5000.0, 3.0, lambda t: w * t, lambda t: np.full_like(t, w), lambda t: np.zeros_like(t),
+                                k_pull=scale * machine.k_m, field_angle=field_angle, slip_hz=slip,
+                                pull_factor=1 / complex(1, 2 * math.pi * slip * tau))
+        n = readings.shape[1]
+        t = np.arange(n) / 5000.0
+        readings = readings + 0.3e-6 * np.random.default_rng(i + 1).standard_normal(readings.shape)
+        path = tmp_path / f"eddy{rpm:.0f}.csv"
+        plant.write_csv(path, t, readings, np.full(n, rpm), np.full(n, slip), plant.keyphasor(w * t))
+        records.append(measurement.read(path, machine))
+    d = diagnose_records(records, machine, [])
+    assert d.verdict == ["ump_eddy"]
+    assert d.fitted["ump_eddy"]["tau"] == pytest.approx(tau, rel=0.2)
+    assert d.fitted["ump"]["scale"] == pytest.approx(scale, rel=0.1)
+    assert all(r.nrmse_after < 1.25 * r.noise_floor_nrmse for r in d.records)
