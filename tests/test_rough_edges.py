@@ -257,3 +257,36 @@ def test_the_viewers_spectrum_labels_never_overlap_and_its_scales_are_the_datas(
     res = {"speed_rpm": np.full(10, 2304.0), "slip_hz": np.full(10, 0.068)}
     (s_lo, s_hi), (f_lo, f_hi) = operating_ranges(res)
     assert s_lo < 2304 < s_hi and s_hi - s_lo > 100 and f_lo == 0 and f_hi == pytest.approx(0.102)
+
+
+def test_a_viewer_that_stops_answering_ends_the_streaming_not_the_run(capsys, tmp_path, monkeypatch):
+    """Something listens at the port but speaks no gRPC: the check before the run passes, the
+    blocks cannot be delivered, the run goes on and writes its outputs, and one line says it."""
+    import threading
+    from twin.io import recording
+    monkeypatch.setattr(recording, "STREAM_TIMEOUT_S", 0.5)
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    stop = threading.Event()
+
+    def accept_and_drop():
+        server.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+                conn.close()
+            except OSError:
+                pass
+    thread = threading.Thread(target=accept_and_drop, daemon=True)
+    thread.start()
+    try:
+        url = f"rerun+http://127.0.0.1:{server.getsockname()[1]}/proxy"
+        out = tmp_path / "m.csv"
+        one_line(capsys, SIM + ["--connect", url, "--out", str(out)], f"the viewer at {url} stopped answering",
+                 "the outputs were written")
+        assert len(measurement.read(out)) == 500
+    finally:
+        stop.set()
+        thread.join()
+        server.close()
