@@ -129,3 +129,30 @@ def test_an_attenuated_pull_at_two_speeds_is_the_rotor_cage(tmp_path):
     assert d.fitted["ump_eddy"]["tau"] == pytest.approx(tau, rel=0.2)
     assert d.fitted["ump"]["scale"] == pytest.approx(scale, rel=0.1)
     assert all(r.nrmse_after < 1.25 * r.noise_floor_nrmse for r in d.records)
+
+
+@pytest.mark.slow
+def test_a_ramp_is_diagnosed_on_quasi_steady_windows(tmp_path):
+    """A spin-down of the plant with anisotropy, 3000 -> 2000 rpm in 3 s, diagnosed on the
+    harmonic windows: exactly anisotropy, delta within 2% of the truth, the error at the
+    noise floor, and MuJoCo runs of the final model agree."""
+    import plant
+    from twin.core.units import RPM
+
+    fs, duration, w0 = 5000.0, 3.0, 3000 * RPM
+    alpha = -1000 * RPM / duration
+    theta = lambda t: w0 * t + 0.5 * alpha * t * t
+    readings = plant.record(fs, duration, theta, lambda t: w0 + alpha * t, lambda t: np.full_like(t, alpha),
+                            gain_factors=(0.9, 1.1, 1.05, 0.95), settle=1.0)
+    readings = readings + 0.3e-6 * np.random.default_rng(4).standard_normal(readings.shape)
+    t = np.arange(readings.shape[1]) / fs
+    path = tmp_path / "spin_down.csv"
+    plant.write_csv(path, t, readings, (w0 + alpha * t) / RPM, np.full_like(t, 0.05), plant.keyphasor(theta(t)))
+    machine = Machine.reference()
+    d = diagnose(measurement.read(path, machine), machine, [], ramp_windows=True)
+    assert d.engine == "harmonic windows"
+    assert d.verdict == ["anisotropy"]
+    assert d.fitted["anisotropy"]["delta1"] == pytest.approx(0.1, rel=0.02)
+    assert d.fitted["anisotropy"]["delta2"] == pytest.approx(-0.05, rel=0.02)
+    assert d.nrmse_after < 1.25 * d.noise_floor_nrmse
+    assert d.nrmse_by_runs < 1.25 * d.noise_floor_nrmse

@@ -100,6 +100,16 @@ class Evaluators:
             self._time_domain = TimeDomainEvaluator(self.meas, window=self.window)
         return self._time_domain
 
+    def check_by_runs(self) -> Evaluator | None:
+        """A time-domain evaluator of the whole record when models with a harmonic form are
+        held against it only approximately (a ramp on quasi-steady windows): MuJoCo runs
+        remain the check of the final model. None otherwise."""
+        if self._ramp is None:
+            return None
+        if self._whole_record_time_domain is None:
+            self._whole_record_time_domain = TimeDomainEvaluator(self.meas)
+        return self._whole_record_time_domain
+
     def covers_record(self, evaluator: Evaluator) -> bool:
         """Whether ``evaluator`` holds its model against the whole record (not a stretch)."""
         return evaluator.meas is self.meas

@@ -112,6 +112,7 @@ class Diagnosis:
     variants: list[Variant] = field(default_factory=list, repr=False, compare=False)
     evaluators: Evaluators | None = field(default=None, repr=False, compare=False)
     records: list[RecordFit] = field(default_factory=list)   # several records diagnosed together: each one's figures
+    nrmse_by_runs: float | None = None   # ramps fitted on quasi-steady windows: the final model's NRMSE by MuJoCo runs
 
     def empty_verdict(self) -> str:
         """The verdict line when nothing significant is missing: "down to the noise" only
@@ -151,7 +152,8 @@ class Diagnosis:
                 "residual_white": self.residual_white, "residual_left": self.residual_left,
                 "balancing": None if self.balancing is None else {f"plane{b.plane}": b.to_dict()
                                                                   for b in self.balancing}} \
-            | ({"records": [r.to_dict() for r in self.records]} if self.records else {})
+            | ({"records": [r.to_dict() for r in self.records]} if self.records else {}) \
+            | ({"nrmse_by_runs": self.nrmse_by_runs} if self.nrmse_by_runs is not None else {})
 
     def format(self) -> str:
         measurement = ", ".join(map(str, self.measurement)) if self.records else self.measurement
@@ -165,6 +167,9 @@ class Diagnosis:
              f"{'candidate':<12} {'NRMSE':>8}  {'signif.':<7}  parameters",
              *[c.format() for c in self.candidates],
              ""]
+        if self.nrmse_by_runs is not None:
+            L.append(f"check         the final model by MuJoCo runs over the ramp: NRMSE {self.nrmse_by_runs:.4f} "
+                     "(the fit ran on quasi-steady windows)")
         if self.verdict:
             L.append(f"verdict       {', '.join(self.verdict)}   (NRMSE {self.nrmse:.4f} -> {self.nrmse_after:.4f})")
             L.append(f"evidence      {self.candidate(self.verdict[0]).evidence}")

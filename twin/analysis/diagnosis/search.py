@@ -79,7 +79,8 @@ def diagnose_records(records, machine, model_names=None, max_effects: int = 3, p
         variants=[] if joint else variants(problem, baseline, found.first_round),
         evaluators=None if joint else problem.evaluators,
         records=(record_fits(problem, given_per_record, record_sse(problem, final.machine, final.names, final.shift))
-                 if joint else []))
+                 if joint else []),
+        nrmse_by_runs=checked_by_runs(problem, final.machine, final.names))
 
 
 def untested(skipped, verdict: list[str]) -> list[str]:
@@ -95,6 +96,19 @@ def untested(skipped, verdict: list[str]) -> list[str]:
                 f"or already modelled; a record of at least {need:.1f} s would test them"]
     return [f"not tested: {names} (the record is too short for them): nothing significant is missing among the "
             f"effects that were fitted; a record of at least {need:.1f} s would test the others"]
+
+
+def checked_by_runs(problem, machine, names) -> float | None:
+    """The final model's NRMSE by MuJoCo runs over the records fitted on quasi-steady
+    windows (ramps), each aligned by runs; None when none was."""
+    sse, power = 0.0, 0.0
+    for part in problem.parts:
+        runs = part.evaluators.check_by_runs()
+        if runs is not None:
+            runs.align(machine, names)
+            sse += float(np.sum(runs.sse(machine, names)))
+            power += runs.measured_power
+    return math.sqrt(max(sse, 0.0) / power) if power else None
 
 
 def given_sse(problem) -> float:
