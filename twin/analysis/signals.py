@@ -225,6 +225,18 @@ WHITE_P = 1e-3                # false-alarm probability of the whiteness test, w
 WHITE_BANDS = 16              # bands of the test for colour, equal in width up to Nyquist
 
 
+def line_frequency(x: np.ndarray, fs: float, near_hz: float, width_hz: float) -> float:
+    """The frequency, Hz, of the largest line of ``x`` within ``width_hz`` of ``near_hz``:
+    the peak of its whole-record Hann spectrum, zero-padded 4x (a Welch bin only says
+    where to look)."""
+    n = len(x)
+    nfft = 4 * int(2 ** np.ceil(np.log2(n)))
+    f = np.fft.rfftfreq(nfft, 1 / fs)
+    amplitude = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(n), nfft))
+    near = np.abs(f - near_hz) <= width_hz
+    return float(f[near][np.argmax(amplitude[near])]) if np.any(near) else near_hz
+
+
 def whiteness(residual: np.ndarray, fs: float) -> tuple[bool, str]:
     """Is the residual (4, N) white noise? Its Welch spectrum (Hann, segments apart, so K
     segments give each bin chi-square with 2K degrees of freedom about its level) against
@@ -245,8 +257,8 @@ def whiteness(residual: np.ndarray, fs: float) -> tuple[bool, str]:
     top = chi2.isf(WHITE_P / ratio.size, 2 * k) / (2 * k)
     if np.any(ratio > top):
         c, i = np.unravel_index(np.argmax(ratio), ratio.shape)
-        return False, (f"a line at {f[i]:.3f} Hz ({CHANNELS[c]}, {10 * np.log10(ratio[c, i]):.0f} dB above the "
-                       "noise floor)")
+        return False, (f"a line at {line_frequency(residual[c], fs, f[i], fs / nper):.3f} Hz ({CHANNELS[c]}, "
+                       f"{10 * np.log10(ratio[c, i]):.0f} dB above the noise floor)")
     edges = np.linspace(0, len(f), WHITE_BANDS + 1).astype(int)
     bands = np.column_stack([ratio[:, a:b].mean(axis=1) for a, b in zip(edges[:-1], edges[1:])])
     bands = bands / np.median(bands, axis=1, keepdims=True)

@@ -151,7 +151,8 @@ def alternatives(problem: Problem, verdict: list[str], chosen: dict[str, dict], 
             "of the 1X response cannot be told from 1X runout. The verdict names the unbalance, the least-known "
             f"number of any machine. {separate} (the unbalance response follows the speed squared through the "
             "bearings' response, runout stays the same), and so would a slow-roll record (runout reads at a few "
-            "hundred rpm, unbalance does not)"]
+            "hundred rpm, unbalance does not). At one speed it can also be an error of the machine file's rotor, "
+            "bearing or controller data, which changes the 1X response as a balance state does"]
 
 
 def speeds_held(problem) -> tuple[str, str]:

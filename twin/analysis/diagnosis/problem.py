@@ -19,6 +19,7 @@ from twin.analysis.evaluate import Evaluators
 from twin.analysis.evaluator import Evaluator
 from twin.analysis.joint_evaluator import JointEvaluator
 from twin.analysis.ramp_evaluator import RampEvaluator
+from twin.core.catalogue import load_entry_points
 from twin.core.errors import RecordTooShort
 from twin.effects import ALWAYS_ON, REGISTRY, Effect, lookup
 
@@ -264,7 +265,9 @@ class SkippedEffect:
 def candidates_for(model_names) -> list[str]:
     """The catalogue effects with fitted parameters that the model lacks, and the always-on
     ones that have fitted parameters (the unbalance: the model has it, but only at the
-    machine file's balance state, the least-known number of any machine)."""
+    machine file's balance state, the least-known number of any machine). Installed
+    packages' effects (the ``twin.effects`` entry points) are candidates too."""
+    load_entry_points()
     have = set(model_names) - set(ALWAYS_ON)
     return [n for n, cls in REGISTRY.items() if n not in have and cls.kind != "contact"
             and any(p.fit for p in cls.params.values())]
