@@ -7,20 +7,23 @@ amplitude peak that stands out of its neighbourhood and comes with a phase swing
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from twin.analysis.signals import CHANNELS
+from twin.analysis.slow_roll import UNBALANCE_NOTE, acceleration
 
 PROMINENCE = 0.03    # a peak stands this fraction above the lower of its two flanks,
 SWING_DEG = 10.0     # the phase lag swings at least this much across it,
 FLANK = 0.08         # flanks at +-8 % of the peak's speed, and it is the largest between them
 
 
-def track(meas, revs: int = 4) -> dict:
+def track(meas, revs: int = 4, slow_roll=None) -> dict:
     """1X against speed: {"speed_rpm", and per channel "amplitude_pkpk_m", "phase_lag_deg",
-    "re_m", "im_m"}, sorted by speed."""
+    "re_m", "im_m"}, sorted by speed. ``slow_roll`` (twin.analysis.slow_roll.SlowRoll): each
+    point loses the slow roll's runout as it reads at the point's speed, given per channel
+    as "slow_roll_re_m", "slow_roll_im_m"."""
     th = meas["theta"]
     k = np.floor((th - th[0]) / (2 * np.pi) / revs).astype(int)
     edges = np.concatenate([[0], np.nonzero(np.diff(k))[0] + 1, [len(th)]])
@@ -29,13 +32,21 @@ def track(meas, revs: int = 4) -> dict:
     order = np.argsort(sp)
     out = {"speed_rpm": sp[order]}
     e = np.exp(-1j * th)
-    for c in CHANNELS:
+    runout = None
+    if slow_roll is not None:            # (points, 4), each at its speed and the ramp's acceleration there
+        alpha = acceleration(sp, 0.5 * (meas.t[starts] + meas.t[stops - 1]))
+        runout = slow_roll.carried(sp[order], alpha[order])
+    for i, c in enumerate(CHANNELS):
         z = meas[c] * e
         cs = np.concatenate([[0], np.cumsum(z)])
         X = 2 * (cs[stops] - cs[starts]) / (stops - starts)
         X = X[order]
+        if runout is not None:
+            X = X - runout[:, i]
         lag = np.degrees(np.unwrap(-np.angle(X)))
         out[c] = {"amplitude_pkpk_m": 2 * np.abs(X), "phase_lag_deg": lag, "re_m": X.real, "im_m": X.imag}
+        if runout is not None:
+            out[c].update(slow_roll_re_m=runout[:, i].real, slow_roll_im_m=runout[:, i].imag)
     return out
 
 
@@ -93,6 +104,8 @@ class Bode:
     revolutions_per_point: int
     critical_peaks: dict[str, list[CriticalSpeed]]
     track: dict                 # "speed_rpm" and per channel the track() columns, as lists
+    slow_roll: dict | None = None                # the slow roll subtracted (twin.analysis.slow_roll), if any
+    slow_roll_lines: list[str] = field(default_factory=list, repr=False, compare=False)
 
     @property
     def critical_speeds_rpm(self) -> dict[str, list[float]]:
@@ -102,26 +115,49 @@ class Bode:
         return {"measurement": self.measurement, "revolutions_per_point": self.revolutions_per_point,
                 "critical_speeds_rpm": self.critical_speeds_rpm,
                 "critical_peaks": {c: [p.to_dict() for p in v] for c, v in self.critical_peaks.items()},
-                "bode": self.track}
+                "bode": self.track, "slow_roll": self.slow_roll}
 
     def format(self) -> str:
         sp = self.track["speed_rpm"]
         L = [f"measurement  {self.measurement}",
-             f"1X tracked   {len(sp)} points, {min(sp):.0f} - {max(sp):.0f} rpm, {self.revolutions_per_point} rev each",
+             f"1X tracked   {len(sp)} points, {min(sp):.0f} - {max(sp):.0f} rpm, {self.revolutions_per_point} rev each"
+             + (", slow-roll compensated" if self.slow_roll else ""),
+             *self.slow_roll_lines,
              "critical speeds (amplitude peak with phase swing), rpm:"]
         for c, v in self.critical_peaks.items():
             L.append(f"  {c:<3} " + (", ".join(p.format() for p in v) if v else "none"))
         return "\n".join(L)
 
 
-def bode(meas, revs: int = 4) -> Bode:
-    """The Bode report of ``twin bode``."""
-    tr = track(meas, revs)
+def bode(meas, revs: int = 4, slow_roll=None) -> Bode:
+    """The Bode report of ``twin bode``; ``slow_roll``: compensated (``track``)."""
+    tr = track(meas, revs, slow_roll)
     peaks = {c: critical_peaks(tr["speed_rpm"], tr[c]["amplitude_pkpk_m"], tr[c]["phase_lag_deg"])
              for c in CHANNELS}
+    report, lines = None, []
+    if slow_roll is not None:
+        report, lines = slow_roll_summary(slow_roll, tr["speed_rpm"])
     return Bode(measurement=meas.meta.get("source"), revolutions_per_point=revs, critical_peaks=peaks,
                 track={"speed_rpm": tr["speed_rpm"].tolist(),
-                       **{c: {k: v.tolist() for k, v in tr[c].items()} for c in CHANNELS}})
+                       **{c: {k: v.tolist() for k, v in tr[c].items()} for c in CHANNELS}},
+                slow_roll=report, slow_roll_lines=lines)
+
+
+def slow_roll_summary(sr, speed_rpm) -> tuple[dict, list[str]]:
+    """The JSON's ``slow_roll`` and its lines: the slow roll, and per channel the largest
+    vector subtracted along the track and the largest share a wholly wrong balance state
+    would leave (the model's slow-roll unbalance response carried as the runout is)."""
+    sub, unb = np.abs(sr.carried(speed_rpm)), np.abs(sr.unbalance_carried(speed_rpm))
+    per = {}
+    lines = [*sr.format_lines(), "  along the track (pk-pk um)  largest subtracted     unbalance share*"]
+    for i, c in enumerate(CHANNELS):
+        k, u = int(np.argmax(sub[:, i])), int(np.argmax(unb[:, i]))
+        per[c] = {"max_pkpk_m": float(2 * sub[k, i]), "max_at_rpm": float(speed_rpm[k]),
+                  "unbalance_carried_max_pkpk_m": float(2 * unb[u, i]), "unbalance_carried_at_rpm": float(speed_rpm[u])}
+        lines.append(f"  {c:<4}                        {2 * sub[k, i] * 1e6:7.3f} at {speed_rpm[k]:5.0f}    "
+                     f"{2 * unb[u, i] * 1e6:7.3f} at {speed_rpm[u]:5.0f}")
+    lines.append(UNBALANCE_NOTE)
+    return {"applied": True, **sr.to_dict(), "subtracted": per}, lines
 
 
 def linear_bode_peaks(machine, effects: dict, channel: str, rpm=None) -> list[float]:

@@ -9,6 +9,7 @@ from twin.analysis import signals as analysis
 from twin.analysis.currents import current_comparison, format_currents
 from twin.analysis.evaluate import evaluator_for, is_steady
 from twin.analysis.signals import CHANNELS
+from twin.analysis.slow_roll import UNBALANCE_NOTE
 from twin.core.catalogue import ALWAYS_ON
 from twin.core.result import Result
 
@@ -123,6 +124,8 @@ class Comparison:
     worst_stretches: list[dict]
     model: Result = field(repr=False, compare=False)
     currents: dict | None = None      # measured and model coil currents, when the record has them
+    slow_roll: dict | None = None     # the slow roll and the vectors taken from the 1X (twin.analysis.slow_roll)
+    slow_roll_lines: list[str] = field(default_factory=list, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         return {"measurement": self.measurement, "model_effects": list(self.model_effects), "engine": self.engine,
@@ -133,7 +136,8 @@ class Comparison:
                 "noise_rms_m": self.noise_rms_m, "one_x": self.one_x, "beat": self.beat,
                 "angle_alignment": self.angle_alignment, "residual_lines": self.residual_lines,
                 "worst_stretches": self.worst_stretches,
-                **({"currents": self.currents} if self.currents is not None else {})}
+                **({"currents": self.currents} if self.currents is not None else {}),
+                "slow_roll": self.slow_roll}
 
     def format(self) -> str:
         um = 1e6
@@ -145,11 +149,14 @@ class Comparison:
              "             " + "  ".join(f"{c} {v:.4f}" for c, v in self.nrmse_channels.items()),
              "",
              "1X (pk-pk um, lag deg)   measured          model"
-             + ("" if self.phases_referenced else "   (phases not referenced: the file has no keyphasor)"),
+             + ("" if self.phases_referenced else "   (phases not referenced: the file has no keyphasor)")
+             + ("   (slow-roll compensated)" if self.slow_roll else ""),
              ]
         for c, v in self.one_x.items():
             L.append(f"  {c:<4}                  {v['measured_pkpk_m'] * um:7.2f} {v['measured_lag_deg']:6.1f}   "
                      f"{v['model_pkpk_m'] * um:7.2f} {v['model_lag_deg']:6.1f}")
+        if self.slow_roll:
+            L += ["", *self.slow_roll_lines]
         L.append("")
         L.append("beat (Hz, depth)         measured          model")
         for c, v in self.beat.items():
@@ -170,8 +177,10 @@ class Comparison:
         return "\n".join(L)
 
 
-def compare(meas, machine, names, engine: str = "auto") -> Comparison:
-    """Hold the model against the measurement: errors, 1X, beats, residual lines, worst stretches."""
+def compare(meas, machine, names, engine: str = "auto", slow_roll=None) -> Comparison:
+    """Hold the model against the measurement: errors, 1X, beats, residual lines, worst stretches.
+    ``slow_roll`` (twin.analysis.slow_roll.SlowRoll of the same model): the 1X vectors shown
+    are compensated, the measured ones by the slow roll's runout and the model's by its own."""
     evaluator = evaluator_for(meas, names, engine)
     alignment = evaluator.align(machine, names)
     model = evaluator.signals(machine, names)
@@ -181,10 +190,10 @@ def compare(meas, machine, names, engine: str = "auto") -> Comparison:
     th = meas["theta"]
     f_rot, f_slip = frequencies(meas)
     one_x, beat = {}, {}
+    sub = slow_roll.subtracted(meas) if slow_roll is not None else None
     for i, c in enumerate(CHANNELS):
         Xm, Xy = analysis.one_x(measured[i], th), analysis.one_x(model[i], th)
-        (am, pm), (ay, py) = analysis.amplitude_phase(Xm), analysis.amplitude_phase(Xy)
-        one_x[c] = {"measured_pkpk_m": am, "measured_lag_deg": pm, "model_pkpk_m": ay, "model_lag_deg": py}
+        one_x[c] = one_x_entry(Xm, Xy, sub, i)
         beat[c] = {"measured": beat_of(meas, measured[i], noise_rms[i]), "model": beat_of(meas, model[i], noise_rms[i])}
     return Comparison(
         measurement=meas.meta.get("source"),
@@ -202,4 +211,43 @@ def compare(meas, machine, names, engine: str = "auto") -> Comparison:
         residual_lines=residual_lines(meas, resid),
         worst_stretches=worst_stretches(meas.t, resid),
         model=Result(meas.t, {**dict(zip(CHANNELS, model)), "theta": th}, {"source": "model"}),
-        currents=current_comparison(meas, model, machine, names))
+        currents=current_comparison(meas, model, machine, names),
+        slow_roll=None if sub is None else slow_roll_report(slow_roll, sub),
+        slow_roll_lines=[] if sub is None else slow_roll_lines(slow_roll, sub))
+
+
+def one_x_entry(Xm: complex, Xy: complex, sub: dict | None, i: int) -> dict:
+    """A channel's 1X, measured and model, pk-pk and lag; compensated by ``sub``
+    (SlowRoll.subtracted), with the uncompensated values beside."""
+    (am, pm), (ay, py) = analysis.amplitude_phase(Xm), analysis.amplitude_phase(Xy)
+    if sub is None:
+        return {"measured_pkpk_m": am, "measured_lag_deg": pm, "model_pkpk_m": ay, "model_lag_deg": py}
+    (cm, qm), (cy, qy) = (analysis.amplitude_phase(Xm - sub["measured"][i]),
+                          analysis.amplitude_phase(Xy - sub["model"][i]))
+    return {"measured_pkpk_m": cm, "measured_lag_deg": qm, "model_pkpk_m": cy, "model_lag_deg": qy,
+            "measured_uncompensated_pkpk_m": am, "measured_uncompensated_lag_deg": pm,
+            "model_uncompensated_pkpk_m": ay, "model_uncompensated_lag_deg": py}
+
+
+def slow_roll_report(sr, sub: dict) -> dict:
+    """The JSON's ``slow_roll``: the slow roll, and per channel the vectors taken from the 1X
+    at the record's speed (measured, model, their standard error) and what a wholly wrong
+    balance state would leave (``unbalance_carried``)."""
+    per = {}
+    for i, c in enumerate(CHANNELS):
+        (a, p), (b, q), (u, v) = (analysis.amplitude_phase(complex(sub[k][i])) for k in ("measured", "model", "unbalance"))
+        per[c] = {"measured_pkpk_m": a, "measured_lag_deg": p, "measured_stderr_pkpk_m": float(sub["stderr"][i]),
+                  "model_pkpk_m": b, "model_lag_deg": q, "unbalance_carried_pkpk_m": u}
+    return {"applied": True, **sr.to_dict(), "at_rpm": sub["rpm"], "subtracted": per}
+
+
+def slow_roll_lines(sr, sub: dict) -> list[str]:
+    um = 1e6
+    L = [*sr.format_lines(),
+         f"  subtracted at {sub['rpm']:.0f} rpm measured (+- stderr)     model            unbalance share*"]
+    for i, c in enumerate(CHANNELS):
+        (a, p), (b, q) = (analysis.amplitude_phase(complex(sub[k][i])) for k in ("measured", "model"))
+        L.append(f"  {c:<4}                   {a * um:7.3f} {p:6.1f} +- {sub['stderr'][i] * um:5.3f}   "
+                 f"{b * um:7.3f} {q:6.1f}   {2 * abs(sub['unbalance'][i]) * um:7.3f}")
+    L.append(UNBALANCE_NOTE)
+    return L

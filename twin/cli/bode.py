@@ -5,9 +5,10 @@ import numpy as np
 
 from twin.analysis.bode import bode
 from twin.analysis.evaluate import is_steady
+from twin.cli.compare import read_slow_roll, slow_roll_opt
 from twin.cli.options import allow_gaps_opt, daq_opts, plugin_opt, read_measurement
 from twin.core.errors import UsageError
-from twin.core.machine import Machine
+from twin.core.settings import configure
 from twin.io.output import refuse_overwrite, write_json
 
 NAME = "bode"
@@ -26,20 +27,22 @@ def add_parser(sub) -> None:
     s.add_argument("--json", metavar="OUT", help="write the Bode data and critical speeds as JSON")
     s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording of the Bode and polar plots")
     allow_gaps_opt(s)
+    slow_roll_opt(s)
     s.set_defaults(func=run)
 
 
 def run(args) -> int:
     for out in (args.json, args.rrd):
-        refuse_overwrite(out, args.measurement)
+        refuse_overwrite(out, args.measurement, args.slow_roll)
     if args.revs < 1:
         raise UsageError(f"--revs {args.revs}: must be at least 1")
-    meas = read_measurement(args, Machine.load(args.machine))
+    machine, names = configure(args.machine)
+    meas = read_measurement(args, machine)
     if is_steady(meas):
         rpm = float(np.mean(meas["speed_rpm"]))
         raise UsageError(f"{args.measurement}: a steady record ({rpm:.0f} rpm throughout); bode needs a ramp "
                          f"through the speeds, such as a spin-down from twin spin")
-    report = bode(meas, revs=args.revs)
+    report = bode(meas, revs=args.revs, slow_roll=read_slow_roll(args, machine, names))
     print(report.format())
     if args.json:
         write_json(args.json, report)
