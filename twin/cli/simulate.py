@@ -59,4 +59,5 @@ def describe_run(args, machine, names, opts) -> dict:
             "machine": machine.source, "effects": effects, "controller": opts.controller,
             "controller_hz": opts.controller_hz if digital else None, "noise_um_rms": args.noise_um,
             "offset_um_max": args.offset_um, "seed": args.seed, "settle_s": args.settle,
+            "set": list(getattr(args, "set", None) or []),      # --set as given: machine values and effect parameters
             **({"plugins": plugin_origins(names)} if plugin_origins(names) else {})}

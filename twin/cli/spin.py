@@ -41,6 +41,7 @@ def run(args) -> int:
                "speed_rpm_end": args.to_rpm, "rate_rpm_s": args.rate, "sampling_hz": args.fs,
                "noise_um_rms": args.noise_um, "offset_um_max": args.offset_um, "seed": args.seed,
                "settle_s": args.settle, "drive_torque_max_nm": opts.drive_torque_max,
+               "set": list(getattr(args, "set", None) or []),    # --set as given: machine values and effect parameters
                **({"plugins": plugin_origins(names)} if plugin_origins(names) else {})}
 
     def reached(res):

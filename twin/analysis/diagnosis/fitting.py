@@ -24,6 +24,7 @@ from twin.effects import ALWAYS_ON, lookup
 #: out of a linear solve: the record cannot tell their unknowns apart
 RCOND = 1e-10
 SHIFT_STEP = 0.3          # initial simplex step of an alignment shift (units of its bound)
+RESTARTS = 2              # fresh simplices from where a refinement stopped, at most
 
 Variable = tuple[str, str]    # (effect, parameter)
 
@@ -191,7 +192,6 @@ def starting_points(space: FitSpace, refit: set[Variable]) -> list[np.ndarray]:
 def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> np.ndarray:
     """The best searched values and shifts: every start scored (shifts at zero), the best
     ``refine_starts`` of them refined by a bounded simplex."""
-    from scipy.optimize import minimize
     n_shift = objective.n_shift
     start = [np.concatenate([x, np.zeros(n_shift)]) for x in starts]
     if not space.nonlinear and not n_shift:
@@ -201,15 +201,32 @@ def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> n
     steps, lo, hi = space.bounds(n_shift)
     evaluator = objective.evaluator
     for f0, x0 in scored[:evaluator.refine_starts]:
-        x0 = np.array(x0)
-        simplex = np.vstack([x0] + [x0 + np.eye(len(x0))[i] * steps[i] for i in range(len(x0))])
-        simplex = np.clip(simplex, lo, hi)
-        r = minimize(lambda x: objective(np.clip(x, lo, hi))[0], x0, method="Nelder-Mead",
-                     options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-9 * max(f0, 1e-30),
-                              "maxfev": evaluator.max_trials})
-        if r.fun < best_f:
-            best_x, best_f = np.clip(r.x, lo, hi), r.fun
+        x, f = refine(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials)
+        # a simplex can collapse on a face of the box (a shift at its bound) short of the
+        # optimum: restarted from where it stopped, with a fresh simplex, until it stays
+        for _ in range(RESTARTS):
+            x_again, f_again = refine(objective, x, f, steps, lo, hi, evaluator.max_trials)
+            improved = f_again < f * (1 - 1e-9)
+            x, f = (x_again, f_again) if f_again < f else (x, f)
+            if not improved:
+                break
+        if f < best_f:
+            best_x, best_f = x, f
     return best_x
+
+
+def refine(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int) -> tuple[np.ndarray, float]:
+    """A bounded simplex (Nelder-Mead) from x0, its first steps ``steps`` pointed into the
+    box: (the best point, its squared error)."""
+    from scipy.optimize import minimize
+
+    step = np.where(x0 + steps <= hi, steps, -steps)
+    simplex = np.clip(np.vstack([x0] + [x0 + np.eye(len(x0))[i] * step[i] for i in range(len(x0))]), lo, hi)
+    r = minimize(lambda x: objective(x)[0], x0, method="Nelder-Mead", bounds=list(zip(lo, hi)),
+                 options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-9 * max(f0, 1e-30),
+                          "maxfev": max_trials})
+    x = np.clip(r.x, lo, hi)
+    return (x, float(r.fun)) if r.fun < f0 else (x0, f0)
 
 
 def linear_solve(problem: Problem, evaluator: Evaluator, names, params, space: FitSpace):

@@ -18,7 +18,7 @@ import numpy as np
 
 from twin.analysis.diagnosis.evidence import speeds_held
 from twin.analysis.diagnosis.fitting import FitSpace, complex_value, fit_variables
-from twin.analysis.diagnosis.judging import P_FALSE
+from twin.analysis.diagnosis.judging import P_FALSE, contained
 from twin.effects import lookup
 
 SHARE = 0.15          # a quantity takes part in a weak direction holding this share of it (squared)
@@ -38,7 +38,8 @@ def inseparable(problem, verdict: list[str], chosen: dict[str, dict], shift, fir
     evaluator = problem.evaluator(best.fit.names)
     noise = problem.noise_seen_by(evaluator)
     equal = chi2.isf(P_FALSE, max(best.fit.n_params, 1)) * noise.noise_var
-    rivals = [c for c in first_round if c.effect not in verdict and c.fit.sse <= best.fit.sse + equal]
+    rivals = [c for c in first_round if c.effect not in verdict and c.fit.sse <= best.fit.sse + equal
+              and not nests(c.effect, verdict)]
     params = {e: dict(p) for e, p in chosen.items()}
     for c in rivals:
         for e, p in c.fit.fitted.items():
@@ -59,6 +60,13 @@ def inseparable(problem, verdict: list[str], chosen: dict[str, dict], shift, fir
     advice = ("add a record at another speed" if one_speed
               else "a record at a speed further from these, or a slow roll, would separate them")
     return [f"{join_words(group)} are not separable {where}; {advice}" for group in groups]
+
+
+def nests(effect: str, verdict: list[str]) -> bool:
+    """Whether ``effect`` contains an effect of the verdict or is contained by one: the
+    nesting test has already judged that pair (a tie went to the simpler effect), and the
+    parameters the container adds are free along the contained one's at their nesting value."""
+    return any(v in contained(effect) or effect in contained(v) for v in verdict)
 
 
 class Coordinates:
