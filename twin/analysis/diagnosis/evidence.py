@@ -173,56 +173,485 @@ ONE_SPEED = 0.02
 
 
 # what the final model leaves ------------------------------------------------------------
+#: the classes of an unexplained line, and what each says
+LINE_CLASSES = {
+    "order": "an order of the speed (k f, k whole or a simple fraction): it follows the speed across the records "
+             "or along the ramp, or falls on an order at the one speed there is",
+    "sideband": "a slip sideband (k f +- f_slip) or the motor's field frequency f + f_slip and its multiples",
+    "fixed": "a frequency that stays put while the speed changes: structure, the electrical supply, a mode",
+    "whirl": "a subsynchronous whirl, forward or backward, that is not an order of the speed",
+    "not_order": "at one speed (or followed without telling): no order of it and no slip sideband; a second "
+                 "speed would tell what it is",
+}
+
+LINE_PRESENT = 4.0     # a line shows at a frequency where its amplitude is this many times the noise's there
+LINE_RATIO = 1.5       # one reading (fixed, or following the speed) beats the other by this ratio of amplitudes,
+LINE_EVIDENCE = 25.0   # and by this many times the noise's power (a likelihood ratio of e^12)
+APART = 3.0            # the readings are told apart where they lie this many 1/T apart (the Hann main lobe is 2/T)
+WHIRL_RATIO = 2.0      # forward (backward) when that part is this many times the other: an orbit at least 1:3 round
+MAINS_HZ = (50.0, 60.0)
+SIDELOBES = (6.0, 0.05)   # the Hann window's sidelobes: within 6/T of a line, under 5% of it (the first is 2.7%)
+SIDEBAND_ORDERS = 3    # the slip sidebands and field multiples looked for: of 1X, 2X, 3X (the pull's, PHYSICS.md)
+SIMPLE_FRACTIONS = ((1, 3), (1, 2), (2, 3))    # the subsynchronous fractions of the speed named as orders
+
+
 @dataclass(frozen=True)
 class UnexplainedLine:
-    """A residual line above the noise."""
+    """A residual line above the noise, read physically: its class (LINE_CLASSES), what
+    it means and what to look for, how it whirls, and the order of the speed it is."""
     frequency_hz: float
     amplitude_m: float
     channels: tuple[str, ...]     # where it shows, largest first
     label: str | None             # the machine frequency it falls on, if any
     record: str | None = None     # the record it shows in, when several were diagnosed together
+    kind: str | None = None       # its class, a key of LINE_CLASSES
+    meaning: str = ""             # what it is and what to look for, in words
+    direction: str | None = None  # "forward", "backward" (whirls; the full spectrum) or "linear" (along one direction)
+    order: str | None = None      # the order of the speed it is ("2X", "1/2X", "0.43X"), when it is one
 
     def to_dict(self) -> dict:
         out = {"frequency_hz": self.frequency_hz, "amplitude_m": self.amplitude_m, "channels": list(self.channels)}
-        return out | ({"label": self.label} if self.label else {}) | ({"record": self.record} if self.record else {})
+        out |= ({"label": self.label} if self.label else {}) | ({"record": self.record} if self.record else {})
+        if self.kind:
+            out |= {"class": self.kind, "meaning": self.meaning, "direction": self.direction}
+        return out | ({"order": self.order} if self.order else {})
 
     def format(self) -> str:
         return (f"{self.frequency_hz:.3f} Hz {self.amplitude_m * 1e6:.2f} um ({','.join(self.channels)})"
-                + (f" [{self.label}]" if self.label else "") + (f" in {self.record}" if self.record else ""))
+                + (f" [{self.label}]" if self.label else "") + (f" in {self.record}" if self.record else "")
+                + (f": {self.kind}, {self.meaning}" if self.kind else ""))
 
 
 def unexplained_lines(problem: Problem, model_signals: np.ndarray, n: int = 8,
                       record: str | None = None) -> list[UnexplainedLine]:
     """Residual lines above the noise that the final model leaves in one record, per
-    channel, merged across channels within a few bins (``record``: its name, said when
-    several records were diagnosed together)."""
-    meas = problem.meas
-    r = analysis.residual(meas.displacements(), model_signals, meas.mask)
-    fs = meas.fs
-    N = r.shape[1]
-    w = np.hanning(N)
-    nfft = int(2 ** np.ceil(np.log2(N * 2)))
-    f = np.fft.rfftfreq(nfft, 1 / fs)
-    A = 2 * np.abs(np.fft.rfft(r * w, nfft, axis=1)) / np.sum(w)
-    noise_rms = problem.noise_rms[:, None]
-    noise_line = 2 * noise_rms * np.sqrt(np.sum(w ** 2)) / np.sum(w)
-    threshold = np.maximum(8 * noise_line, 0.5 * noise_rms)
-    f_rot, f_slip = frequencies(meas)
-    found = []
-    resolution = 2 * fs / nfft * 4
-    for c in range(4):
-        a = A[c]
-        pk = np.nonzero((a[1:-1] > a[:-2]) & (a[1:-1] >= a[2:]) & (a[1:-1] > threshold[c, 0]))[0] + 1
-        for i in pk[np.argsort(-a[pk])][:n]:
-            found.append((float(f[i]), float(a[i]), CHANNELS[c]))
-    merged: list[tuple[float, float, list[str]]] = []
-    for fr, amp, ch in sorted(found, key=lambda x: -x[1]):
-        for f0, _, channels in merged:
-            if abs(f0 - fr) < resolution:
-                if ch not in channels:
-                    channels.append(ch)
-                break
-        else:
-            merged.append((fr, amp, [ch]))
-    return [UnexplainedLine(fr, amp, tuple(channels), analysis.label_frequency(fr, f_rot, f_slip, resolution), record)
-            for fr, amp, channels in merged[:n]]
+    channel, merged across channels within a few bins, each read physically
+    (``record``: its name, said when several records were diagnosed together)."""
+    return LineSpectra(problem, model_signals, record).lines(n, [])
+
+
+def unexplained_in(parts, model_signals, n: int = 8, joint: bool = False) -> list[UnexplainedLine]:
+    """The unexplained lines of each record (``parts``: their problems; ``model_signals``:
+    the final model's signals in each), each followed into the other records: a line at
+    f in a record at speed f_r is at f (fixed) or at (f / f_r) times the speed (an order)
+    in a record at another speed."""
+    spectra = [LineSpectra(p, s, p.meas.meta.get("source") if joint else None) for p, s in zip(parts, model_signals)]
+    return [line for s in spectra for line in s.lines(n, [o for o in spectra if o is not s])]
+
+
+class Spectrum:
+    """Amplitude spectra of a residual (4, N) sampled at equal steps ``d`` (s, or
+    revolutions), Hann window ``w``, padded to n_fft: per channel (A, one-sided, m) and
+    of each plane's x + j y (Z, both signs: forward whirl at positive, backward at
+    negative frequency), with the noise's level of a line at one frequency."""
+
+    def __init__(self, r: np.ndarray, w: np.ndarray, d: float, n_fft: int, noise_rms: np.ndarray):
+        self.step = 1.0 / (n_fft * d)
+        self.resolution = 1.0 / (r.shape[1] * d)      # 1/T (Hz), or one cycle over the record's revolutions
+        self.axis = np.fft.rfftfreq(n_fft, d)
+        self.A = 2 * np.abs(np.fft.rfft(r * w, n_fft, axis=1)) / np.sum(w)
+        self.Z = np.fft.fft(np.vstack([r[0] + 1j * r[1], r[2] + 1j * r[3]]) * w, n_fft, axis=1) / np.sum(w)
+        self.noise_line = 2 * noise_rms * np.sqrt(np.sum(w ** 2)) / np.sum(w)
+        self.threshold = np.maximum(8 * self.noise_line, 0.5 * noise_rms)
+
+    def peaks(self, n: int) -> list[tuple[float, float, list[str]]]:
+        """(where, amplitude m, channels largest first) of the largest lines above the
+        threshold, n per channel, merged across channels within 8 bins; a peak that could
+        be a sidelobe of the window on a larger line is no line (SIDELOBES)."""
+        found = []
+        for c in range(4):
+            a = self.A[c]
+            pk = np.nonzero((a[1:-1] > a[:-2]) & (a[1:-1] >= a[2:]) & (a[1:-1] > self.threshold[c]))[0] + 1
+            for i in pk[np.argsort(-a[pk])][:n]:
+                found.append((float(self.axis[i]), float(a[i]), CHANNELS[c]))
+        merged: list[tuple[float, float, list[str]]] = []
+        for fr, amp, ch in sorted(found, key=lambda x: -x[1]):
+            for f0, _, channels in merged:
+                if abs(f0 - fr) < 8 * self.step:
+                    if ch not in channels:
+                        channels.append(ch)
+                    break
+            else:
+                merged.append((fr, amp, [ch]))
+        return [(fr, amp, ch) for fr, amp, ch in merged
+                if not any(abs(fr - f0) < SIDELOBES[0] * self.resolution and amp < SIDELOBES[1] * a0
+                           for f0, a0, _ in merged)]
+
+    def z(self, lo: float, hi: float) -> float:
+        """The largest amplitude in [lo, hi], any channel, in units of the noise's there."""
+        i0 = max(int(np.floor(max(lo, 0.0) / self.step)), 0)
+        i1 = min(int(np.ceil(max(hi, 0.0) / self.step)), len(self.axis) - 1)
+        if i1 < i0:
+            return 0.0
+        return float(np.max(self.A[:, i0:i1 + 1] / self.noise_line[:, None]))
+
+    def direction(self, x: float) -> str:
+        """How the line at ``x`` whirls: forward or backward when that part of the full
+        spectrum (both planes) is WHIRL_RATIO times the other, linear otherwise."""
+        i = int(round(x / self.step))
+        fwd, bwd = np.linalg.norm(self.Z[:, i]), np.linalg.norm(self.Z[:, -i])
+        return "forward" if fwd >= WHIRL_RATIO * bwd else "backward" if bwd >= WHIRL_RATIO * fwd else "linear"
+
+
+Track = tuple[np.ndarray, np.ndarray]     # a track's conjugate phasor (N,) and its projections of the channels (4,)
+
+
+class Tracks:
+    """Lines along a ramp fitted as tracks: at a fixed frequency (e^{j 2 pi f t}) or at an
+    order of the speed (e^{j q theta}), two at a time by least squares weighted by the
+    Hann window, so that a line of one kind is told from the smear of one of the other
+    kind that crosses it."""
+
+    def __init__(self, t: np.ndarray, theta: np.ndarray, w: np.ndarray, r: np.ndarray, noise_rms: np.ndarray):
+        self.t, self.theta, self.w, self.w2, self.noise_rms = t, theta, w, w ** 2, noise_rms
+        self.wr = (w * r).T                     # (N, 4)
+        self.sum_w, self.sum_w2 = float(np.sum(w)), float(np.sum(w ** 2))
+        self.cache: dict[tuple[str, float], Track] = {}
+
+    def fixed(self, f: float) -> Track:
+        return self.track(("f", f), lambda: np.exp(-2j * np.pi * f * self.t))
+
+    def order(self, q: float) -> Track:
+        return self.track(("q", q), lambda: np.exp(-1j * q * self.theta))
+
+    def track(self, key, phasor) -> Track:
+        if key not in self.cache:
+            e = phasor()
+            self.cache[key] = (e, e @ self.wr)
+        return self.cache[key]
+
+    def fit(self, tracks: list[Track]) -> tuple[np.ndarray, np.ndarray]:
+        """The tracks fitted together to the residual: for each, (its amplitude in units of
+        its standard error, the largest over the channels; its amplitude so fitted over its
+        amplitude fitted alone, in the channel where it is largest alone)."""
+        E = np.vstack([e for e, _ in tracks])
+        G, H = (E * self.w) @ E.conj().T, (E * self.w2) @ E.conj().T    # G_kl = sum w e_k conj(e_l), and with w^2
+        y = np.vstack([projection for _, projection in tracks])              # (K, 4)
+        Gi = np.linalg.pinv(G)
+        a = Gi @ y
+        var = np.real(np.diag(Gi @ H @ Gi.conj().T))        # per unit noise variance
+        z = np.abs(a) / (np.sqrt(np.maximum(var, 1e-300))[:, None] * self.noise_rms[None, :])
+        alone = np.abs(y) / self.sum_w
+        c = np.argmax(alone, axis=1)
+        k = np.arange(len(tracks))
+        return z.max(axis=1), np.abs(a[k, c]) / np.maximum(alone[k, c], 1e-300)
+
+
+@dataclass(frozen=True)
+class Reading:
+    """What following a line to other speeds found. ``verdict``: "follows" (the speed),
+    "fixed", "both" (it shows both ways there), "absent" (neither way), "open" (along a
+    ramp, as sharp either way), or None (no other speed to follow it to); ``speeds``: the
+    speeds it was followed over, in words ("at 2450 rpm and 1600 rpm", "along the ramp
+    (1900-2400 rpm)"); ``track``: where an order of the speed lies at them."""
+    verdict: str | None
+    speeds: str = ""
+    track: str = ""
+
+
+class LineSpectra:
+    """One record's residual read for lines: in frequency, and on a ramp also in orders of
+    the speed (the residual resampled at equal steps of the rotor angle, where a line that
+    follows the speed is as sharp as a fixed one is in frequency)."""
+
+    def __init__(self, problem: Problem, model_signals: np.ndarray, record: str | None = None):
+        meas = self.meas = problem.meas
+        self.record = record
+        r = analysis.residual(meas.displacements(), model_signals, meas.mask)
+        N = r.shape[1]
+        n_fft = int(2 ** np.ceil(np.log2(N * 2)))
+        w = np.hanning(N)
+        self.freq = Spectrum(r, w, 1.0 / meas.fs, n_fft, problem.noise_rms)
+        self.T = N / meas.fs
+        self.tol = 0.5 / self.T                   # a line's frequency is known within this, Hz
+        self.f_rot, self.f_slip = frequencies(meas)
+        self.f_rot = self.f_rot or 1e-9          # a rotor at rest: no order to read a line against (read_line)
+        self.f_lo, self.f_hi = (float(v) / 60 for v in np.percentile(meas["speed_rpm"], [0.5, 99.5]))
+        self.orders, self.revs = None, self.f_rot * self.T
+        theta = meas["theta"]
+        if not is_steady(meas) and np.all(np.diff(theta) > 0):
+            grid = np.linspace(theta[0], theta[-1], N)
+            resampled = np.array([np.interp(grid, theta, channel) for channel in r])
+            self.revs = float(theta[-1] - theta[0]) / (2 * np.pi)
+            self.orders = Spectrum(resampled, np.interp(grid, theta, w), self.revs / (N - 1), n_fft,
+                                   problem.noise_rms)
+            self.track = Tracks(meas.t, theta, w, r, problem.noise_rms)
+
+    @property
+    def here(self) -> str:
+        """The one speed a line is read at, when it cannot be followed, in words."""
+        return (f"this speed ({60 * self.f_rot:.0f} rpm)" if self.orders is None
+                else f"the record's mean speed ({60 * self.f_rot:.0f} rpm)")
+
+    @property
+    def speeds(self) -> str:
+        lo, hi = 60 * self.f_lo, 60 * self.f_hi
+        return f"{lo:.0f} rpm" if hi - lo < ONE_SPEED * hi else f"{lo:.0f}-{hi:.0f} rpm"
+
+    def lines(self, n: int, others: list["LineSpectra"]) -> list[UnexplainedLine]:
+        """The record's n largest lines, each read: at one speed (or a speed the ramp does
+        not change enough) at its frequency and followed into the ``others``; along a ramp
+        by whether it is sharper at a fixed frequency or in orders of the speed."""
+        found = self.freq.peaks(n)
+        if self.orders is None:
+            return [self.line(f, a, ch, f / self.f_rot, self.freq, self.followed(f, others)) for f, a, ch in found[:n]]
+        return self.along_ramp(found, self.orders.peaks(2 * n))[:n]
+
+    def along_ramp(self, found: list, orders: list) -> list[UnexplainedLine]:
+        """The lines of a ramp from its peaks in frequency (``found``) and in orders
+        (``orders``), largest first: each, in turn, is the smear of a larger line of the
+        other kind that crosses it, or a sidelobe's worth of a neighbour (absorbed, no
+        line), or a line of its own: fixed, following the speed, or either ("open")."""
+        peaks = sorted([(a, "fixed", x, ch) for x, a, ch in found] + [(a, "follows", x, ch) for x, a, ch in orders],
+                       key=lambda p: -p[0])
+        kept: list[tuple[str, float]] = []      # (reading, frequency Hz or order) of the lines so far
+        out = []
+        for a, kind, x, ch in peaks:
+            if kind == "follows":
+                x = (simple_value(x, self.tol_q) or ("", x))[1]      # at the simple order it falls on, if any
+            f, q = (x, x / self.f_rot) if kind == "fixed" else (x * self.f_rot, x)
+            rivals = [self.track.fixed(x1) if k == "fixed" else self.track.order(x1)
+                      for k, x1 in kept if self.near(k, x1, kind, f, q)]
+            own, other = (self.track.fixed(f), self.track.order(q)) if kind == "fixed" else \
+                (self.track.order(q), self.track.fixed(f))
+            verdict = self.ramp_verdict(own, other, rivals, kind, "follows" if kind == "fixed" else "fixed")
+            if verdict == "absorbed":
+                continue
+            reading = verdict or "open"
+            if reading != "open" and reading != kind:      # the other kind's smear of a line not among its peaks
+                x = q if reading == "follows" else f
+                if any(k == reading and abs(x1 - x) < 8 * (self.orders if k == "follows" else self.freq).step
+                       for k, x1 in kept):
+                    continue
+            kind_now = kind if reading == "open" else reading
+            kept.append((kind_now, q if kind_now == "follows" else f))
+            spectrum = self.orders if kind_now == "follows" else self.freq
+            out.append(self.line(f, a, ch, q, spectrum, self.along(reading, q if reading == "follows" else 0.0)))
+        return sorted(out, key=lambda line: -line.amplitude_m)
+
+    def near(self, kind: str, x: float, other_kind: str, f: float, q: float) -> bool:
+        """Whether a line (``kind`` "fixed" at x Hz, or "follows" at the order x) can lend
+        its smear to a line read ``other_kind`` at f Hz, q times the mean speed: a line of
+        the other kind that crosses it, or one of its own kind a few sidelobes from it."""
+        if kind == other_kind:
+            spectrum = self.freq if kind == "fixed" else self.orders
+            return abs(x - (f if kind == "fixed" else q)) < SIDELOBES[0] * spectrum.resolution
+        return self.passes(x, f) if kind == "follows" else self.passes(q, x)
+
+    def passes(self, q: float, f: float) -> bool:
+        """Whether the order q passes within a main lobe of the frequency f along the ramp."""
+        lobe = 2 / self.T + self.tol
+        return q * self.f_lo - lobe <= f <= q * self.f_hi + lobe
+
+    def ramp_verdict(self, own: Track, other: Track, rivals: list[Track], this: str, that: str) -> str | None:
+        """A line read along the ramp (``own``: its track as read, fixed or an order):
+        "absorbed" when the lines that cross it or lie a few sidelobes from it
+        (``rivals``), fitted with it, explain half of it or more; else which of its own
+        reading (``this``) and the other (``that``; ``other``: the other kind's track
+        through it at the mean speed) holds, the two fitted together; None when neither."""
+        if rivals:
+            z, kept = self.track.fit([own, *rivals])
+            if z[0] < LINE_PRESENT or kept[0] < 0.5:
+                return "absorbed"
+        z_own, z_other = self.track.fit([own, other])[0]
+        return judged(float(z_own), float(z_other), this, that)
+
+    @property
+    def tol_q(self) -> float:
+        """An order's precision: half a cycle over the record."""
+        return 0.5 / self.revs
+
+    def along(self, verdict: str | None, q: float = 0.0) -> Reading:
+        """The reading of a line along this ramp; ``q``: its order, when it follows the speed."""
+        speeds = f"along the ramp ({self.speeds})"
+        return Reading(verdict or "open", speeds,
+                       f"{q * self.f_lo:.1f}-{q * self.f_hi:.1f} Hz at {self.speeds} along the ramp")
+
+    def followed(self, f: float, others: list["LineSpectra"]) -> Reading:
+        """A line at f here, at speed f_rot, followed into the records at other speeds: at
+        f there (fixed) or at q = f / f_rot times their speed (an order), each as far as
+        the two lie apart there."""
+        q, q_tol = f / self.f_rot, self.tol / abs(self.f_rot)
+        fixed, follows, speeds, track = [], [], [self.speeds], [f"{f:.2f} Hz at {self.speeds}"]
+        for o in others:
+            band_f = self.tol + o.tol
+            if o.orders is None:
+                band_q = q_tol * o.f_rot + o.tol
+                gap = abs(q * o.f_rot - f)
+            else:
+                band_q = (q_tol + o.tol_q) * o.f_hi
+                gap = 0.0 if q * o.f_lo <= f <= q * o.f_hi else min(abs(q * o.f_lo - f), abs(q * o.f_hi - f))
+            if gap < APART / o.T + band_f + band_q:
+                continue                      # at about this speed: it reads the same either way
+            fixed.append(o.freq.z(f - band_f, f + band_f))
+            if o.orders is None:
+                follows.append(o.freq.z(q * o.f_rot - band_q, q * o.f_rot + band_q))
+                track.append(f"{q * o.f_rot:.2f} Hz at {o.speeds}")
+            else:
+                follows.append(o.orders.z(q - q_tol - o.tol_q, q + q_tol + o.tol_q))
+                track.append(f"{q * o.f_lo:.1f}-{q * o.f_hi:.1f} Hz at {o.speeds}")
+            speeds.append(o.speeds)
+        if not fixed:
+            return Reading(None)
+        z_fixed, z_follows = float(np.linalg.norm(fixed)), float(np.linalg.norm(follows))
+        verdict = judged(z_fixed, z_follows, "fixed", "follows")
+        if verdict is None:
+            verdict = "absent" if max(z_fixed, z_follows) < LINE_PRESENT else "both"
+        return Reading(verdict, "at " + " and ".join(speeds), ", ".join(track))
+
+    def line(self, f: float, amplitude: float, channels: list[str], q: float, spectrum: Spectrum,
+             reading: Reading) -> UnexplainedLine:
+        resolution = 8 * self.freq.step
+        direction = spectrum.direction(q if spectrum is self.orders else f)
+        kind, meaning, order = read_line(self, f, q, tuple(channels), direction, reading)
+        return UnexplainedLine(f, amplitude, tuple(channels),
+                               analysis.label_frequency(f, self.f_rot, self.f_slip, resolution), self.record,
+                               kind, meaning, direction, order)
+
+    def sideband(self, f: float) -> tuple[int, int] | None:
+        """(k, m) when f is k f_rot + m f_slip, k up to SIDEBAND_ORDERS, with m = +-1, +-2
+        or k (the field frequency's multiples), resolved from the orders (at least a main
+        lobe, 2/T, away) and off them."""
+        if self.orders is not None or abs(self.f_slip) < 2 / self.T:
+            return None
+        if simple_order(f / self.f_rot, self.tol / abs(self.f_rot)):
+            return None
+        for k in range(SIDEBAND_ORDERS + 1):
+            for m in sorted({-2, -1, 1, 2, k} - {0}, key=abs):
+                if abs(f - (k * self.f_rot + m * self.f_slip)) <= self.tol:
+                    return k, m
+        return None
+
+
+def judged(z_a: float, z_b: float, a: str, b: str) -> str | None:
+    """Which of two readings of a line (their amplitudes in units of the noise) holds: the
+    one that shows, LINE_RATIO times the other and LINE_EVIDENCE noise powers above it."""
+    if z_a >= LINE_PRESENT and z_a >= LINE_RATIO * z_b and z_a ** 2 - z_b ** 2 >= LINE_EVIDENCE:
+        return a
+    if z_b >= LINE_PRESENT and z_b >= LINE_RATIO * z_a and z_b ** 2 - z_a ** 2 >= LINE_EVIDENCE:
+        return b
+    return None
+
+
+def simple_order(q: float, tol: float) -> str | None:
+    """The order's name when q is a whole number (1X, 2X ...) or, below 1X, a simple
+    fraction (1/3X, 1/2X, 2/3X) or, above it, a half order (3/2X, 5/2X ...), within tol."""
+    named = simple_value(q, tol)
+    return None if named is None else named[0]
+
+
+def simple_value(q: float, tol: float) -> tuple[str, float] | None:
+    """(name, exact value) of the simple order within tol of q (simple_order), or None."""
+    k = round(q)
+    if k >= 1 and abs(q - k) <= tol:
+        return f"{k}X", float(k)
+    for a, b in SIMPLE_FRACTIONS:
+        if abs(q - a / b) <= tol:
+            return f"{a}/{b}X", a / b
+    h = round(2 * q)
+    if q > 1 and h % 2 and abs(q - h / 2) <= tol:
+        return f"{h}/2X", h / 2
+    return None
+
+
+def mains(f: float, tol: float) -> str | None:
+    """'2 x 50 Hz' when f is a multiple (up to the 10th) of a mains frequency, within tol."""
+    for base in MAINS_HZ:
+        k = round(f / base)
+        if 1 <= k <= 10 and abs(f - k * base) <= tol:
+            return f"{base:.0f} Hz" if k == 1 else f"{k} x {base:.0f} Hz"
+    return None
+
+
+def read_line(spec: LineSpectra, f: float, q: float, channels: tuple[str, ...], direction: str,
+              reading: Reading) -> tuple[str, str, str | None]:
+    """(class, meaning, order) of a line at f (q times the record's mean speed) that whirls
+    ``direction``, as followed to other speeds (``reading``)."""
+    where = "on all four probes" if len(channels) == 4 else f"on {', '.join(channels)}" + (
+        " only" if len(channels) == 1 else "")
+    whirls = {"forward": "a forward whirl", "backward": "a backward whirl",
+              "linear": "along one direction (not a whirl)"}[direction]
+    if abs(spec.f_rot) * spec.T < 1:
+        return "not_order", (f"{f:.2f} Hz, {whirls}, {where}: the rotor turns less than once in the record, so "
+                             "there is no order of the speed to read it against"), None
+    along_ramp = spec.orders is not None and reading.verdict == "follows"
+    q_tol = spec.tol_q if along_ramp else spec.tol / abs(spec.f_rot)
+    named = simple_order(q, q_tol)
+    below = direction != "linear" and q < 1 - q_tol     # a subsynchronous whirl
+    band = spec.sideband(f) if reading.verdict != "fixed" else None     # a sideband moves with the speed
+    if band is not None:
+        return "sideband", sideband_meaning(spec, f, *band, whirls, where), None
+    if reading.verdict == "follows":
+        if named is None and below:
+            return "whirl", (f"{whirls} at {q:.2f}X, {where}, following the speed ({reading.track}): a whirl "
+                             "locked to a fraction of the speed that is no simple one (a fluid whirl: a seal, the "
+                             "gas in the gap), not a natural frequency"), f"{q:.2f}X"
+        order = named or f"{q:.2f}X"
+        return "order", (f"{order}, {whirls}, {where}, following the speed ({reading.track}): "
+                         f"{order_hint(named, direction)}"), order
+    if reading.verdict == "fixed":
+        if below:
+            return "whirl", (f"{whirls} at a fixed {f:.2f} Hz ({q:.2f}X here), {where}, at the same frequency "
+                             f"{reading.speeds}: a self-excited whirl at a natural frequency of the rotor on its "
+                             "bearings, not the unbalance: " + ("an instability (cross-coupling, too little phase "
+                                                                "margin in the control)" if direction == "forward"
+                                                                else "a rub's dry-friction whip on the backup "
+                                                                     "bearings, or a mode the control excites")), None
+        return "fixed", fixed_meaning(f, spec.tol, whirls, where, direction, reading.speeds), None
+    at = f"{f:.2f} Hz ({q:.2f}X at {60 * spec.f_rot:.0f} rpm)"
+    followed = {"both": f"; followed {reading.speeds}, it shows both at {f:.2f} Hz and at {q:.2f}X, so which "
+                        "it is stays open",
+                "absent": f"; followed {reading.speeds}, it shows in no other record",
+                "open": f"; {reading.speeds} the speed changes too little for a line this low (or the line comes "
+                        "and goes) to tell whether it stays or follows the speed"}.get(reading.verdict, "")
+    if named is not None:
+        return "order", (f"{named} at {spec.here}, {whirls}, {where}: {order_hint(named, direction)}"
+                         f", if it follows the speed; a record at a second speed would confirm it{followed}"), named
+    if below:
+        return "whirl", (f"{whirls} at {at}, {where}: not an order of the speed at {spec.here}. A self-excited whirl "
+                         "at a natural frequency (an instability, a rub's whip) stays at its frequency at another "
+                         "speed, a fluid whirl follows the speed: a record at a second speed would tell"
+                         f"{followed}"), None
+    supply = mains(f, spec.tol)
+    return "not_order", (f"{at}, {whirls}, {where}: not an order of the speed at {spec.here}, nor a slip sideband"
+                         + (f"; on the mains frequency ({supply}): electrical pickup is likely" if supply else "")
+                         + "; a record at a second speed would tell a fixed source (structure, electrical supply) "
+                           f"from one that follows the speed{followed}"), None
+
+
+def order_hint(named: str | None, direction: str) -> str:
+    """What an order of the speed points at."""
+    if named == "1X":
+        return ("elliptic orbits: the bearings' axes unequally stiff (anisotropy)" if direction == "backward"
+                else "the balance state or 1X runout of the probe tracks")
+    if named is None:
+        return "locked to the speed at a ratio that is no simple one: a rolling element (the backup bearings), a drive"
+    if named.endswith("/2X") or named.endswith("/3X"):
+        return "a fraction of the speed: a rub (the backup bearings, a seal) or looseness"
+    return "locked to the rotation: runout of the probe tracks at this order, a coupling's misalignment, looseness"
+
+
+def sideband_meaning(spec: LineSpectra, f: float, k: int, m: int, whirls: str, where: str) -> str:
+    slip = "f_slip" if abs(m) == 1 else f"{abs(m)} f_slip"
+    at = f"({f:.3f} Hz; f = {spec.f_rot:.3f} Hz, f_slip = {spec.f_slip:.3f} Hz)"
+    if k == 0:
+        return f"the slip frequency {slip} itself {at}, {whirls}, {where}: the beat of the motor's pull"
+    if m == k:
+        what = "the field frequency f + f_slip" if k == 1 else f"{k} x the field frequency f + f_slip"
+        return (f"{what} {at}, {whirls}, {where}: the motor's field turning"
+                + (": its pull (ump), which the model lacks or holds wrong" if k == 1
+                   else ": a harmonic of its supply (the drive's output), or the pull's harmonics"))
+    return (f"{k}X {'+' if m > 0 else '-'} {slip} {at}, {whirls}, {where}: a slip sideband, the motor's pull "
+            "modulating the response at the slip frequency")
+
+
+def fixed_meaning(f: float, tol: float, whirls: str, where: str, direction: str, speeds: str) -> str:
+    supply = mains(f, tol)
+    head = f"a fixed {f:.2f} Hz line, {whirls}, {where}, at the same frequency {speeds}"
+    if supply:
+        return (f"{head}: on the mains frequency ({supply}): electrical (pickup on the probe wiring or in the "
+                "amplifiers, a transformer's hum), not the rotor")
+    if direction != "linear":
+        return (f"{head}: the rotor at a natural frequency of its own (a mode on its bearings) driven by something "
+                "other than the speed: the structure, the control, the supply")
+    return f"{head}: a structural or electrical source (a housing or foundation mode, the supply), not the rotor"

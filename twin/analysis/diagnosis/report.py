@@ -182,8 +182,11 @@ class Diagnosis:
         else:
             L.append(self.empty_verdict())
         L += [s.format() for s in self.skipped]
-        if self.unexplained:
-            L.append("unexplained   " + "; ".join(u.format() for u in self.unexplained[:5]))
+        by_record: dict[str | None, list[UnexplainedLine]] = {}     # the five largest lines of each record, one a row
+        for u in self.unexplained:
+            by_record.setdefault(u.record, []).append(u)
+        shown = [u for lines in by_record.values() for u in lines[:5]]
+        L += [("unexplained   " if i == 0 else " " * 14) + u.format() for i, u in enumerate(shown)]
         L += [f"note          {n}" for n in self.notes]
         return "\n".join(L)
 

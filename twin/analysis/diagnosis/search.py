@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from twin.analysis import signals as analysis
-from twin.analysis.diagnosis.evidence import alternatives, evidence, unexplained_lines
+from twin.analysis.diagnosis.evidence import alternatives, evidence, unexplained_in
 from twin.analysis.diagnosis.fitting import Fit, fit_candidate
 from twin.analysis.diagnosis.judging import contained, judge, nested, ranked
 from twin.analysis.diagnosis.problem import JointProblem, Problem, candidates_for, long_enough
@@ -62,8 +62,7 @@ def diagnose_records(records, machine, model_names=None, max_effects: int = 3, p
         nrmse=math.sqrt(max(sse_given, 0) / power),
         noise_floor_nrmse=problem.noise_floor_nrmse,
         candidates=found.first_round,
-        unexplained=[line for part, signals in zip(problem.parts, final_signals)
-                     for line in unexplained_lines(part, signals, record=part.meas.meta.get("source") if joint else None)],
+        unexplained=unexplained_in(problem.parts, final_signals, joint=joint),
         verdict=found.verdict,
         nrmse_after=math.sqrt(max(found.sse, 0) / power),
         fitted=found.chosen,
