@@ -39,7 +39,7 @@ from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bo
 from twin.analysis.harmonic_evaluator import HarmonicEvaluator
 from twin.effects import build_effects
 from twin.linear.harmonic import M_DEFAULT, SteadyState
-from twin.linear.model import LinearModel
+from twin.linear.model import INPUT_TERMS, LinearModel
 
 REVS_PER_WINDOW = 4          # a window holds at most this many revolutions,
 WINDOW_SPEED_CHANGE = 0.005  # the speed changes by at most this share within it,
@@ -129,6 +129,7 @@ class RampEvaluator(Evaluator):
         self.power_channels = np.sum([w.measured_power_channels for w in self.windows], axis=0)
         self.weights = self.interpolation()
         self._anchor_cache: dict[tuple, np.ndarray] = {}
+        self._model_cache: dict[tuple, list] = {}
         self.stack()
         self.shift = ()                   # no searched shifts (see shift_bounds)
         self.position = (0.0, 0.0)        # the alignment, in units of the keyphasor's bounds
@@ -196,12 +197,29 @@ class RampEvaluator(Evaluator):
         else:
             eff = build_effects(machine, added_effects(names))
             first = self.windows[0]
+            models = [m.with_inputs(eff) for m in self.anchor_models(machine, eff, names)]
             self._anchor_cache[key] = np.array([first.coefficients(SteadyState(
-                machine, eff, self.speeds[i], self.windows[i].slip, 0.0, self.M, alpha=self.alphas[i]))
-                for i in self.anchors])
+                machine, eff, self.speeds[i], self.windows[i].slip, 0.0, self.M, alpha=self.alphas[i], model=model))
+                for i, model in zip(self.anchors, models)])
             while len(self._anchor_cache) > ANCHOR_MODELS_KEPT:
                 self._anchor_cache.pop(next(iter(self._anchor_cache)))
         return self._anchor_cache[key]
+
+    def anchor_models(self, machine, eff: dict, names) -> list[LinearModel]:
+        """The linear model at each anchor, kept for the models that differ only in their
+        inputs (INPUT_TERMS: a balance state's or a runout's linear solve builds each once)."""
+        inputs_only = {n for n, e in eff.items() if all(isinstance(t, INPUT_TERMS) for t in e.linear_part())}
+        data = {**machine.data, "effects": {n: p for n, p in machine.data.get("effects", {}).items()
+                                            if n not in inputs_only}}
+        key = (tuple(names), json.dumps(data, sort_keys=True, default=str))
+        if key in self._model_cache:
+            self._model_cache[key] = self._model_cache.pop(key)
+        else:
+            self._model_cache[key] = [LinearModel(machine, eff, self.speeds[i], self.windows[i].slip)
+                                      for i in self.anchors]
+            while len(self._model_cache) > ANCHOR_MODELS_KEPT:
+                self._model_cache.pop(next(iter(self._model_cache)))
+        return self._model_cache[key]
 
     def coefficients(self, machine, names) -> np.ndarray:
         """Each window's line coefficients (windows, nodes, 4) at its aligned rotor angle."""

@@ -47,10 +47,12 @@ class SteadyState:
     turning part of every TurningPull as the coupling between lines."""
 
     def __init__(self, machine, effects: dict, omega: float, slip_hz: float, theta0: float = 0.0,
-                 M: int = M_DEFAULT, alpha: float = 0.0):
+                 M: int = M_DEFAULT, alpha: float = 0.0, model: LinearModel | None = None):
+        """``model``: the linear model at (omega, slip_hz) with these effects, when the
+        caller has it (LinearModel.with_inputs); built here otherwise."""
         self.omega, self.slip_hz, self.theta0 = float(omega), float(slip_hz), float(theta0)
         self.alpha = float(alpha)
-        self.model = LinearModel(machine, effects, omega, slip_hz)
+        self.model = model if model is not None else LinearModel(machine, effects, omega, slip_hz)
         self.Omega = omega + np.pi * slip_hz      # speed of the pull's axis, rad/s
         self._place_nodes(M)
         inputs, self.reading_added = self._direct_inputs()

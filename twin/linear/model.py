@@ -27,12 +27,20 @@ handles.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
 
-from twin.effects.linear_terms import GainFactors, PullFactor, Stiffness, Suspension, TurningPull
+from twin.effects.linear_terms import (GainFactors, PullFactor, ReadingAtOrder, SpinForce, Stiffness, Suspension,
+                                      TurningPull)
+
+LOOPS_KEPT = 4      # loop matrices a model keeps (by their frequencies),
+LOOP_KEPT_SIZE = 256  # each at most this many frequencies (a harmonic steady state's lines)
+#: terms that only drive the model (forces locked to the rotor angle, additions to the
+#: readings): they leave its matrices as they are
+INPUT_TERMS = (SpinForce, ReadingAtOrder)
 
 NQ, NS = 4, 16
 
@@ -80,10 +88,21 @@ class LinearModel:
         for t in self.pulls:               # the pull's isotropic part, F = k_c d / 2
             self._add_force_gradient(t.z, cplx_matrix(t.k_c / 2))
         self._build()
+        self._loops: dict[bytes, np.ndarray] = {}
 
     def declared(self, kind: type) -> list:
         """The effects' terms of one type, in the effects' order."""
         return [t for t in self.terms if isinstance(t, kind)]
+
+    def with_inputs(self, effects: dict) -> "LinearModel":
+        """This model driven by the inputs of ``effects`` (their INPUT_TERMS), its matrices
+        kept: for effects that differ from this model's in their inputs only (a balance
+        state, a runout), at no cost of a rebuild."""
+        out = copy.copy(self)
+        out.effects = effects
+        out.terms = ([t for t in self.terms if not isinstance(t, INPUT_TERMS)]
+                     + [t for e in effects.values() for t in e.linear_part() if isinstance(t, INPUT_TERMS)])
+        return out
 
     def _with_factors(self, pull: TurningPull) -> TurningPull:
         k_c = pull.k_c
@@ -160,6 +179,18 @@ class LinearModel:
         (twin.linear.harmonic says how small they are). A complex nu = -j s evaluates the
         loop at s (the Laplace variable: zero determinant at a pole)."""
         nu = np.asarray(nu)
+        if nu.size > LOOP_KEPT_SIZE:      # a sweep: computed, not kept
+            return self._loop_matrix(nu)
+        key = nu.tobytes()
+        if key not in self._loops:      # kept: a model driven by other inputs (with_inputs) shares them
+            if len(self._loops) >= LOOPS_KEPT:
+                self._loops.pop(next(iter(self._loops)))
+            loop = self._loop_matrix(nu)
+            loop.setflags(write=False)      # shared: a caller must not change it
+            self._loops[key] = loop
+        return self._loops[key]
+
+    def _loop_matrix(self, nu: np.ndarray) -> np.ndarray:
         if not self.sampled:
             return 1j * nu[:, None, None] * np.eye(NS)[None] - self.A[None]
         s_T, hold = self._tustin_and_hold(nu)
