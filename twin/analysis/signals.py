@@ -135,7 +135,7 @@ def beat(t, X, f_max: float = 2.0, f_min: float | None = None) -> dict:
         c, *_ = np.linalg.lstsq(E, X, rcond=None)
         return float(np.sum(np.abs(X - E @ c) ** 2)), c
     grid = np.concatenate([np.linspace(f_min, f_max, 2000), -np.linspace(f_min, f_max, 2000)])
-    errs = np.array([fit(f)[0] for f in grid])
+    errs = np.concatenate([_beat_errors(t, X, f_min, f_max, 2000), _beat_errors(t, X, -f_min, -f_max, 2000)])
     i = int(np.argmin(errs))
     lo, hi = grid[i] - (f_max - f_min) / 1999, grid[i] + (f_max - f_min) / 1999
     from scipy.optimize import minimize_scalar
@@ -144,6 +144,28 @@ def beat(t, X, f_max: float = 2.0, f_min: float | None = None) -> dict:
     a, b = abs(P), abs(Q)
     return {"frequency_hz": float(abs(f)), "depth": float(min(a, b) / max(a, b)) if max(a, b) > 0 else 0.0,
             "carrier_m": float(a), "sideband_m": float(b)}
+
+
+def _beat_errors(t, X, f0: float, f1: float, n: int, block: int = 200):
+    """The squared error of the least-squares fit X ~ P + Q e^{j 2 pi f t} at each of the n
+    frequencies f from f0 to f1 (np.linspace), from its normal equations: with N samples,
+    A = sum X, B = sum X e^{-j w t} and S = sum e^{j w t}, the error is
+    sum |X|^2 - (N (|A|^2 + |B|^2) - 2 Re(conj(A) S B)) / (N^2 - |S|^2).
+    The exponentials of a block of frequencies are the previous block's times e^{-j w_block t}."""
+    N, A, XX = len(t), complex(np.sum(X)), float(np.sum(np.abs(X) ** 2))
+    f = np.linspace(f0, f1, n)
+    df = f[1] - f[0] if n > 1 else 0.0
+    E = np.exp(-2j * np.pi * np.outer(f[:block], t))      # (frequencies, samples)
+    step = np.exp(-2j * np.pi * block * df * t)
+    B, S = np.empty(n, complex), np.empty(n, complex)
+    for k in range(0, n, block):
+        m = min(block, n - k)
+        B[k:k + m], S[k:k + m] = E[:m] @ X, np.conj(E[:m].sum(axis=1))
+        E *= step
+    det = N * N - np.abs(S) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        explained = (N * (abs(A) ** 2 + np.abs(B) ** 2) - 2 * np.real(np.conj(A) * S * B)) / det
+    return np.where(det > 1e-9 * N * N, XX - explained, np.inf)
 
 
 def full_spectrum(x, y, fs: float, pad: int = 4):
