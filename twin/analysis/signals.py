@@ -173,9 +173,13 @@ def full_spectrum(x, y, fs: float, pad: int = 4):
     z = (x - np.mean(x)) + 1j * (y - np.mean(y))
     w = np.hanning(len(z))
     n = int(2 ** np.ceil(np.log2(len(z) * pad)))
-    Z = np.fft.fftshift(np.fft.fft(z * w, n)) / np.sum(w)
-    f = np.fft.fftshift(np.fft.fftfreq(n, 1.0 / fs))
-    return f, np.abs(Z)
+    z *= w
+    Z = np.fft.fft(z, n)
+    Z /= np.sum(w)
+    A = np.fft.fftshift(np.abs(Z))   # shifted once it is real: a padded 10-minute record's spectrum is 2^24 points
+    del Z
+    f = np.arange(-(n // 2), n - n // 2) * (1.0 / (n * (1.0 / fs)))   # fftshift(fftfreq(n, 1/fs)), the same values
+    return f, A
 
 
 def spectral_lines(f, A, *, n: int = 12, floor: float = 0.0, min_sep_hz: float = 0.0):
