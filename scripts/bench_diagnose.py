@@ -6,12 +6,11 @@ process). Goals: diagnosis under 60 s of wall time, and faster than the record l
     python scripts/bench_diagnose.py [--duration 32]
 """
 import argparse
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
+from bench_busy import load_line, one_core_busy
 from twin.analysis import measurement
 from twin.sim.sensors import add_sensor_errors
 from twin.analysis.diagnosis import diagnose
@@ -24,6 +23,7 @@ def main():
     ap.add_argument("--duration", type=float, default=32.0)
     ap.add_argument("--rpm", type=float, default=2304.0)
     a = ap.parse_args()
+    print(load_line())
     ref = Machine.reference()
     hidden = ref.with_effects({"ump": {"scale": 1.3, "field_angle": 2.1}})
     with tempfile.TemporaryDirectory() as d:
@@ -36,14 +36,10 @@ def main():
         meas = measurement.read(path, ref)
         diagnosis = diagnose(meas, ref, [])
         t_diag = time.perf_counter() - t0
-        busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-        try:
+        with one_core_busy():
             t0 = time.perf_counter()
             diagnose(measurement.read(path, ref), ref, [])
             t_busy = time.perf_counter() - t0
-        finally:
-            busy.kill()
-            busy.wait()
     print(f"record: {a.duration:g} s at 5 kHz, {a.rpm:g} rpm, hidden ump (scale 1.3)")
     print(f"verdict: {diagnosis.verdict}, NRMSE {diagnosis.nrmse:.4f} -> {diagnosis.nrmse_after:.4f} "
           f"(noise floor {diagnosis.noise_floor_nrmse:.4f})")

@@ -1,27 +1,28 @@
-"""Benchmark: the twin's cost per step against a bare ``mj_step`` of the same model and
-integrator (RK4), measured side by side in one process. Goal: ratio <= 2.0.
+"""Benchmark: the twin's cost per step against a bare RK4 ``mj_step`` of the same model,
+measured side by side in one process, quiet and again with one other core busy.
+Goal: ratio <= 1.3 with all effects on.
 
-Effects on: amb, unbalance, ump, anisotropy and touchdown. Two comparisons:
+All effects on: amb, unbalance, ump, anisotropy and touchdown (the backup rings' geometry
+in the model). Three comparisons, each the best of interleaved repeats (so a noisy
+neighbour affects both sides):
 - ``run``: a whole ``Simulation.run`` (set-up, steady start, the record, Python's checks
-  between chunks) per step, against bare steps with the same flags (contact off while
-  the rotor is far from the rings, as the engine keeps it);
-- ``contact on``: the twin's callback with contact detection forced on in both.
-Timings are the best of interleaved repeats, so a noisy neighbour affects both sides.
+  between chunks) per step, against bare steps with the same flags (contact detection off
+  while the rotor is far from the rings, as the engine keeps it);
+- ``contact on``: the twin's callback with contact detection forced on in both;
+- without a touchdown study (no ring geometry): amb, unbalance, ump, anisotropy.
 
-    python scripts/bench_step.py [--seconds 2] [--repeats 5]
+    python scripts/bench_step.py [--seconds 2] [--repeats 7]
 """
 import argparse
 import time
 
 import mujoco
-import numpy as np
 
+from bench_busy import load_line, quiet_and_busy
 from twin.sim import kernel as K
 from twin.sim.engine import Options, Simulation
 from twin.core.machine import Machine
 from twin.core.profile import SpeedProfile
-
-EFFECTS = ["ump", "anisotropy", "touchdown"]
 
 
 def bare(sim, n, contact):
@@ -34,13 +35,14 @@ def bare(sim, n, contact):
     m.opt.gravity[:] = 0.0
     mujoco.mj_resetData(m, d)
     d.qpos[sim.qadr + 3] = 1.0
-    d.qvel[sim.vadr + 5] = 2000 * np.pi / 30
+    d.qvel[sim.vadr + 5] = 2000 * 3.141592653589793 / 30
     try:
         t0 = time.perf_counter()
         mujoco.mj_step(m, d, n)
         return (time.perf_counter() - t0) / n
     finally:
         m.opt.gravity[:] = g
+        _contact(m, False)
 
 
 def twin_run(sim, prof, n):
@@ -49,7 +51,7 @@ def twin_run(sim, prof, n):
     return (time.perf_counter() - t0) / n
 
 
-def twin_callback(sim, prof, n):
+def twin_callback(sim, n):
     """Seconds per step of mj_step with the twin's compiled callback and contact on."""
     m, d = sim.model, sim.data
     sim.run(SpeedProfile.constant(sim.machine, 2000.0, 0.01))     # a steady, levitated state
@@ -64,6 +66,7 @@ def twin_callback(sim, prof, n):
     finally:
         kern.I[K.I_RUN] = 0
         mujoco.set_mjcb_control(None)
+        _contact(m, False)
 
 
 def _contact(m, on):
@@ -71,44 +74,52 @@ def _contact(m, on):
     m.opt.disableflags = (m.opt.disableflags & ~bit) if on else (m.opt.disableflags | bit)
 
 
-def measure(machine, effects, seconds, repeats, contact_too):
-    sim = Simulation(machine, effects, Options(progress=False))
-    prof = SpeedProfile.constant(machine, 2000.0, seconds)
+def measure(sim, seconds, repeats, contact_too):
+    """us per step: best of interleaved repeats of each side."""
+    prof = SpeedProfile.constant(sim.machine, 2000.0, seconds)
     n = int(round(seconds / sim.model.opt.timestep))
-    t0 = time.perf_counter()
-    sim.run(SpeedProfile.constant(machine, 2000.0, 0.01))    # compile or load (first run in this process)
-    t_first = time.perf_counter() - t0
     best = {"bare": [], "run": [], "bare contact": [], "callback contact": []}
     for _ in range(repeats):
         best["bare"].append(bare(sim, n, contact=False))
         best["run"].append(twin_run(sim, prof, n))
         if contact_too:
-            best["bare contact"].append(bare(sim, n, contact=True))
-            best["callback contact"].append(twin_callback(sim, prof, n))
-    return sim, t_first, {k: min(v) * 1e6 for k, v in best.items() if v}
+            best["bare contact"].append(bare(sim, n // 5, contact=True))
+            best["callback contact"].append(twin_callback(sim, n // 5))
+    return {k: min(v) * 1e6 for k, v in best.items() if v}
+
+
+def report(title, p, b):
+    print(title)
+    print(f"  without a touchdown study (amb, unbalance, ump, anisotropy; no ring geometry):")
+    print(f"    bare mj_step {p['bare']:6.2f} us, twin run {p['run']:6.2f} us per step, ratio {p['run'] / p['bare']:.2f}")
+    print(f"  all effects on (the same and touchdown, ring geometry):")
+    print(f"    bare mj_step {b['bare']:6.2f} us, twin run {b['run']:6.2f} us per step, ratio {b['run'] / b['bare']:.2f}"
+          f"   (goal <= 1.3)")
+    print(f"    contact on in both: bare {b['bare contact']:6.2f} us, twin callback {b['callback contact']:6.2f} us, "
+          f"ratio {b['callback contact'] / b['bare contact']:.2f}")
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated time per repeat, s")
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=7)
     a = ap.parse_args()
+    print(load_line())
     machine = Machine.reference()
-    plain_sim, t_first, p = measure(machine, ["ump", "anisotropy"], a.seconds, a.repeats, contact_too=False)
-    sim, _, b = measure(machine, EFFECTS, a.seconds, a.repeats, contact_too=True)
-    print(f"RK4, dt = {sim.model.opt.timestep:g} s; compiled: {sim.kernel.compiled}; first run in this "
-          f"process (compiles, or loads the cached callback): {t_first:.2f} s")
-    print(f"amb, unbalance, ump, anisotropy (no backup-ring geometry, {plain_sim.model.ngeom} geoms):")
-    print(f"  bare mj_step:                              {p['bare']:6.2f} us/step")
-    print(f"  twin Simulation.run (steady start, record): {p['run']:6.2f} us/step   ratio {p['run'] / p['bare']:.2f}")
-    print(f"  wall time per simulated second:            {p['run'] * 1e-6 / sim.model.opt.timestep:.3f} s")
-    print(f"all effects on: amb, unbalance, {', '.join(EFFECTS)} ({sim.model.ngeom} geoms):")
-    print(f"  bare mj_step, contact off:                 {b['bare']:6.2f} us/step")
-    print(f"  twin Simulation.run (steady start, record): {b['run']:6.2f} us/step")
-    print(f"  bare mj_step, contact on:                  {b['bare contact']:6.2f} us/step")
-    print(f"  mj_step + twin callback, contact on:       {b['callback contact']:6.2f} us/step   "
-          f"ratio {b['callback contact'] / b['bare contact']:.2f}")
-    print(f"twin run / bare mj_step, all effects on = {b['run'] / b['bare']:.2f}   (goal <= 2.0)")
+    plain = Simulation(machine, ["ump", "anisotropy"], Options(progress=False))
+    full = Simulation(machine, ["ump", "anisotropy", "touchdown"], Options(progress=False))
+    t0 = time.perf_counter()
+    for sim in (plain, full):
+        sim.run(SpeedProfile.constant(machine, 2000.0, 0.01))    # compile or load (first run in this process)
+    t_first = time.perf_counter() - t0
+    print(f"RK4, dt = {full.model.opt.timestep:g} s; compiled: {full.kernel.compiled}; first runs in this process "
+          f"(compile, or load the kept callbacks): {t_first:.2f} s")
+    (p, b), (pb, bb) = quiet_and_busy(lambda: (measure(plain, a.seconds, a.repeats, False),
+                                               measure(full, a.seconds, a.repeats, True)))
+    report("quiet:", p, b)
+    report("with one other core busy:", pb, bb)
+    print(f"wall time per simulated second, all effects on: {b['run'] * 1e-6 / full.model.opt.timestep:.3f} s quiet, "
+          f"{bb['run'] * 1e-6 / full.model.opt.timestep:.3f} s busy")
 
 
 if __name__ == "__main__":

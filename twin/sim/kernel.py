@@ -174,7 +174,7 @@ def _read_kinematics(t, qpos, qvel, act, x, I):
 @_inlined
 def _motion_rates(x, qpos, qvel, XS, I):
     """XS[0]: the rates of x's kinematic entries (time, centre, spin axis, angle, speed,
-    slip angle) at this stage; the others 0 (what reading laws read of them is held)."""
+    slip angle) at this stage; the others stay 0 (what reading laws read of them is held)."""
     qadr, vadr = I[I_QADR], I[I_VADR]
     qw, qx, qy, qz = qpos[qadr + 3], qpos[qadr + 4], qpos[qadr + 5], qpos[qadr + 6]
     wx, wy = qvel[vadr + 3], qvel[vadr + 4]   # the free joint's angular velocity is in the rotor's frame
@@ -182,8 +182,6 @@ def _motion_rates(x, qpos, qvel, XS, I):
     r00, r10, r20 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)
     r01, r11, r21 = 2 * (qx * qy - qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz + qw * qx)
     v = XS[0]
-    for i in range(v.shape[0]):
-        v[i] = 0.0
     v[T] = 1.0
     v[X], v[Y], v[Z] = qvel[vadr], qvel[vadr + 1], qvel[vadr + 2]
     v[R02], v[R12], v[R22] = wy * r00 - wx * r01, wy * r10 - wx * r11, wy * r20 - wx * r21
