@@ -203,8 +203,9 @@ def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> n
     for f0, x0 in scored[:evaluator.refine_starts]:
         x, f = refine(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials)
         # a simplex can collapse on a face of the box (a shift at its bound) short of the
-        # optimum: restarted from where it stopped, with a fresh simplex, until it stays
-        for _ in range(RESTARTS):
+        # optimum: where it stopped on a face, restarted from there with a fresh simplex,
+        # until it stays
+        for _ in range(RESTARTS if on_a_face(x, lo, hi) else 0):
             x_again, f_again = refine(objective, x, f, steps, lo, hi, evaluator.max_trials)
             improved = f_again < f * (1 - 1e-9)
             x, f = (x_again, f_again) if f_again < f else (x, f)
@@ -213,6 +214,12 @@ def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> n
         if f < best_f:
             best_x, best_f = x, f
     return best_x
+
+
+def on_a_face(x, lo, hi) -> bool:
+    """Whether a point lies on a face of the box (a value at its bound, within 1e-6 of the range)."""
+    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    return bool(np.any((x - lo <= 1e-6 * span) | (hi - x <= 1e-6 * span)))
 
 
 def refine(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int) -> tuple[np.ndarray, float]:

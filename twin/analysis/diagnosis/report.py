@@ -42,13 +42,13 @@ class Candidate:
             out["with"] = self.others
         return out
 
-    def format(self) -> str:
-        """Its row of the candidates' table."""
+    def format(self, width: int = 12) -> str:
+        """Its row of the candidates' table, the name in a column ``width`` wide."""
         ps = ", ".join(f"{k}={_fmt(v)}" for k, v in self.params.items() if not _phase_of_pair(self.effect, k))
         if self.others:
             ps += "; with " + "; ".join(f"{e}: " + ", ".join(f"{k}={_fmt(v)}" for k, v in p.items())
                                          for e, p in self.others.items())
-        return f"{self.effect:<12} {self.nrmse:8.4f}  {'yes' if self.significant else 'no':<7}  {ps}"
+        return f"{self.effect:<{width}} {self.nrmse:8.4f}  {'yes' if self.significant else 'no':<7}  {ps}"
 
 
 @dataclass(frozen=True)
@@ -113,6 +113,7 @@ class Diagnosis:
     evaluators: Evaluators | None = field(default=None, repr=False, compare=False)
     records: list[RecordFit] = field(default_factory=list)   # several records diagnosed together: each one's figures
     nrmse_by_runs: float | None = None   # ramps fitted on quasi-steady windows: the final model's NRMSE by MuJoCo runs
+    explained_equally_by: list[str] = field(default_factory=list)   # candidates that explain the records as well as the verdict
 
     def empty_verdict(self) -> str:
         """The verdict line when nothing significant is missing: "down to the noise" only
@@ -153,10 +154,12 @@ class Diagnosis:
                 "balancing": None if self.balancing is None else {f"plane{b.plane}": b.to_dict()
                                                                   for b in self.balancing}} \
             | ({"records": [r.to_dict() for r in self.records]} if self.records else {}) \
-            | ({"nrmse_by_runs": self.nrmse_by_runs} if self.nrmse_by_runs is not None else {})
+            | ({"nrmse_by_runs": self.nrmse_by_runs} if self.nrmse_by_runs is not None else {}) \
+            | ({"explained_equally_by": list(self.explained_equally_by)} if self.explained_equally_by else {})
 
     def format(self) -> str:
         measurement = ", ".join(map(str, self.measurement)) if self.records else self.measurement
+        width = max([12, *(len(c.effect) for c in self.candidates)])
         L = [f"measurement   {measurement}",
              f"model         {' + '.join(self.model_effects)}",
              f"NRMSE         {self.nrmse:.4f}   noise floor {self.noise_floor_nrmse:.4f}"
@@ -164,14 +167,17 @@ class Diagnosis:
              + ("   (all records, weighted by their noise)" if self.records else ""),
              *[r.format() for r in self.records],
              "",
-             f"{'candidate':<12} {'NRMSE':>8}  {'signif.':<7}  parameters",
-             *[c.format() for c in self.candidates],
+             f"{'candidate':<{width}} {'NRMSE':>8}  {'signif.':<7}  parameters",
+             *[c.format(width) for c in self.candidates],
              ""]
         if self.nrmse_by_runs is not None:
             L.append(f"check         the final model by MuJoCo runs over the ramp: NRMSE {self.nrmse_by_runs:.4f} "
                      "(the fit ran on quasi-steady windows)")
         if self.verdict:
-            L.append(f"verdict       {', '.join(self.verdict)}   (NRMSE {self.nrmse:.4f} -> {self.nrmse_after:.4f})")
+            L.append(f"verdict       {', '.join(self.verdict)}   (NRMSE {self.nrmse:.4f} -> {self.nrmse_after:.4f})"
+                     + (f"; {', '.join(self.explained_equally_by)} "
+                        f"{'explains' if len(self.explained_equally_by) == 1 else 'explain'} the record as well: "
+                        "the simplest is named, see the notes" if self.explained_equally_by else ""))
             L.append(f"evidence      {self.candidate(self.verdict[0]).evidence}")
             L.append("residual      " + ("white noise: the model explains the record down to the noise"
                                         if self.residual_white else f"not white: {self.residual_left}"))

@@ -18,7 +18,7 @@ from twin.analysis.diagnosis.fitting import Fit, fit_candidate
 from twin.analysis.diagnosis.judging import contained, judge, nested, ranked
 from twin.analysis.diagnosis.problem import JointProblem, Problem, candidates_for, long_enough
 from twin.analysis.diagnosis.report import Candidate, Diagnosis, RecordFit, Variant
-from twin.analysis.diagnosis.separability import inseparable
+from twin.analysis.diagnosis.separability import equal_rivals, inseparable
 from twin.core.threads import one_blas_thread
 from twin.effects import ALWAYS_ON
 
@@ -79,7 +79,8 @@ def diagnose_records(records, machine, model_names=None, max_effects: int = 3, p
         evaluators=None if joint else problem.evaluators,
         records=(record_fits(problem, given_per_record, record_sse(problem, final.machine, final.names, final.shift))
                  if joint else []),
-        nrmse_by_runs=checked_by_runs(problem, final.machine, final.names))
+        nrmse_by_runs=checked_by_runs(problem, final.machine, final.names),
+        explained_equally_by=[c.effect for c in equal_rivals(problem, found.verdict, found.first_round)])
 
 
 def untested(skipped, verdict: list[str]) -> list[str]:

@@ -30,16 +30,12 @@ def inseparable(problem, verdict: list[str], chosen: dict[str, dict], shift, fir
     """Notes naming the parameter combinations the records cannot separate (empty when
     every direction is seen, or when the fit runs by MuJoCo: a Jacobian would cost runs)."""
     from scipy.stats import chi2
-    if not verdict or not first_round:
-        return []
-    best = next((c for c in first_round if c.effect == verdict[0]), None)
+
+    best = next((c for c in first_round if verdict and c.effect == verdict[0]), None)
     if best is None:
         return []
-    evaluator = problem.evaluator(best.fit.names)
-    noise = problem.noise_seen_by(evaluator)
-    equal = chi2.isf(P_FALSE, max(best.fit.n_params, 1)) * noise.noise_var
-    rivals = [c for c in first_round if c.effect not in verdict and c.fit.sse <= best.fit.sse + equal
-              and not nests(c.effect, verdict)]
+    rivals = equal_rivals(problem, verdict, first_round)
+    noise = problem.noise_seen_by(problem.evaluator(best.fit.names))
     params = {e: dict(p) for e, p in chosen.items()}
     for c in rivals:
         for e, p in c.fit.fitted.items():
@@ -60,6 +56,22 @@ def inseparable(problem, verdict: list[str], chosen: dict[str, dict], shift, fir
     advice = ("add a record at another speed" if one_speed
               else "a record at a speed further from these, or a slow roll, would separate them")
     return [f"{join_words(group)} are not separable {where}; {advice}" for group in groups]
+
+
+def equal_rivals(problem, verdict: list[str], first_round) -> list:
+    """The first-round candidates outside the verdict that explain the records as well as
+    its first effect did in that round: a squared error within the significance gate of
+    its (the chi-square quantile of its parameter count at P_FALSE, in noise variances),
+    leaving out those that nest with the verdict."""
+    from scipy.stats import chi2
+
+    best = next((c for c in first_round if verdict and c.effect == verdict[0]), None)
+    if best is None:
+        return []
+    noise = problem.noise_seen_by(problem.evaluator(best.fit.names))
+    equal = chi2.isf(P_FALSE, max(best.fit.n_params, 1)) * noise.noise_var
+    return [c for c in first_round if c.effect not in verdict and c.fit.sse <= best.fit.sse + equal
+            and not nests(c.effect, verdict)]
 
 
 def nests(effect: str, verdict: list[str]) -> bool:
