@@ -6,7 +6,8 @@ f + f_slip (a loaded motor's slip, 1.2 Hz, resolved in 3 s), a 100 Hz mains pick
 alone, and a 310 Hz line on y2 in one record only. At one speed each is read at that
 speed (an order, a sideband, a whirl, or "not an order at this speed" and what would
 tell); at two speeds and along a ramp each is followed: at its frequency (fixed) or at
-its order of the speed."""
+its order of the speed; where the speed barely moves (a wander of 0.5%), neither is
+claimed."""
 import math
 
 import numpy as np
@@ -152,3 +153,22 @@ def test_along_a_ramp_each_line_is_followed(tmp_path):
     for f, truth in ((18, 1.0), (23, 0.8), (57, 1.5), (72, 1.0), (100, 1.0)):
         assert by[f].amplitude_m == pytest.approx(truth * 1e-6, rel=0.15), f
     assert not math.isnan(d.nrmse)
+
+
+def test_a_speed_that_barely_moves_tells_neither(tmp_path):
+    """A steady record whose speed wanders by 0.5% (0.7 Hz): the fixed and the order
+    readings of each line are too alike to tell apart, so each line is read at the mean
+    speed, as at one speed, and says so; none is called fixed or following the speed."""
+    w, a, f_w = 2300 * RPM, 0.005, 0.7
+    machine = Machine.reference()
+    path = write(tmp_path / "wander.csv", lambda t: w * t + a * w / (2 * np.pi * f_w) * np.sin(2 * np.pi * f_w * t),
+                 lambda t: w * (1 + a * np.cos(2 * np.pi * f_w * t)),
+                 lambda t: -w * a * 2 * np.pi * f_w * np.sin(2 * np.pi * f_w * t),
+                 lambda t: np.full_like(t, SLIP_HZ), lambda t, th: tones(t, th), seed=4)
+    d = diagnose(measurement.read(path, machine), machine, [], max_effects=0)
+    assert read(d.unexplained) == [(19, "order", "forward", "1/2X"),
+                                   (23, "whirl", "backward", None),
+                                   (57, "not_order", "linear", None),
+                                   (77, "order", "forward", "2X"),
+                                   (100, "not_order", "linear", None)]
+    assert all("the speed changes too little to tell" in u.meaning for u in d.unexplained)

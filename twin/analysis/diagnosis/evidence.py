@@ -187,6 +187,7 @@ LINE_CLASSES = {
 LINE_PRESENT = 4.0     # a line shows at a frequency where its amplitude is this many times the noise's there
 LINE_RATIO = 1.5       # one reading (fixed, or following the speed) beats the other by this ratio of amplitudes,
 LINE_EVIDENCE = 25.0   # and by this many times the noise's power (a likelihood ratio of e^12)
+TRACKS_APART = 0.8     # along a record, a fixed and an order track more alike than this are not told apart
 APART = 3.0            # the readings are told apart where they lie this many 1/T apart (the Hann main lobe is 2/T)
 WHIRL_RATIO = 2.0      # forward (backward) when that part is this many times the other: an orbit at least 1:3 round
 MAINS_HZ = (50.0, 60.0)
@@ -320,6 +321,10 @@ class Tracks:
             self.cache[key] = (e, e @ self.wr)
         return self.cache[key]
 
+    def overlap(self, one: Track, two: Track) -> float:
+        """How alike two tracks are over the record: |sum w e_1 conj(e_2)| / sum w (1: the same)."""
+        return abs(complex(np.dot(self.w, one[0] * two[0].conj()))) / self.sum_w
+
     def fit(self, tracks: list[Track]) -> tuple[np.ndarray, np.ndarray]:
         """The tracks fitted together to the residual: for each, (its amplitude in units of
         its standard error, the largest over the channels; its amplitude so fitted over its
@@ -368,8 +373,12 @@ class LineSpectra:
         self.f_rot = self.f_rot or 1e-9          # a rotor at rest: no order to read a line against (read_line)
         self.f_lo, self.f_hi = (float(v) / 60 for v in np.percentile(meas["speed_rpm"], [0.5, 99.5]))
         self.orders, self.revs = None, self.f_rot * self.T
+        self.steady = is_steady(meas)
+        tenth = max(len(meas.t) // 10, 1)
+        sp = meas["speed_rpm"] / 60
+        self.ramp = abs(float(np.mean(sp[-tenth:]) - np.mean(sp[:tenth]))) >= 0.5 * (self.f_hi - self.f_lo) > 0
         theta = meas["theta"]
-        if not is_steady(meas) and np.all(np.diff(theta) > 0):
+        if not self.steady and theta[-1] > theta[0] and np.all(np.diff(theta) >= 0):
             grid = np.linspace(theta[0], theta[-1], N)
             resampled = np.array([np.interp(grid, theta, channel) for channel in r])
             self.revs = float(theta[-1] - theta[0]) / (2 * np.pi)
@@ -380,13 +389,14 @@ class LineSpectra:
     @property
     def here(self) -> str:
         """The one speed a line is read at, when it cannot be followed, in words."""
-        return (f"this speed ({60 * self.f_rot:.0f} rpm)" if self.orders is None
+        return (f"this speed ({60 * self.f_rot:.0f} rpm)" if self.steady
                 else f"the record's mean speed ({60 * self.f_rot:.0f} rpm)")
 
     @property
     def speeds(self) -> str:
+        """The record's speed, or the range its speed spans, in words."""
         lo, hi = 60 * self.f_lo, 60 * self.f_hi
-        return f"{lo:.0f} rpm" if hi - lo < ONE_SPEED * hi else f"{lo:.0f}-{hi:.0f} rpm"
+        return f"{60 * self.f_rot:.0f} rpm" if hi - lo < ONE_SPEED * hi else f"{lo:.0f}-{hi:.0f} rpm"
 
     def lines(self, n: int, others: list["LineSpectra"]) -> list[UnexplainedLine]:
         """The record's n largest lines, each read: at one speed (or a speed the ramp does
@@ -453,6 +463,8 @@ class LineSpectra:
             z, kept = self.track.fit([own, *rivals])
             if z[0] < LINE_PRESENT or kept[0] < 0.5:
                 return "absorbed"
+        if self.track.overlap(own, other) > TRACKS_APART:
+            return None           # the speed changes too little along the record to tell the two readings apart
         z_own, z_other = self.track.fit([own, other])[0]
         return judged(float(z_own), float(z_other), this, that)
 
@@ -463,9 +475,9 @@ class LineSpectra:
 
     def along(self, verdict: str | None, q: float = 0.0) -> Reading:
         """The reading of a line along this ramp; ``q``: its order, when it follows the speed."""
-        speeds = f"along the ramp ({self.speeds})"
-        return Reading(verdict or "open", speeds,
-                       f"{q * self.f_lo:.1f}-{q * self.f_hi:.1f} Hz at {self.speeds} along the ramp")
+        along = "along the ramp" if self.ramp else "along the record"
+        return Reading(verdict or "open", f"{along} ({self.speeds})",
+                       f"{q * self.f_lo:.1f}-{q * self.f_hi:.1f} Hz at {self.speeds} {along}")
 
     def followed(self, f: float, others: list["LineSpectra"]) -> Reading:
         """A line at f here, at speed f_rot, followed into the records at other speeds: at
@@ -602,8 +614,8 @@ def read_line(spec: LineSpectra, f: float, q: float, channels: tuple[str, ...], 
     followed = {"both": f"; followed {reading.speeds}, it shows both at {f:.2f} Hz and at {q:.2f}X, so which "
                         "it is stays open",
                 "absent": f"; followed {reading.speeds}, it shows in no other record",
-                "open": f"; {reading.speeds} the speed changes too little for a line this low (or the line comes "
-                        "and goes) to tell whether it stays or follows the speed"}.get(reading.verdict, "")
+                "open": f"; {reading.speeds} the speed changes too little to tell whether it stays put or follows "
+                        "the speed"}.get(reading.verdict, "")
     if named is not None:
         return "order", (f"{named} at {spec.here}, {whirls}, {where}: {order_hint(named, direction)}"
                          f", if it follows the speed; a record at a second speed would confirm it{followed}"), named
