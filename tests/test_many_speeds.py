@@ -115,7 +115,7 @@ def test_an_attenuated_pull_at_two_speeds_is_the_rotor_cage(tmp_path):
     records = []
     for i, (rpm, slip) in enumerate(((1800.0, 0.5), (2600.0, 1.0))):
         w = rpm * RPM
-        readings = plant.record(5000.0, 3.0, lambda t: w * t, lambda t: np.full_like(t, w), lambda t: np.zeros_like(t),
+        readings = plant.record(5000.0, 2.0, lambda t: w * t, lambda t: np.full_like(t, w), lambda t: np.zeros_like(t),
                                 k_pull=scale * machine.k_m, field_angle=field_angle, slip_hz=slip,
                                 pull_factor=1 / complex(1, 2 * math.pi * slip * tau))
         n = readings.shape[1]
