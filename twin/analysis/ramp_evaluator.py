@@ -101,6 +101,18 @@ def window_speed_change(meas, machine) -> float:
     return WINDOW_BANDWIDTH_SHARE * min(widths) if widths else math.inf
 
 
+def kept(cache: dict, key, compute):
+    """cache[key], computed by ``compute()`` when missing; past ANCHOR_MODELS_KEPT entries
+    the least recently used goes."""
+    if key in cache:
+        cache[key] = cache.pop(key)       # now the most recently used
+        return cache[key]
+    cache[key] = compute()
+    while len(cache) > ANCHOR_MODELS_KEPT:
+        cache.pop(next(iter(cache)))
+    return cache[key]
+
+
 class RampEvaluator(Evaluator):
     kind = "harmonic windows"
     fast = True
@@ -117,7 +129,6 @@ class RampEvaluator(Evaluator):
         kept = np.ones(len(meas)) if meas.mask is None else meas.mask.astype(float)
         self.offset = (measured * kept).sum(axis=1) / kept.sum()    # the probe offsets: the record's mean
         self.windows = [self.window(a, b) for a, b in window_bounds(meas, max_change)]
-        self.t_windows = np.array([w.tc for w in self.windows])
         self.speeds = np.array([w.omega for w in self.windows])
         self.alphas = self.accelerations()
         self.pull_phase = self.pull_offsets()
@@ -191,19 +202,15 @@ class RampEvaluator(Evaluator):
         """The steady state's line coefficients at each anchor, at rotor angle 0
         (anchors, nodes, 4). They do not move with the alignment, so the last few models'
         are kept: a fit that aligns at fixed parameters computes them once."""
-        key = (tuple(names), json.dumps(machine.data, sort_keys=True, default=str))
-        if key in self._anchor_cache:          # least recently used goes first
-            self._anchor_cache[key] = self._anchor_cache.pop(key)
-        else:
+        def compute():
             eff = build_effects(machine, added_effects(names))
-            first = self.windows[0]
             models = [m.with_inputs(eff) for m in self.anchor_models(machine, eff, names)]
-            self._anchor_cache[key] = np.array([first.coefficients(SteadyState(
+            return np.array([self.windows[0].coefficients(SteadyState(
                 machine, eff, self.speeds[i], self.windows[i].slip, 0.0, self.M, alpha=self.alphas[i], model=model))
                 for i, model in zip(self.anchors, models)])
-            while len(self._anchor_cache) > ANCHOR_MODELS_KEPT:
-                self._anchor_cache.pop(next(iter(self._anchor_cache)))
-        return self._anchor_cache[key]
+
+        key = (tuple(names), json.dumps(machine.data, sort_keys=True, default=str))
+        return kept(self._anchor_cache, key, compute)
 
     def anchor_models(self, machine, eff: dict, names) -> list[LinearModel]:
         """The linear model at each anchor, kept for the models that differ only in their
@@ -212,14 +219,8 @@ class RampEvaluator(Evaluator):
         data = {**machine.data, "effects": {n: p for n, p in machine.data.get("effects", {}).items()
                                             if n not in inputs_only}}
         key = (tuple(names), json.dumps(data, sort_keys=True, default=str))
-        if key in self._model_cache:
-            self._model_cache[key] = self._model_cache.pop(key)
-        else:
-            self._model_cache[key] = [LinearModel(machine, eff, self.speeds[i], self.windows[i].slip)
-                                      for i in self.anchors]
-            while len(self._model_cache) > ANCHOR_MODELS_KEPT:
-                self._model_cache.pop(next(iter(self._model_cache)))
-        return self._model_cache[key]
+        return kept(self._model_cache, key,
+                    lambda: [LinearModel(machine, eff, self.speeds[i], self.windows[i].slip) for i in self.anchors])
 
     def coefficients(self, machine, names) -> np.ndarray:
         """Each window's line coefficients (windows, nodes, 4) at its aligned rotor angle."""

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from twin.analysis.campbell import campbell
-from twin.cli.options import machine_from_args, machine_opts
+from twin.cli.options import machine_from_args, machine_opts, report_opts
 from twin.cli.stability import write_outputs
 from twin.core.errors import UnstableMachine, UsageError
 from twin.io import plots_amb
@@ -21,8 +21,7 @@ def add_parser(sub) -> None:
     s.add_argument("--to", dest="to_rpm", type=float, required=True, metavar="RPM", help="top speed, rpm")
     s.add_argument("--from", dest="from_rpm", type=float, default=0.0, metavar="RPM", help="lowest speed, rpm (default 0)")
     s.add_argument("--points", type=int, default=61, help="speeds in the range (default 61)")
-    s.add_argument("--json", metavar="OUT", help="write the diagram as JSON")
-    s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording of the diagram")
+    report_opts(s, "the diagram", "the diagram")
     s.set_defaults(func=run)
 
 

@@ -1,7 +1,7 @@
 """twin modes: the linear model's rotor modes (shapes, equivalent bearings) and damped critical speeds."""
 from __future__ import annotations
 
-from twin.cli.options import machine_from_args, machine_opts
+from twin.cli.options import machine_from_args, machine_opts, report_opts
 from twin.io.output import refuse_overwrite, write_json
 from twin.linear.model import critical_speeds
 from twin.linear.shapes import mode_shapes
@@ -19,7 +19,7 @@ def add_parser(sub) -> None:
                                    "status 3 when the closed loop is unstable.")
     machine_opts(s)
     s.add_argument("--rpm", type=float, default=0.0, help="spin speed of the mode table, rpm")
-    s.add_argument("--json", metavar="OUT", help="write the modes as JSON")
+    report_opts(s, "the modes")
     s.set_defaults(func=run)
 
 

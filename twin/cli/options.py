@@ -22,6 +22,14 @@ def machine_opts(sp, effects: bool = True) -> None:
                     help="set an effect parameter (ump.scale=1.3) or a machine value (rotor.mass=6.2)")
 
 
+def report_opts(sp, json_what: str, rrd_what: str | None = None) -> None:
+    """--json OUT ("write {json_what} as JSON") and, with ``rrd_what``, --rrd PATH: a
+    report's outputs."""
+    sp.add_argument("--json", metavar="OUT", help=f"write {json_what} as JSON")
+    if rrd_what is not None:
+        sp.add_argument("--rrd", metavar="PATH", help=f"save a Rerun recording of {rrd_what}")
+
+
 def run_output_opts(sp, settle: float) -> None:
     """Options of the commands that run the twin and write what it measured."""
     sp.add_argument("--settle", type=float, default=settle, help=f"settling time before recording, s (default {settle:g})")

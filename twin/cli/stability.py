@@ -1,7 +1,7 @@
 """twin stability: closed-loop poles, and each axis' sensitivity peak, ISO 14839-3 zone and margins."""
 from __future__ import annotations
 
-from twin.cli.options import machine_from_args, machine_opts
+from twin.cli.options import machine_from_args, machine_opts, report_opts
 from twin.core.errors import UnstableMachine, UsageError
 from twin.effects import ALWAYS_ON
 from twin.io import plots_amb
@@ -21,8 +21,7 @@ def add_parser(sub) -> None:
                                    "closed loop is unstable.")
     machine_opts(s)
     s.add_argument("--rpm", type=float, default=0.0, help="spin speed, rpm (default 0)")
-    s.add_argument("--json", metavar="OUT", help="write the report as JSON")
-    s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording of |S| against frequency")
+    report_opts(s, "the report", "|S| against frequency")
     s.set_defaults(func=run)
 
 

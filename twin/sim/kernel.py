@@ -227,9 +227,11 @@ def _filter_stage(x, XS, act, P, I, lag, lag_w, k):
                 for i in range(N_HISTORY - 1, 0, -1):
                     lag[a, 2 + i] = lag[a, 1 + i]
                 lag[a, 2] = u
-                c = (lag[a, 1] - _lag_at(lag_w, 3, lag, a, u)) * lag_w[3, N_HISTORY] + _lag_at(lag_w, 0, lag, a, u)
+            slow = _lag_at(lag_w, 0, lag, a, u)     # C(t_n), of the history as it now stands
+            if I[I_PAST] != 0:
+                c = (lag[a, 1] - _lag_at(lag_w, 3, lag, a, u)) * lag_w[3, N_HISTORY] + slow
             lag[a, 1] = c
-            lag[a, 0] = c - _lag_at(lag_w, 0, lag, a, u)
+            lag[a, 0] = c - slow
             act[I[I_ACT0] + o - N_COMMON + 2 * a + 1] = e - tau * (u + c)
         y = u + lag[a, 0] * lag_w[j, N_HISTORY] + _lag_at(lag_w, j, lag, a, u)
         x[o + 2 * a + 1] = e - tau * y
