@@ -146,3 +146,42 @@ def test_bad_gzip_and_cli_exit_status(tmp_path, capsys):
     assert main(["compare", str(p)]) == 2
     err = capsys.readouterr().err
     assert "bad gzip stream" in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_read_in_small_chunks_is_the_same_and_names_rows_past_comments(tmp_path, machine, monkeypatch):
+    """The rows are parsed a chunk at a time (the text is never held whole): chunks of a
+    few rows, comment and blank lines between them, give the same record and the file's
+    own line numbers in a refusal."""
+    p, _ = synthetic(tmp_path, T=0.2)
+    whole = measurement.read(p, machine)
+    lines = p.read_text().splitlines()
+    lines[300:300] = ["# a note in the middle", "", "   "]          # file lines 301-303
+    q = tmp_path / "commented.csv"
+    q.write_text("\n".join(lines) + "\n")
+    monkeypatch.setattr(measurement, "CHUNK_BYTES", 500)             # ~7 rows a chunk
+    chunked = measurement.read(q, machine)
+    for c in whole.channels:
+        assert np.array_equal(chunked[c], whole[c]), c
+    f = lines[700].split(",")
+    f[2] = "abc"
+    lines[700] = ",".join(f)                                           # file line 701
+    q.write_text("\n".join(lines) + "\n")
+    with pytest.raises(MeasurementError, match=r"row 701, column 'y1': 'abc' is not a number"):
+        measurement.read(q, machine)
+
+
+def test_the_coil_currents_are_read_with_the_record_and_a_bad_byte_is_named(tmp_path, machine):
+    p, _ = synthetic(tmp_path, T=0.05)
+    rec = measurement.read(p, machine)
+    currents = {c: np.linspace(0, 1, len(rec)) + k for k, c in enumerate(measurement.EXTRA_COLUMNS)}
+    q = tmp_path / "with_currents.csv.gz"
+    measurement.write(Result(rec.t, {**rec.channels, **currents}), q)
+    back = measurement.read(q, machine)
+    for c, v in currents.items():
+        assert np.allclose(back[c], v, rtol=1e-6, atol=0), c
+    assert "i_b1x" not in back.meta["columns"]
+    raw = p.read_bytes()
+    bad = tmp_path / "bad_byte.csv"
+    bad.write_bytes(raw[:1000] + b"\xff" + raw[1000:])
+    with pytest.raises(MeasurementError, match=r"byte 1000 is not UTF-8"):
+        measurement.read(bad, machine)

@@ -35,6 +35,9 @@ from twin.core.result import DISPLACEMENTS, Result
 REQUIRED = ("t", "x1", "y1", "x2", "y2", "speed_rpm")
 OPTIONAL = ("slip_hz", "keyphasor")
 COLUMNS = REQUIRED + OPTIONAL
+#: extra columns a result may carry, written after the format's own and read when a file has
+#: all of them (the coil currents, A)
+EXTRA_COLUMNS = ("i_b1x", "i_b1y", "i_b2x", "i_b2y")
 GAP_WITHOUT_MACHINE = 0.75e-3   # m, the bearing gap displacements are checked against when no machine is given
 UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "mil": 25.4e-6}          # displacement units, m each
 UNIT_NAMES = {"m": "m", "mm": "mm", "um": "um", "µm": "um", "μm": "um", "micron": "um", "microns": "um",
@@ -93,20 +96,74 @@ class Layout:
         return self.columns.get(ours, ours)
 
 
-def _open_text(path: Path) -> str:
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise MeasurementError(f"{path}: cannot read ({e.strerror})") from None
-    if raw[:2] == b"\x1f\x8b" or path.suffix == ".gz":
+CHUNK_BYTES = 1 << 22   # text read and parsed at a time (~30000 rows): the file is never held whole
+
+
+class _Lines:
+    """A measurement file's text lines as a stream (gzip when it starts as one or its name
+    ends in .gz), decoded as UTF-8 (a BOM dropped), numbered as the file's lines from 1. A
+    bad gzip stream or a byte that is not UTF-8 is a MeasurementError wherever it lies
+    (``check_rest``: a fault later in the file comes before a complaint about its text)."""
+
+    def __init__(self, path: Path):
+        self.path, self.number = path, 0
         try:
-            raw = gzip.decompress(raw)
+            raw = open(path, "rb")
+        except OSError as e:
+            raise MeasurementError(f"{path}: cannot read ({e.strerror})") from None
+        self.gz = raw.read(2) == b"\x1f\x8b" or path.suffix == ".gz"
+        raw.seek(0)
+        self.text = io.TextIOWrapper(gzip.GzipFile(fileobj=raw, mode="rb") if self.gz else raw,
+                                     encoding="utf-8-sig", newline=None)
+
+    def _read(self, how):
+        try:
+            return how()
+        except UnicodeDecodeError:
+            raise MeasurementError(f"{self.path}: not a text file (byte {_bad_byte(self.path, self.gz)} is not "
+                                   f"UTF-8)") from None
         except (OSError, EOFError, zlib.error) as e:
-            raise MeasurementError(f"{path}: bad gzip stream ({e})") from None
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise MeasurementError(f"{path}: not a text file (byte {e.start} is not UTF-8)") from None
+            if not self.gz:
+                raise MeasurementError(f"{self.path}: cannot read ({e})") from None
+            raise MeasurementError(f"{self.path}: bad gzip stream ({e})") from None
+
+    def line(self) -> tuple[int, str] | None:
+        """The next line that is neither blank nor a comment, with its number; None at the end."""
+        while True:
+            ln = self._read(self.text.readline)
+            if not ln:
+                return None
+            self.number += 1
+            if ln.strip() and not ln.lstrip().startswith(COMMENTS):
+                return self.number, ln.rstrip("\r\n")
+
+    def batch(self) -> list[str]:
+        """The next lines (about CHUNK_BYTES of text), as they are; [] at the end."""
+        lines = self._read(lambda: self.text.readlines(CHUNK_BYTES))
+        return lines
+
+    def check_rest(self) -> None:
+        """Read to the end: raise the stream's fault (bad gzip, not UTF-8) if it has one."""
+        while self._read(lambda: self.text.read(CHUNK_BYTES)):
+            pass
+
+    def close(self) -> None:
+        self.text.close()
+
+
+def _bad_byte(path: Path, gz: bool) -> int:
+    """The offset in the (decompressed) file of its first byte that is not UTF-8."""
+    import codecs
+    decoder, at = codecs.getincrementaldecoder("utf-8-sig")(), 0
+    with (gzip.open if gz else open)(path, "rb") as f:
+        while chunk := f.read(CHUNK_BYTES):
+            held = len(decoder.getstate()[0])     # the bytes of a character split by the last chunk
+            try:
+                decoder.decode(chunk)
+            except UnicodeDecodeError as e:
+                return at - held + e.start
+            at += len(chunk)
+    return at
 
 
 def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = None) -> Result:
@@ -114,12 +171,19 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     ``layout``: how a DAQ file differs from the format (its names, units, rate)."""
     path = Path(path)
     layout = layout or Layout()
-    table = _Table(path, _open_text(path), layout)
-    data = _parse(path, table)
+    lines = _Lines(path)
+    try:
+        table = _Table(path, lines, layout)
+        channels = _parse(path, table, lines)
+    except MeasurementError:
+        lines.check_rest()      # a bad stream is the file's fault, whatever its text says before it
+        raise
+    finally:
+        lines.close()
     columns = list(table.used)
-    channels = {c: data[:, i] for i, c in enumerate(columns)}
-    _check_finite(path, table, data, columns, allow_gaps)
-    meta = {"source": str(path), "masked_samples": 0, "columns": {c: table.name(c) for c in columns}}
+    _check_finite(path, table, channels, columns, allow_gaps)
+    meta = {"source": str(path), "masked_samples": 0,
+            "columns": {c: table.name(c) for c in columns if c not in EXTRA_COLUMNS}}
     t = _time(path, table, channels, meta)
     _check_displacements(path, table, channels, machine["amb"]["gap"] if machine is not None else GAP_WITHOUT_MACHINE)
     keyphasor = _keyphasor(path, table, channels, meta) if "keyphasor" in channels else None
@@ -151,37 +215,54 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
 
 
 class _Table:
-    """The file's text split into its header (names), an optional row of units, and the
-    sample rows with their line numbers; the delimiter and decimal mark found from the
-    header and the first row; ``used``: the format's columns present, by their index."""
+    """The file's header (names), an optional row of units under it, and where its sample
+    rows begin, read from the head of its lines; the delimiter and decimal mark found from
+    the header and the first row; ``used``: the format's columns present, by their index,
+    then the coil currents (EXTRA_COLUMNS) when the file has all of them. The sample rows
+    are read after, in chunks (``rows``), and their line numbers kept (``row``)."""
 
-    def __init__(self, path, text, layout: Layout):
+    def __init__(self, path, lines: _Lines, layout: Layout):
         self.layout = layout
-        lines = text.splitlines()
-        numbered = [(k + 1, ln) for k, ln in enumerate(lines)
-                    if ln.strip() and not ln.lstrip().startswith(COMMENTS)]
+        head = lines.line()
         self.delimiter = None
-        if numbered and numbered[0][1].strip().lower().startswith("sep="):    # Excel's delimiter hint
-            self.delimiter = numbered[0][1].strip()[4:5] or ","
-            numbered = numbered[1:]
-        if not numbered:
+        if head is not None and head[1].strip().lower().startswith("sep="):    # Excel's delimiter hint
+            self.delimiter = head[1].strip()[4:5] or ","
+            head = lines.line()
+        if head is None:
             raise MeasurementError(f"{path}: empty file, expected a header row {','.join(REQUIRED)}")
-        self.header_line, header = numbered[0]
+        self.header_line, header = head
         if self.delimiter is None:
             self.delimiter = _delimiter(header)
         self.header = [h.strip().strip('"').strip("'").strip() for h in self._split(header)]
-        body = numbered[1:]
+        first = lines.line()
         self.units_row = None
-        if body and not any(_is_number(f.replace(",", ".")) for f in self._split(body[0][1])):
-            self.units_line, row = body[0]
+        if first is not None and not any(_is_number(f.replace(",", ".")) for f in self._split(first[1])):
+            self.units_line, row = first
             self.units_row = [u.strip().strip('"').strip("[]()").strip() for u in self._split(row)]
-            body = body[1:]
-        self.decimal_comma = self.delimiter != "," and any("," in ln for _, ln in body[:1])
-        self.line_numbers = np.array([k for k, _ in body], dtype=np.int64)
-        self.body = [self._decimal(ln) for _, ln in body]
+            first = lines.line()
+        self.decimal_comma = self.delimiter != "," and first is not None and "," in first[1]
         self.used = self._columns(path)
-        if not self.body:
+        if first is None:
             raise MeasurementError(f"{path}: header only, no samples")
+        self._first = first
+        self.line_numbers = np.zeros(0, dtype=np.int64)
+
+    def rows(self, lines: _Lines):
+        """The sample rows in chunks: (their line numbers, their text, decimal commas made points)."""
+        number, first = self._first
+        yield np.array([number]), [self._decimal(first)]
+        while batch := lines.batch():
+            start = lines.number + 1
+            lines.number += len(batch)
+            body = [ln for ln in batch if ln.strip() and not ln.lstrip().startswith(COMMENTS)]
+            numbers = (np.arange(start, start + len(batch)) if len(body) == len(batch) else
+                       np.array([start + k for k, ln in enumerate(batch)
+                                 if ln.strip() and not ln.lstrip().startswith(COMMENTS)]))
+            yield numbers, [self._decimal(ln) for ln in body] if self.decimal_comma else body
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.line_numbers)
 
     def _split(self, line: str) -> list[str]:
         return line.split() if self.delimiter is None else line.split(self.delimiter)
@@ -221,6 +302,9 @@ class _Table:
         for c in used:
             if header.count(self.name(c)) > 1:
                 raise MeasurementError(f"{where}: duplicate column {self.name(c)!r}")
+        currents = {c: header.index(c) for c in EXTRA_COLUMNS if header.count(c) == 1}
+        if len(currents) == len(EXTRA_COLUMNS) and not set(currents.values()) & set(used.values()):
+            used.update(currents)
         return used
 
     def unit(self, ours: str) -> str | None:
@@ -248,14 +332,26 @@ def _is_number(text: str) -> bool:
         return False
 
 
-def _parse(path, table: _Table) -> np.ndarray:
-    """Numbers of the used columns; on any bad field, name its row and column."""
+def _parse(path, table: _Table, lines: _Lines) -> dict[str, np.ndarray]:
+    """Numbers of the used columns, each a float array, read a chunk of rows at a time; on
+    any bad field, name its row and column."""
     names, use = list(table.used), list(table.used.values())
+    parts, numbers = {name: [] for name in names}, []
+    for rows, body in table.rows(lines):
+        arr = _parse_rows(path, table, rows, body, names, use)
+        for j, name in enumerate(names):
+            parts[name].append(arr[:, j].copy())
+        numbers.append(rows)
+    table.line_numbers = np.concatenate(numbers)
+    return {name: np.concatenate(parts.pop(name)) for name in names}
+
+
+def _parse_rows(path, table: _Table, rows, body, names, use) -> np.ndarray:
+    """(len(body), len(use)) numbers of some sample rows (``rows``: their line numbers)."""
     lenient = {"t"} if table.layout.fs else set()      # with --fs a time column is checked only if it is numbers
-    body = table.body
     try:
-        arr = np.loadtxt(io.StringIO("\n".join(body)), delimiter=table.delimiter, usecols=use, ndmin=2,
-                         dtype=float, comments=None, quotechar='"')
+        arr = np.loadtxt(body, delimiter=table.delimiter, usecols=use, ndmin=2, dtype=float, comments=None,
+                         quotechar='"')
         if arr.shape[0] == len(body):
             return arr
     except ValueError:
@@ -263,9 +359,9 @@ def _parse(path, table: _Table) -> np.ndarray:
     ncol = len(table.header)
     arr = np.empty((len(body), len(use)))
     for r, line in enumerate(body):
-        fields = table._split(line)
+        fields = table._split(line.rstrip("\r\n"))
         if len(fields) != ncol:
-            raise MeasurementError(f"{path}: row {table.row(r)}: {len(fields)} fields, the header has {ncol}")
+            raise MeasurementError(f"{path}: row {rows[r]}: {len(fields)} fields, the header has {ncol}")
         for j, (name, i) in enumerate(zip(names, use)):
             text = fields[i].strip().strip('"')
             try:
@@ -274,26 +370,31 @@ def _parse(path, table: _Table) -> np.ndarray:
                 if name in lenient:
                     arr[r, j] = np.nan
                     continue
-                raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label(name)}: {text!r} "
+                raise MeasurementError(f"{path}: row {rows[r]}, column {table.label(name)}: {text!r} "
                                        f"is not a number") from None
     return arr
 
 
-def _check_finite(path, table, data, names, allow_gaps):
-    """Refuse the first value that is not a finite number; with gaps allowed, a
-    displacement's is a dropout, not refused (and a time column --fs makes redundant is
-    not checked)."""
-    bad = ~np.isfinite(data)
-    skip = [i for i, name in enumerate(names) if (allow_gaps and name in DISPLACEMENTS)
-            or (name == "t" and table.layout.fs)]
-    bad[:, skip] = False
-    if not bad.any():
+def _check_finite(path, table, channels, names, allow_gaps):
+    """Refuse the first value that is not a finite number (the first row that has one, its
+    first such column); with gaps allowed, a displacement's is a dropout, not refused (and
+    a time column --fs makes redundant is not checked, nor are the coil currents: a record
+    whose currents have gaps is compared without them)."""
+    skip = {name for name in names if (allow_gaps and name in DISPLACEMENTS) or (name == "t" and table.layout.fs)
+            or name in EXTRA_COLUMNS}
+    first = []
+    for c, name in enumerate(names):
+        if name not in skip:
+            bad = np.flatnonzero(~np.isfinite(channels[name]))
+            if len(bad):
+                first.append((int(bad[0]), c))
+    if not first:
         return
-    r, c = np.argwhere(bad)[0]
+    r, c = min(first)
     name = names[c]
     hint = "; use --allow-gaps to mask short dropouts" if name in DISPLACEMENTS else ""
-    raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label(name)}: {float(data[r, c])} is not a "
-                           f"finite number{hint}")
+    raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label(name)}: {float(channels[name][r])} is "
+                           f"not a finite number{hint}")
 
 
 def _time(path, table, channels, meta) -> np.ndarray:
@@ -306,7 +407,7 @@ def _time(path, table, channels, meta) -> np.ndarray:
         _check_time(path, table, t)
         meta["time_from"] = "time column"
         return t
-    n = len(table.body)
+    n = table.n_rows
     t = np.arange(n) / fs
     meta["time_from"] = f"--fs {fs:g} Hz"
     if "t" in channels:
@@ -595,8 +696,6 @@ def smooth_count(tk, k, t0, sc, coef, h, t):
 
 
 # writing ----------------------------------------------------------------------------
-#: extra columns a result may carry, written after the format's own (the coil currents, A)
-EXTRA_COLUMNS = ("i_b1x", "i_b1y", "i_b2x", "i_b2y")
 
 
 def csv_chunks(res: Result, rows: int = 20000):
