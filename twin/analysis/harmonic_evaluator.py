@@ -132,7 +132,6 @@ class HarmonicEvaluator(Evaluator):
         self.h = meas.step
         self.shift = (0.0, 0.0)
         self._bounds = bounds
-        self._G_masked = None
         self.wander = angle_wander(meas, self.omega, self.theta0)    # None: theta(t) is a line
         if self.wander is not None:
             self._prepare_wander()
@@ -175,21 +174,10 @@ class HarmonicEvaluator(Evaluator):
         return ph * (self._B0 - 1j * dnu * self._B1 - 0.5 * dnu ** 2 * self._B2)
 
     def _gram(self, t):
-        """G = E~^H E~ of the de-meaned line basis: in closed form (geometric series), or,
-        with masked samples, summed over the kept ones (once: the basis then stays put).
-        A wandering angle's comes from its table of sums instead (``_gram_wander``)."""
-        if self.mask is not None:
-            if self._G_masked is None:
-                w = self.weights
-                G = np.zeros((len(self.nu), len(self.nu)), complex)
-                mu = np.zeros(len(self.nu), complex)
-                for a in range(0, len(t), CHUNK):
-                    E = np.exp(1j * np.outer(t[a:a + CHUNK], self.nu)) * w[a:a + CHUNK, None]
-                    G += E.conj().T @ E
-                    mu += E.sum(axis=0)
-                n = w.sum()
-                self._G_masked = G - np.outer(mu.conj(), mu) / n if self.demeaned else G
-            return self._G_masked
+        """G = E~^H E~ of the de-meaned line basis over the kept samples: in closed form
+        (geometric series) over all of them, less the masked samples' own terms, so that it
+        follows the alignment's omega shift on a masked record too. A wandering angle's
+        comes from its table of sums instead (``_gram_wander``)."""
         N, h, t0 = len(t), self.h, float(t[0])
 
         def S(d):
@@ -202,8 +190,11 @@ class HarmonicEvaluator(Evaluator):
             return np.exp(1j * d * t0) * out
 
         D = self.nu[None, :] - self.nu[:, None]
-        Sn = S(self.nu)
-        return S(D) - np.outer(Sn.conj(), Sn) / N if self.demeaned else S(D)
+        G, Sn = S(D), S(self.nu)
+        if self.mask is not None:
+            Em = np.exp(1j * np.outer(t[~self.mask], self.nu))
+            G, Sn, N = G - Em.conj().T @ Em, Sn - Em.sum(axis=0), N - len(Em)
+        return G - np.outer(Sn.conj(), Sn) / N if self.demeaned else G
 
     # the lines of a wandering angle -----------------------------------------------------
     def _prepare_wander(self) -> None:
@@ -326,10 +317,6 @@ class HarmonicEvaluator(Evaluator):
         gap = coverage_gap(idx, revolution)
         stat = 4 * 0.2887 / math.sqrt(max(len(idx), 1))
         self._bounds = (w * h * (0.5 * gap + stat), w * h / T * (2 * gap + 4 * math.sqrt(12) * stat))
-        if self.mask is not None and self.wander is None:
-            # masked record: the line basis stays put, only the angle moves (a wandering
-            # one's Gram matrix is expanded in the speed shift: it may move)
-            self._bounds = (self._bounds[0], 0.0)
         return self._bounds
 
     def set_shift(self, x) -> None:
