@@ -27,18 +27,22 @@ def machine_values(path=REFERENCE) -> dict:
 def _rate(s, th, wr, al, extra, p, ds):
     """ds/dt. p: z_b1 z_b2 z_s1 z_s2 z_m, k_s k_i, K_x1 K_y1 K_x2 K_y2, K_t 1/T_i T_d tau_d,
     m J_t J_p, (z, Re U, Im U) x 2, k_pull, field angle, slip angle rate (rad/s), Re g, Im g
-    (the pull's factor: the force k (u . d) u turned and scaled by g)."""
+    (the pull's factor: the force k (u . d) u turned and scaled by g), then per axis a the
+    unit vector its probe reads along (2) and the one its coil pair pushes along (2)."""
     zb, zs = (p[0], p[1]), (p[2], p[3])
     k_s, k_i, K_t, inv_ti, t_d, tau_d = p[5], p[6], p[11], p[12], p[13], p[14]
     m, J_t, J_p = p[15], p[16], p[17]
     Q = np.zeros(4)
     for a in range(4):
-        j, c = a // 2, a % 2                  # bearing / sensor plane, axis (0 x, 1 y)
-        e = K_t * (s[c] + zs[j] * s[2 + c] + extra[a])
+        j = a // 2                            # bearing / sensor plane
+        ux, uy, vx, vy = p[29 + 4 * a], p[30 + 4 * a], p[31 + 4 * a], p[32 + 4 * a]
+        e = K_t * (ux * (s[0] + zs[j] * s[2]) + uy * (s[1] + zs[j] * s[3]) + extra[a])
         i_c = -p[7 + a] * (e + s[8 + a] * inv_ti + t_d * (e - s[12 + a]) / tau_d)
-        F = k_s * (s[c] + zb[j] * s[2 + c]) + k_i * i_c
-        Q[c] += F
-        Q[2 + c] += zb[j] * F
+        F = k_s * (vx * (s[0] + zb[j] * s[2]) + vy * (s[1] + zb[j] * s[3])) + k_i * i_c   # along v
+        Q[0] += F * vx
+        Q[1] += F * vy
+        Q[2] += zb[j] * F * vx
+        Q[3] += zb[j] * F * vy
         ds[8 + a] = e
         ds[12 + a] = (e - s[12 + a]) / tau_d
     cs, sn = math.cos(th), math.sin(th)
@@ -69,7 +73,9 @@ def _integrate(grid_t, theta, omega, alpha, extra, p, every, settle_steps):
         if i >= settle_steps and (i - settle_steps) % every == 0:
             col = (i - settle_steps) // every
             for a in range(4):
-                out[a, col] = s[a % 2] + zs[a // 2] * s[2 + a % 2] + extra[a, 2 * i]
+                ux, uy = p[29 + 4 * a], p[30 + 4 * a]
+                out[a, col] = (ux * (s[0] + zs[a // 2] * s[2]) + uy * (s[1] + zs[a // 2] * s[3])
+                               + extra[a, 2 * i])
         if i == n_steps:
             break
         h = grid_t[2 * i + 2] - grid_t[2 * i]
@@ -99,13 +105,17 @@ def _integrate(grid_t, theta, omega, alpha, extra, p, every, settle_steps):
 
 
 def record(fs, duration, theta, omega, alpha, *, m=None, unbalance_scale=1.0, k_pull=0.0, field_angle=0.0,
-           slip_hz=0.0, pull_factor=1.0, gain_factors=(1, 1, 1, 1), runout=None, substeps=4, settle=3.0):
+           slip_hz=0.0, pull_factor=1.0, gain_factors=(1, 1, 1, 1), runout=None, substeps=4, settle=3.0,
+           sensor_deg=(0.0, 0.0), actuator_deg=(0.0, 0.0)):
     """Probe readings (4, N), m, sampled at fs (Hz) over [0, duration) s, for a rotor angle
     theta(t) (rad), speed omega(t) (rad/s) and acceleration alpha(t) (rad/s^2), vectorised
     callables valid from -settle on. k_pull: pull stiffness, N/m (k_m times the scale), its
     axis at field_angle + theta + pi slip_hz t; pull_factor (complex) turns and scales its
     force (rotor-cage currents: 1/(1 + j 2 pi f_slip tau_r)). runout(theta) -> (4, len)
-    additions to the readings, m. ``substeps`` RK4 steps per sample."""
+    additions to the readings, m. ``substeps`` RK4 steps per sample. sensor_deg, actuator_deg:
+    per bearing, the angle (degrees, from x towards y) of the direction its x probe reads and
+    its x coil pair pushes along; y probe and y coils 90 degrees further. The readings are
+    then the probes' (x1 along bearing 1's x probe, ...), and the runout adds to them."""
     m = m or machine_values()
     r, g, a, c = m["rotor"], m["geometry"], m["amb"], m["controller"]
     k_s = 4 * a["magnet_gain"] * a["bias_current"] ** 2 / a["gap"] ** 3
@@ -118,7 +128,8 @@ def record(fs, duration, theta, omega, alpha, *, m=None, unbalance_scale=1.0, k_
                   c["sensor_gain"], 1 / c["reset_time"], c["prediction_time"], c["derivative_time_constant"],
                   r["mass"], r["J_transverse"], r["J_polar"], u["plane1_z"], U1.real, U1.imag,
                   u["plane2_z"], U2.real, U2.imag, k_pull, field_angle, math.pi * slip_hz,
-                  complex(pull_factor).real, complex(pull_factor).imag])
+                  complex(pull_factor).real, complex(pull_factor).imag,
+                  *_directions(sensor_deg, actuator_deg)])
     h = 1.0 / (fs * substeps)
     settle_steps = int(round(settle / h))
     n = int(round(duration * fs))
@@ -127,6 +138,17 @@ def record(fs, duration, theta, omega, alpha, *, m=None, unbalance_scale=1.0, k_
     th = theta(grid_t)
     extra = np.zeros((4, len(grid_t))) if runout is None else np.asarray(runout(th), float)
     return _integrate(grid_t, th, omega(grid_t), alpha(grid_t), extra, p, substeps, settle_steps)
+
+
+def _directions(sensor_deg, actuator_deg) -> list[float]:
+    """Per axis x1, y1, x2, y2: the unit vector of its probe, then of its coil pair (an x
+    direction (cos, sin), its y a quarter turn further, (-sin, cos))."""
+    out = []
+    for j in range(2):
+        (cs, ss), (ca, sa) = [(math.cos(math.radians(d)), math.sin(math.radians(d)))
+                              for d in (sensor_deg[j], actuator_deg[j])]
+        out += [cs, ss, ca, sa, -ss, cs, -sa, ca]
+    return out
 
 
 def keyphasor(theta_samples: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ from twin.core.units import MU0
 
 @dataclass(frozen=True)
 class Key:
-    kind: str  # "float", "int", "vec2", "list"
+    kind: str  # "float", "int", "vec2", "list", "pair" (one number per bearing, or one for both)
     lo: float | None = None
     hi: float | None = None
     lo_open: bool = True  # lo excluded when True
@@ -50,6 +50,10 @@ class Key:
 
 POS = Key("float", 0.0)
 ANY = Key("float")
+# the probes' and actuators' axes of each radial bearing, degrees from the machine's x axis
+# towards y (probe "y" 90 degrees further); absent: 0, the machine's x and y axes
+AXIS_ANGLE = Key("pair", -360.0, 360.0, lo_open=False, optional=True)
+AXIS_ANGLE_KEYS = ("sensor_angle_deg", "actuator_angle_deg")
 # PHYSICS.md: a digital form of the controller must run at 10 kHz or faster
 MIN_CONTROLLER_HZ = 10000.0
 SCHEMA: dict[str, dict[str, Key]] = {
@@ -57,6 +61,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "geometry": {
         "bearing1_z": ANY, "bearing2_z": ANY, "sensor1_z": ANY, "sensor2_z": ANY,
         "motor_z": ANY, "backup_clearance": POS,
+        **{k: AXIS_ANGLE for k in AXIS_ANGLE_KEYS},
     },
     "amb": {"gap": POS, "magnet_gain": POS, "bias_current": POS},
     "controller": {
@@ -93,6 +98,16 @@ def _check_value(path: str, key: Key, v):
         if not key.ok(float(v)):
             raise MachineError(f"{path} = {v!r}: out of range, allowed {key.describe()}")
         return int(v) if key.kind == "int" else float(v)
+    if key.kind == "pair":   # one number for both bearings, or [bearing 1, bearing 2]
+        both = [v, v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+        if (not isinstance(both, list) or len(both) != 2
+                or any(isinstance(e, bool) or not isinstance(e, (int, float)) for e in both)):
+            raise MachineError(f"{path} = {v!r}: expected a number or two numbers [bearing 1, bearing 2] "
+                               f"in {key.describe()}")
+        for e in both:
+            if not key.ok(float(e)):
+                raise MachineError(f"{path} = {v!r}: out of range, allowed {key.describe()}")
+        return [float(e) for e in both]
     if not isinstance(v, list) or any(isinstance(e, bool) or not isinstance(e, (int, float)) for e in v):
         raise MachineError(f"{path} = {v!r}: expected a list of numbers")
     if key.kind == "vec2" and len(v) != 2:
@@ -287,6 +302,18 @@ class Machine:
         """Sampling rate of the digital controller, Hz (controller.sample_rate_hz); 0.0 when
         the machine's controller is the continuous law (the key absent or 0)."""
         return self["controller"].get("sample_rate_hz", 0.0)
+
+    @property
+    def sensor_angles_deg(self) -> tuple[float, float]:
+        """The angle of each radial bearing's probe x from the machine's x axis towards y,
+        degrees (geometry.sensor_angle_deg; probe y is 90 degrees further): (bearing 1, bearing 2)."""
+        return tuple(self["geometry"].get("sensor_angle_deg", (0.0, 0.0)))
+
+    @property
+    def actuator_angles_deg(self) -> tuple[float, float]:
+        """The angle of each radial bearing's actuator x from the machine's x axis towards y,
+        degrees (geometry.actuator_angle_deg; actuator y is 90 degrees further)."""
+        return tuple(self["geometry"].get("actuator_angle_deg", (0.0, 0.0)))
 
     def unbalance_kgm(self, plane: int) -> complex:
         """Rotor-fixed unbalance of plane 1 or 2 as U_x + j U_y, kg m (1 g mm = 1e-6 kg m)."""

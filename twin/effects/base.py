@@ -10,6 +10,7 @@ time derivatives, which MuJoCo integrates inside each RK4 stage.
 """
 from __future__ import annotations
 
+import math
 from abc import ABC
 from typing import ClassVar
 
@@ -38,6 +39,17 @@ class Effect(ABC):
     #: a parameter's name in a report's sentence (a complex pair's by its first member);
     #: unnamed ones read their Param's doc
     quantities: ClassVar[dict[str, str]] = {}
+    #: True: the force rows at the planes "bearing1" and "bearing2" are along that bearing's
+    #: actuator axes (F_x along the actuator's x, F_y along its y; geometry.actuator_angle_deg),
+    #: as the control forces are (the AMB's); the kernel turns them into the machine's frame.
+    #: False: every row is in the machine's frame.
+    actuator_frame: ClassVar[bool] = False
+    #: Where the effect that sets the radial bearings' axes (the AMB) keeps them in its
+    #: ``law_params``: from this index on, 1.0 if any is turned (else 0.0), then cos and sin
+    #: of the sensor angles of bearings 1 and 2 and of their actuator angles (``axes_params``).
+    #: The kernel reads the probes along the sensor axes and turns ``actuator_frame`` rows
+    #: with them. None: the effect sets no axes.
+    axes_at: ClassVar[int | None] = None
 
     def __init__(self, machine, values: dict[str, float] | None = None, others: dict | None = None):
         self.machine = machine
@@ -85,6 +97,18 @@ class Effect(ABC):
 
     def __repr__(self):
         return f"{type(self).__name__}({self.p})"
+
+
+def axes_params(machine) -> list[float]:
+    """The radial bearings' axes as the kernel takes them (``Effect.axes_at``): 1.0 if any
+    angle is not 0 (else 0.0), then (cos, sin) of the sensor angle of bearing 1 and 2 and of
+    their actuator angle (geometry.sensor_angle_deg, actuator_angle_deg)."""
+    angles = [*machine.sensor_angles_deg, *machine.actuator_angles_deg]
+    out = [1.0 if any(a != 0.0 for a in angles) else 0.0]
+    for a in angles:
+        r = math.radians(a)
+        out += [math.cos(r), math.sin(r)]
+    return out
 
 
 def build_effects(machine, names, always_on=ALWAYS_ON) -> dict[str, Effect]:

@@ -10,6 +10,15 @@ with Q = sum over stations of (F_x, F_y, z F_x, z F_y).
 State: (q, q', I_a, w_a) with the PID integral I and filter state w of the four
 radial axes a = x1, y1, x2, y2 (see twin.effects.amb). 16 states.
 
+Each bearing's probes read along their own axes (geometry.sensor_angle_deg: probe x at
+that angle from the machine's x axis, y 90 degrees further) and its coils push along the
+actuator axes (geometry.actuator_angle_deg): the sensor rows Ts and the bearing rows Tb
+are the machine-frame station rows turned into those axes (``R_sensors``, ``R_actuators``),
+so axis a's PID acts on probe a and drives coil pair a, and the controller's states, the
+readings (``C_sensors``) and the reading inputs are the probes'. k_s is isotropic, so only
+the current's direction turns. Forces and displacements at stations (``B_force``,
+``C_station``) stay in the machine's frame.
+
 A digital controller (the Suspension's sample_rate_hz > 0, as twin.sim.kernel's ``_tick``
 runs it: sample every T, Tustin's rule on I and w, zero-order hold of the current) has
 two descriptions here: ``loop_matrix`` at a frequency nu (Tustin's s_T = (2j/T) tan(nu T/2)
@@ -33,6 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from twin.effects.base import axes_params
 from twin.effects.linear_terms import (GainFactors, PullFactor, ReadingAtOrder, SpinForce, Stiffness, Suspension,
                                       TurningPull)
 
@@ -48,6 +58,17 @@ NQ, NS = 4, 16
 def station_rows(zeta: float) -> np.ndarray:
     """2x4 map from q to the axis displacement (X, Y) at station zeta."""
     return np.array([[1.0, 0.0, zeta, 0.0], [0.0, 1.0, 0.0, zeta]])
+
+
+def axis_rotation(cos_sin) -> np.ndarray:
+    """4x4 block-diagonal map from the machine-frame (X, Y) of bearings 1 and 2 to the
+    components along axes at angles a_j from x: ((cos a, sin a), (-sin a, cos a)) per bearing;
+    ``cos_sin`` = (cos a_1, sin a_1, cos a_2, sin a_2)."""
+    R = np.zeros((4, 4))
+    for j in range(2):
+        c, s = cos_sin[2 * j], cos_sin[2 * j + 1]
+        R[2 * j:2 * j + 2, 2 * j:2 * j + 2] = ((c, s), (-s, c))
+    return R
 
 
 def cplx_matrix(a: complex) -> np.ndarray:
@@ -67,6 +88,11 @@ class LinearModel:
         self.omega, self.slip_hz = float(omega), float(slip_hz)
         r, g = machine["rotor"], machine["geometry"]
         self.z_s = (g["sensor1_z"], g["sensor2_z"])
+        axes = axes_params(machine)
+        self.axes_turned = axes[0] != 0.0
+        #: 4x4 maps of the machine-frame displacements (X1, Y1, X2, Y2) at the sensor and the
+        #: actuator planes to those along each bearing's probe and actuator axes
+        self.R_sensors, self.R_actuators = axis_rotation(axes[1:5]), axis_rotation(axes[5:9])
         self.mass = r["mass"]
         self.M = np.diag([r["mass"], r["mass"], r["J_transverse"], r["J_transverse"]])
         self.J_p = r["J_polar"]
@@ -123,6 +149,8 @@ class LinearModel:
         G[2, 3], G[3, 2] = self.J_p * self.omega, -self.J_p * self.omega
         Tb = np.vstack([station_rows(a.z_b[0]), station_rows(a.z_b[1])])  # 4x4 bearing rows
         Ts = np.vstack([station_rows(self.z_s[0]), station_rows(self.z_s[1])])  # 4x4 sensor rows
+        if self.axes_turned:   # along each bearing's probe and actuator axes
+            Ts, Tb = self.R_sensors @ Ts, self.R_actuators @ Tb
         self.Ts = Ts
         Kg = a.K_ac * self.gains                         # per-axis K_a K_c (1 -/+ delta)
         cP = a.K_t * (1 + a.t_d / a.tau_d)               # bracket per metre of reading
@@ -254,7 +282,8 @@ class LinearModel:
 
     @property
     def C_sensors(self) -> np.ndarray:
-        """4x16 output matrix of the sensor-plane displacements x1, y1, x2, y2, m."""
+        """4x16 output matrix of the probe readings x1, y1, x2, y2, m: the sensor-plane
+        displacements along each bearing's probe axes."""
         C = np.zeros((4, NS))
         C[:, 0:4] = self.Ts
         return C

@@ -17,6 +17,10 @@ is the one nearest 0 dB, positive for an increase, negative for a decrease (MATL
 convention). At each gain crossover (|L_a| = 1) the phase margin is 180 deg + arg L_a;
 ``phase_margin_deg`` is the smallest.
 
+Axis a is probe a and the coil pair its PID drives: with the bearings' axes turned
+(geometry.sensor_angle_deg, actuator_angle_deg) the signals are along the probes' own axes
+(``C_sensors``, ``reading_inputs``), and coils off their probes couple the loops.
+
 Zones of ISO 14839-3 by the peak of |S|: A below 3 (9.5 dB), B below 4 (12 dB), C below
 5 (14 dB), D above.
 

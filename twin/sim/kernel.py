@@ -32,6 +32,13 @@ filter state w = e - tau_d y goes into x before the force laws run (the AMB law 
 change) and into the activation at each step's start; MuJoCo carries it through the step
 unchanged.
 
+The probes read along their own axes (``_read_probes``: each bearing's x probe at its
+geometry.sensor_angle_deg from the machine's x axis, y 90 degrees further), so the readings,
+the controller's states and the record are the probes'; the rows of laws that declare
+``actuator_frame`` (the AMB's) are along the coils' axes and are turned into the machine's
+frame (``_turn_actuator_rows``) before the wrench and the record. The angles come from the
+law that declares ``axes_at`` (the AMB's parameters); with all of them 0 both steps are skipped.
+
 The callback finds its arrays through the ``mjData*`` it gets: the addresses of qpos,
 qvel, act, ctrl, xfrc_applied and userdata sit at fixed offsets of the mjData struct
 (found once per process by matching known addresses, and checked for every new
@@ -52,6 +59,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from twin.core.catalogue import REGISTRY
 from twin.sim import native
 from twin.sim.mjcf import N_USERDATA
 from twin.effects.base import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, T, THETA, X, Y, Z,
@@ -75,9 +83,15 @@ except ImportError:   # the interpreted path still works
 # z of probes 1, 2 and backup bearings 1, 2 m, backup clearance m, J_polar kg m^2, drive
 # bandwidth rad/s and torque limit N m, the profile's start and step s, the largest radius at
 # the backup bearings since Python last looked m, the digital tick s, the controller's K_t V/m
-# and tau_d s, the step s
+# and tau_d s, the step s; the radial bearings' axes (twin.effects.base.axes_params: turned?,
+# cos and sin of the sensor angles of bearings 1, 2, of their actuator angles); where the row
+# codes start (after the laws' parameters: per force row 0 = machine frame, j = along bearing
+# j's actuator axes)
 P_ZS1, P_ZS2, P_ZB1, P_ZB2, P_CLEAR, P_JP, P_BW, P_TAUMAX, P_T0, P_H, P_WORST, P_TICK, P_KT, P_TAUD, P_DT = range(15)
-P_COMMON = 16
+P_AXES, P_CS1, P_CA1, P_ROWS = 15, 16, 20, 24   # P_CS1 + 2 (j - 1): bearing j's sensor (cos, sin); P_CA1 its actuator's
+N_AXES = 9
+BEARING_PLANES = ("bearing1", "bearing2")   # the planes an actuator_frame law's rows turn at
+P_COMMON = 25
 # common int block I ---------------------------------------------------------------
 # qpos/qvel address of the rotor's joint, first state activation and ctrl, rotor body, states;
 # AMB states' offset in x, digital?, in a run?, calls so far, steps per tick and per sample,
@@ -137,6 +151,7 @@ def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record,
     _hold_controller_view(x, I, held)
     _clear_forces(F)
     laws(x, P, F, DX, 1)                    # force laws and state rates
+    _turn_actuator_rows(F, P)
     _write_wrench(x, F, P, I, xfrc, theta_ref, omega_ref)
     _write_rates(x, DX, I, ctrl)
     if k == 0:
@@ -278,10 +293,31 @@ def _follow_profile(profile, P, t, x):
 
 @helper
 def _read_probes(x, P):
-    """What the probes see of the rotor (the reading laws then add to it)."""
+    """What the probes see of the rotor (the reading laws then add to it), each bearing's
+    along its own probes' axes: x at the sensor angle from the machine's x axis, y 90
+    degrees further."""
     x[READ], x[READ + 1] = station(x, P[P_ZS1])
     x[READ + 2], x[READ + 3] = station(x, P[P_ZS2])
     x[READ + 4] = x[Z]
+    if P[P_AXES] != 0.0:
+        for j in range(2):
+            c, sn = P[P_CS1 + 2 * j], P[P_CS1 + 2 * j + 1]
+            bx, by = x[READ + 2 * j], x[READ + 2 * j + 1]
+            x[READ + 2 * j], x[READ + 2 * j + 1] = c * bx + sn * by, c * by - sn * bx
+
+
+@_inlined
+def _turn_actuator_rows(F, P):
+    """The rows of actuator_frame laws (along bearing j's actuator axes) into the machine's frame."""
+    if P[P_AXES] == 0.0:
+        return
+    r0 = int(P[P_ROWS])
+    for r in range(F.shape[0]):
+        j = int(P[r0 + r])
+        if j > 0:
+            c, sn = P[P_CA1 + 2 * (j - 1)], P[P_CA1 + 2 * (j - 1) + 1]
+            fx, fy = F[r, 1], F[r, 2]
+            F[r, 1], F[r, 2] = c * fx - sn * fy, sn * fx + c * fy
 
 
 @_inlined
@@ -610,10 +646,12 @@ class Kernel:
 
     def __init__(self, laws, n_x: int, compiled: bool = True):
         self.n_x = n_x
-        self.P = np.zeros(P_COMMON + sum(len(p) for _, _, _, p, _ in laws))
+        n_params = sum(len(p) for _, _, _, p, _ in laws)
+        n_rows = max(1, sum(r for *_, r in laws))
+        self.P = np.zeros(P_COMMON + n_params + n_rows)
         self.I = np.zeros(N_I, np.int64)
         self.x, self.DX = np.zeros(n_x), np.zeros(n_x)
-        self.F = np.zeros((max(1, sum(r for *_, r in laws)), 4))
+        self.F = np.zeros((n_rows, 4))
         self.held = np.zeros(N_PROBES + AMB_STATES)   # the digital controller's view at its last tick
         self.touchdown = np.zeros((2, 4))             # per backup bearing: (reached, t s, X m, Y m)
         self.record = np.zeros((1, 1))                # the record's channels (REC_FIXED, forces) by sample
@@ -626,6 +664,7 @@ class Kernel:
             self.P[p0:p0 + len(params)] = params
             calls.append((f"law_{k}", phase, p0, p0 + len(params), r0, r0 + rows))
             p0, r0 = p0 + len(params), r0 + rows
+        self._set_axes(laws, P_COMMON + n_params)
         self.source = compose(calls)
         self.I[I_NREADING] = sum(1 for _, _, phase, _, _ in laws if phase == 0)
         key = (self.source, tuple(fn for _, fn, *_ in laws), compiled)
@@ -635,6 +674,34 @@ class Kernel:
         self.compiled = self._composition.compiled
         self.why_interpreted = self._composition.why_interpreted
         self.callback = self._composition.callback   # the numba cfunc (None: interpreted, or loaded natively)
+
+    def _set_axes(self, laws, rows_at: int):
+        """The radial bearings' axes from the law that sets them (``Effect.axes_at``: the AMB's),
+        and each force row's frame (``Effect.actuator_frame``) as codes from P[rows_at] on."""
+        P = self.P
+        P[P_AXES], P[P_ROWS] = 0.0, rows_at
+        P[P_CS1:P_CS1 + N_AXES - 1] = (1.0, 0.0) * ((N_AXES - 1) // 2)
+        r0, setter = 0, None
+        for name, _, _, params, rows in laws:
+            cls = REGISTRY.get(name)
+            if cls is not None and cls.axes_at is not None:
+                P[P_AXES:P_AXES + N_AXES] = params[cls.axes_at:cls.axes_at + N_AXES]
+                setter = cls
+            if cls is not None and cls.actuator_frame:
+                for r, plane in enumerate(cls.planes[:rows]):
+                    if plane in BEARING_PLANES:
+                        P[rows_at + r0 + r] = 1 + BEARING_PLANES.index(plane)
+            r0 += rows
+        turned = (P[P_CA1:P_CA1 + 4:2] != 1.0) | (P[P_CA1 + 1:P_CA1 + 4:2] != 0.0)   # the actuators' axes
+        if P[P_AXES] == 0.0 or not turned.any():
+            return
+        for name, _, _, _, rows in laws:   # a controller's law that does not say its rows' frame
+            cls = REGISTRY.get(name)
+            if (cls is not None and rows and not cls.actuator_frame and setter is not None
+                    and setter.name in cls.requires and set(cls.planes) & set(BEARING_PLANES)):
+                warnings.warn(f"twin: effect {name!r} needs {setter.name!r} and writes forces at the bearings "
+                              f"without saying their frame (Effect.actuator_frame); with the actuators turned "
+                              f"they are taken along the machine's x and y")
 
     # the engine's settings, by name ---------------------------------------------------
     def set_layout(self, qadr: int, vadr: int, act0: int, ctrl0: int, body: int, n_states: int,
