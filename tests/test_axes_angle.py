@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import plant
+from test_independent_plant import constant, nrmse
 from twin.analysis import measurement
 from twin.analysis.diagnosis import diagnose
 from twin.core.errors import MachineError
@@ -44,16 +45,6 @@ def turned(sensor, actuator, effects=None, base=None) -> Machine:
 
 def steady_readings(m, rpm, slip, t):
     return SteadyState(m, build_effects(m, list(m.effects)), rpm * RPM, slip).readings(t)
-
-
-def nrmse(measured, model):
-    d = lambda a: a - a.mean(axis=1, keepdims=True)
-    return float(np.sqrt(np.sum((d(measured) - d(model)) ** 2) / np.sum(d(measured) ** 2)))
-
-
-def constant(rpm):
-    w = rpm * RPM
-    return (lambda t: w * t), (lambda t: np.full_like(t, w)), (lambda t: np.zeros_like(t))
 
 
 # --- the machine file ---------------------------------------------------------------------
