@@ -51,3 +51,50 @@ def test_a_streamed_run_that_stops_sends_its_last_block(machine):
                  on_block=lambda block, i0, i1: blocks.append(block), keep=False)
     assert e.value.result.events and len(e.value.result) == 0
     assert np.array_equal(np.concatenate([b["x1"] for b in blocks]), kept["x1"])
+
+
+def kept_file(tmp_path, machine, names, rpm, duration, settle, noise_um, offset_um, seed, dt=None):
+    """The measurement file the kept record gives (twin.cli.running.run_to_outputs' way)."""
+    from twin.analysis import measurement
+    from twin.sim.currents import with_currents
+    from twin.sim.sensors import add_sensor_errors
+
+    opts = Options(progress=False) if dt is None else Options(progress=False, dt=dt)
+    try:
+        res = simulate(machine, names, rpm=rpm, duration=duration, settle=settle, options=opts)
+    except SimulationError as e:
+        res = e.result
+    res = add_sensor_errors(with_currents(res, machine, names), noise_um, offset_um, seed)
+    p = tmp_path / "kept.csv.gz"
+    measurement.write(res, p)
+    return p.read_bytes()
+
+
+def test_twin_simulate_streams_the_file_the_kept_record_gives(machine, tmp_path, monkeypatch, capsys):
+    """Block by block (four blocks here), with the coil currents, a reading law (runout)
+    and the probe noise and offsets: the same bytes as the kept record written whole."""
+    from twin.cli.main import main
+    from twin.io import stream
+
+    monkeypatch.setattr(stream, "BLOCK_S", 0.3)
+    out = tmp_path / "streamed.csv.gz"
+    args = ["simulate", "--rpm", "2304", "--duration", "1", "--settle", "0.2", "--effects", "ump,runout",
+            "--set", "runout.a11=2e-6", "--noise-um", "0.3", "--offset-um", "5", "--seed", "3", "--out", str(out)]
+    assert main(args) == 0
+    assert "wrote" in capsys.readouterr().out and (tmp_path / "streamed.json").exists()
+    m = machine.with_effects({"runout": {"a11": 2e-6}})
+    assert out.read_bytes() == kept_file(tmp_path, m, ["ump", "runout"], 2304, 1.0, 0.2, 0.3, 5.0, 3)
+
+
+def test_a_streamed_simulate_that_stops_writes_what_it_computed(machine, tmp_path, capsys):
+    from twin.cli.main import main
+
+    out = tmp_path / "stopped.csv"
+    code = main(["simulate", "--rpm", "2000", "--duration", "0.5", "--settle", "0", "--set", "unbalance.scale=10",
+                 "--out", str(out)])
+    assert code == 3 and "stopped: touchdown" in capsys.readouterr().err
+    import json
+    assert "touchdown" in json.loads((tmp_path / "stopped.json").read_text())["stopped"]
+    m = machine.with_effects({"unbalance": {"scale": 10.0}})
+    import gzip
+    assert out.read_bytes() == gzip.decompress(kept_file(tmp_path, m, [], 2000, 0.5, 0.0, 0.0, 0.0, 0))

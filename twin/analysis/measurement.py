@@ -698,12 +698,16 @@ def smooth_count(tk, k, t0, sc, coef, h, t):
 # writing ----------------------------------------------------------------------------
 
 
-def csv_chunks(res: Result, rows: int = 20000):
-    """The measurement-format CSV of a result (t from 0), in chunks of ``rows`` lines; the
-    EXTRA_COLUMNS the result has follow the format's own."""
+def csv_chunks(res: Result, rows: int = 20000, t0: float | None = None, header: bool = True):
+    """The measurement-format CSV of a result (t from ``t0``, default its first sample), in
+    chunks of ``rows`` lines, after its header row (``header``); the EXTRA_COLUMNS the
+    result has follow the format's own. A file written block by block gives each block
+    the record's t0 and the first the header."""
     extra = [c for c in EXTRA_COLUMNS if c in res]
-    yield ",".join(["t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor", *extra]).encode() + b"\n"
-    t0 = res.t[0] if len(res.t) else 0.0
+    if header:
+        yield ",".join(["t,x1,y1,x2,y2,speed_rpm,slip_hz,keyphasor", *extra]).encode() + b"\n"
+    if t0 is None:
+        t0 = res.t[0] if len(res.t) else 0.0
     fmt = "%.6f,%.6e,%.6e,%.6e,%.6e,%.3f,%.4f,%d" + ",%.6e" * len(extra)
     for i in range(0, len(res.t), rows):
         sl = slice(i, i + rows)
@@ -725,7 +729,12 @@ def write(res: Result, path, sidecar: dict | None = None) -> None:
     path = Path(path)
     atomic_write(path, csv_chunks(res), gzip_level=6 if path.suffix == ".gz" else None)
     if sidecar is not None:
-        atomic_write_bytes(sidecar_path(path), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
+        write_sidecar(path, sidecar)
+
+
+def write_sidecar(path, sidecar: dict) -> None:
+    """The description of the measurement file ``path``, as JSON beside it (name.json)."""
+    atomic_write_bytes(sidecar_path(path), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
 
 
 def sidecar_path(path) -> Path:

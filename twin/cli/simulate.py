@@ -1,11 +1,14 @@
 """twin simulate: a run written as a measurement file."""
 from __future__ import annotations
 
+import sys
+
 from twin.cli.options import machine_from_args, machine_opts, run_output_opts
 from twin.cli.running import check_run_opts, check_speeds, effect_values, plugin_origins, run_to_outputs
 from twin.core.errors import UsageError
 from twin.io.output import refuse_overwrite
-from twin.sim.engine import DEFAULT_CONTROLLER_HZ, Options, controller_options
+from twin.linear.stability import require_stable_over
+from twin.sim.engine import DEFAULT_CONTROLLER_HZ, Options, SimulationError, controller_options, simulate
 
 NAME = "simulate"
 
@@ -23,7 +26,7 @@ def add_parser(sub) -> None:
     s.add_argument("--controller-hz", type=float,
                    help="digital controller rate, Hz (>= 10000; default: the machine's "
                         f"controller.sample_rate_hz, else {DEFAULT_CONTROLLER_HZ:g})")
-    s.add_argument("--dt", type=float, default=1e-4, help="largest integration step, s")
+    s.add_argument("--dt", type=float, default=Options.dt, help=f"largest integration step, s (default {Options.dt:g}, the engine's)")
     run_output_opts(s, settle=3.0)
     s.set_defaults(func=run)
 
@@ -43,8 +46,62 @@ def run(args) -> int:
                          f"controller is continuous; add --controller digital")
     opts = controller_options(machine, Options(fs=args.fs, controller=args.controller,
                                                controller_hz=args.controller_hz, dt=args.dt))
+    sidecar = describe_run(args, machine, names, opts)
+    if args.out and not args.rrd:       # a recording is made of the whole record: that run keeps it
+        return stream_to_file(args, machine, names, opts, sidecar)
     return run_to_outputs(args, machine, names, NAME, rpm=args.rpm, rpm_end=args.rpm_end,
-                          duration=args.duration, options=opts, sidecar=describe_run(args, machine, names, opts))
+                          duration=args.duration, options=opts, sidecar=sidecar)
+
+
+def stream_to_file(args, machine, names, opts, sidecar) -> int:
+    """The run streamed to its measurement file (and to a viewer with --connect): each block
+    written as it comes with its currents and probe errors, so the run's memory does not grow
+    with its length; the file is the one run_to_outputs writes from the kept record, and a
+    run that had to stop writes what it computed and exits with status 3, as there."""
+    from twin.io.stream import BLOCK_S, MeasurementStream
+
+    require_stable_over(machine, names, args.rpm, args.rpm_end,
+                        opts.controller_hz if opts.controller == "digital" else 0.0)
+    streamer = None
+    if args.connect:
+        from twin.io import recording
+        recording.check_viewer(args.connect)
+        streamer = recording.Streamer(args.connect)
+    out = MeasurementStream(args.out, machine, names, args.noise_um, args.offset_um, args.seed)
+
+    def on_block(block, i0, i1):
+        out(block, i0, i1)
+        if streamer is not None:
+            streamer(block, 0, len(block))
+
+    stopped = None
+    try:
+        res = simulate(machine, names, rpm=args.rpm, duration=args.duration, rpm_end=args.rpm_end,
+                       settle=args.settle, options=opts, on_block=on_block, keep=False, block_s=BLOCK_S)
+    except SimulationError as e:
+        stopped, res = e, e.result
+    except BaseException:
+        out.abort()
+        raise
+    finally:
+        if streamer is not None:
+            streamer.close()
+    if out.samples:
+        if stopped is not None:
+            sidecar["stopped"] = str(stopped)
+        out.close(sidecar)
+        print(f"wrote {args.out}: {out.samples} samples, {out.duration:.3f} s at {opts.fs:g} Hz")
+    else:
+        out.abort()
+    for event in res.events if res is not None else []:
+        print(event.format())
+    if stopped is not None:
+        print(f"twin {NAME}: stopped: {stopped}", file=sys.stderr)
+        return 3
+    if streamer is not None and streamer.error:
+        print(f"twin {NAME}: {streamer.error}; the outputs were written", file=sys.stderr)
+        return 2
+    return 0
 
 
 def describe_run(args, machine, names, opts) -> dict:

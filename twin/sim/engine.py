@@ -320,7 +320,7 @@ class Simulation:
         kern = self.kernel
         kern.load_profile(profile)
         kern.start_run(recorder.buffer, n_skip, n_samples, recorder.n_force_rows, dt)
-        blocks = _Blocks(on_block, block, n_samples)
+        blocks = _Blocks(on_block, block, n_samples, whole=keep)
         with _RUN_LOCK:   # the control callback is global: one run at a time in a process
             try:
                 with kern.running(self.model, self.data):
@@ -477,7 +477,7 @@ class _Recorder:
                 "fs": sim.opt.fs, "dt": sim.model.opt.timestep, "controller": sim.opt.controller,
                 "start": sim.start_note, "compiled": sim.kernel.compiled,
                 "interpreted_because": sim.kernel.why_interpreted,
-                "complete": self.filled == self.n_samples}
+                "complete": self.filled == self.n_samples, "samples": self.n_samples}   # samples: the run's whole record
         return Result(self.t_record + np.arange(i0, i1) / self.fs, channels, meta, list(self.events))
 
 
@@ -486,14 +486,14 @@ class _Blocks:
     ``on_block(result, i0, i1)``: the record so far when it is kept, the block's own samples
     when it is streamed."""
 
-    def __init__(self, on_block, size: int, n_samples: int):
-        self.on_block, self.size, self.n_samples, self.sent = on_block, size, n_samples, 0
+    def __init__(self, on_block, size: int, n_samples: int, whole: bool = True):
+        self.on_block, self.size, self.n_samples, self.sent, self.whole = on_block, size, n_samples, 0, whole
 
     def send(self, recorder: _Recorder, last: bool = False):
         i = recorder.filled
         due = i - self.sent >= self.size or ((last or i == self.n_samples) and self.sent < i)
-        if self.on_block is not None and due:
-            self.on_block(recorder.result() if recorder.kept else recorder.result(self.sent, i), self.sent, i)
+        if self.on_block is not None and due:   # streamed: the block's own samples, even when the ring holds all
+            self.on_block(recorder.result() if self.whole else recorder.result(self.sent, i), self.sent, i)
             self.sent = i
 
 
@@ -519,15 +519,16 @@ class _Progress:
 
 
 def simulate(machine, effects=(), rpm=2000.0, duration=1.0, rpm_end=None, settle=3.0,
-             options: Options | None = None, on_block=None, keep: bool = True) -> Result:
+             options: Options | None = None, on_block=None, keep: bool = True, block_s: float = 0.25) -> Result:
     """Run the spindle at constant ``rpm`` (or a ramp to ``rpm_end``) and record ``duration`` s
     after ``settle`` s of settling. Record time starts at 0 with the rotor angle at 0.
-    ``on_block``, ``keep``: see Simulation.run (keep=False streams the record to on_block)."""
+    ``on_block``, ``keep``, ``block_s``: see Simulation.run (keep=False streams the record to
+    on_block)."""
     sim = Simulation(machine, effects, options)
     if rpm_end is None or rpm_end == rpm:
         prof = SpeedProfile.constant(machine, rpm, duration, settle)
     else:
         prof = SpeedProfile.ramp(machine, rpm, rpm_end, duration, settle)
-    res = sim.run(prof, t_record=0.0, on_block=on_block, keep=keep)
+    res = sim.run(prof, t_record=0.0, on_block=on_block, keep=keep, block_s=block_s)
     res.meta.update({"rpm": rpm, "rpm_end": rpm_end, "duration": duration, "settle": settle})
     return res
