@@ -69,7 +69,10 @@ def slip_phase(meas) -> np.ndarray:
 
 def taylor_order(x_max: float) -> int:
     """The order R at which the expansion of e^{x}, |x| <= x_max, leaves less than TAYLOR_TOL:
-    x_max^(R+1) / (R+1)! <= TAYLOR_TOL (at least 2, at most 60)."""
+    x_max^(R+1) / (R+1)! <= TAYLOR_TOL (at least 2, at most 60); 0 when x_max is 0 (a
+    shift bounded to nothing: a ramp's window, which its ramp aligns)."""
+    if x_max == 0:
+        return 0
     r, term = 0, 1.0
     while r < 60:
         term *= x_max / (r + 1)

@@ -10,15 +10,19 @@ the rotor angle within it following the keyphasor). A window is not de-meaned (s
 than a revolution, its mean holds the lines too): the probe offsets are the whole
 record's mean. The squared errors of the windows add.
 
-The steady state is computed at anchor windows only, spaced by ANCHOR_SPEED_STEP of
-relative speed, and interpolated linearly in speed between them, each line's coefficient
-brought to a common rotor angle first: line (k, m) of a steady state at rotor angle
-theta0 is that at 0 times e^{j (k + 2 m) theta0}, and a window whose pull axis is ahead
-of what its own slip implies (the slip's integral since the record's start) by phi
-gains e^{2 j m phi}. Anchors 2% apart in speed leave ~(2%)^2/8 of a line's second
-derivative in speed; against the independent plant (tests/plant.py) they add under 5e-4
-of the signal to the windows' error, which is the response's lag behind the sweep (the
-diagnosis counts it in the model's floor, twin.analysis.diagnosis.problem).
+The steady state is computed at anchor speeds only, spaced evenly in ln(speed) by at most
+ANCHOR_SPEED_STEP over the windows' range (each anchor's slip and acceleration those of
+the windows at its speed), and interpolated between them by the cubic through the four
+nearest, each line's coefficient brought to a common rotor angle first: line (k, m) of a
+steady state at rotor angle theta0 is that at 0 times e^{j (k + 2 m) theta0}, and a window
+whose pull axis is ahead of what its own slip implies (the slip's integral since the
+record's start) by phi gains e^{2 j m phi}. On the reference machine from 1500 to 3000 rpm
+the cubic through anchors 3% apart misses the lines by at most 1.5e-3 of the largest
+(7e-4 RMS), a quarter of what straight lines between anchors 2% apart missed (6e-3) with
+two thirds of the anchors; against the independent plant (tests/plant.py) the windows'
+error is then the response's lag behind the sweep (the diagnosis counts it in the
+model's floor, twin.analysis.diagnosis.problem). A record that sweeps back and forth
+reads its anchors' slip and acceleration from the windows at that speed, of either sweep.
 
 The alignment is that of the whole ramp (the keyphasor's bounds for all of it; an angle
 at mid-record and a drift of omega), which each window reads at its own time.
@@ -38,18 +42,21 @@ import numpy as np
 from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds
 from twin.analysis.harmonic_evaluator import HarmonicEvaluator
 from twin.effects import build_effects
-from twin.linear.harmonic import M_DEFAULT, SteadyState
+from twin.analysis.harmonic_evaluator import taylor_order
+from twin.linear.harmonic import M_DEFAULT, SteadyStates
 from twin.linear.model import INPUT_TERMS, LinearModel
 
 REVS_PER_WINDOW = 4          # a window holds at most this many revolutions,
 WINDOW_SPEED_CHANGE = 0.005  # the speed changes by at most this share within it,
 WINDOW_BANDWIDTH_SHARE = 0.007  # and by at most this share of the narrowest mode's half-power half-width zeta omega_n
 MIN_WINDOW_SAMPLES = 32      # but it holds at least this many samples
-ANCHOR_SPEED_STEP = 0.02     # relative speed between the windows the steady state is computed at
+ANCHOR_SPEED_STEP = 0.03     # the most relative speed between the anchors the steady state is computed at
+ANCHOR_SPAN = 4              # anchors a window's lines are interpolated from (a cubic)
 QUASI_STEADY_ETA = 0.05      # the largest sweep rate alpha / (2 zeta^2 omega_n^2) served
 ANCHOR_MODELS_KEPT = 64      # models whose anchor coefficients are remembered
 ALIGN_TOL = 0.02             # the alignment's tolerance, in units of the keyphasor's bounds (each trial moves every window)
 ALIGN_TRIALS = 60            # and its most trials
+MAX_SHIFT_ORDER = 24         # the most terms of the anchors' expansion in the omega shift (beyond: summed exactly)
 
 
 def window_bounds(meas, max_change: float = math.inf) -> list[tuple[int, int]]:
@@ -132,7 +139,7 @@ class RampEvaluator(Evaluator):
         self.speeds = np.array([w.omega for w in self.windows])
         self.alphas = self.accelerations()
         self.pull_phase = self.pull_offsets()
-        self.anchors = self.anchor_windows()
+        self.anchor_speeds, self.anchor_slips, self.anchor_alphas = self.anchor_points()
         self.measured_power = float(sum(w.measured_power for w in self.windows))
         nodes = self.windows[0].nodes
         self.angle_order = np.array([k + 2 * m for k, m in nodes], float)    # line (k, m) turns as e^{j (k + 2 m) theta0}
@@ -140,17 +147,19 @@ class RampEvaluator(Evaluator):
         self.power_channels = np.sum([w.measured_power_channels for w in self.windows], axis=0)
         self.weights = self.interpolation()
         self._anchor_cache: dict[tuple, np.ndarray] = {}
-        self._model_cache: dict[tuple, list] = {}
-        self.stack()
+        self._model_cache: dict[tuple, LinearModel] = {}
+        self.tau = np.array([w.tc for w in self.windows]) - self.tc     # each window's time from mid-record, s
+        self.base_phases = self.phases()
+        self.gather()
         self.shift = ()                   # no searched shifts (see shift_bounds)
-        self.position = (0.0, 0.0)        # the alignment, in units of the keyphasor's bounds
+        self.move_to((0.0, 0.0))          # the alignment, in units of the keyphasor's bounds
 
     def window(self, a: int, b: int) -> HarmonicEvaluator:
         meas = self.meas
         part = meas.slice(float(meas.t[a]), float(meas.t[b - 1]) + 0.5 * meas.step)
         if meas.mask is not None:
             part.meta["mask"] = meas.mask[a:b]
-        return HarmonicEvaluator(part, self.M, bounds=self._bounds, offset=self.offset)
+        return HarmonicEvaluator(part, self.M, bounds=(self._bounds[0], 0.0), offset=self.offset)    # aligned by the ramp
 
     def accelerations(self) -> np.ndarray:
         """Each window's angular acceleration, rad/s^2: a parabola through its rotor angle."""
@@ -170,99 +179,185 @@ class RampEvaluator(Evaluator):
             a = b
         return np.array(out)
 
-    def anchor_windows(self) -> list[int]:
-        """The windows the steady state is computed at: the first, the last, and one each
-        ANCHOR_SPEED_STEP of relative speed between."""
-        out = [0]
-        for i, w in enumerate(self.speeds):
-            if abs(w - self.speeds[out[-1]]) > ANCHOR_SPEED_STEP * abs(self.speeds[out[-1]]):
-                out.append(i)
-        if out[-1] != len(self.windows) - 1:
-            out.append(len(self.windows) - 1)
-        return sorted(out, key=lambda i: self.speeds[i])      # in speed: neighbours are neighbours
+    def anchor_points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(speeds rad/s, slips Hz, accelerations rad/s^2) of the anchors: evenly spaced in
+        ln(speed), at most ANCHOR_SPEED_STEP apart, over the windows' speeds; the slip and
+        acceleration those of the windows at each speed (interpolated in speed order)."""
+        lo, hi = float(np.min(self.speeds)), float(np.max(self.speeds))
+        n = 1 if hi <= lo else int(math.ceil(math.log(hi / lo) / ANCHOR_SPEED_STEP)) + 1
+        speeds = np.exp(np.linspace(math.log(lo), math.log(hi), n)) if n > 1 else np.array([lo])
+        order = np.argsort(self.speeds)
+        slips = np.interp(speeds, self.speeds[order], [self.windows[i].slip for i in order])
+        return speeds, slips, np.interp(speeds, self.speeds[order], self.alphas[order])
 
     # the model -----------------------------------------------------------------------
-    def interpolation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(the anchor below each window, the window's fraction of the way to the next
-        anchor, that anchor), in speed; anchors are in speed order."""
-        speeds = self.speeds[self.anchors]
-        if len(speeds) == 1:
-            zero = np.zeros(len(self.speeds), int)
-            return zero, np.zeros(len(self.speeds)), zero
-        j = np.clip(np.searchsorted(speeds, self.speeds) - 1, 0, len(speeds) - 2)
-        frac = np.clip((self.speeds - speeds[j]) / (speeds[j + 1] - speeds[j]), 0.0, 1.0)
-        return j, frac, j + 1
+    def interpolation(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the first of the anchors each window's lines are interpolated from (windows,),
+        their weights (windows, span)): Lagrange's cubic in ln(speed) through the
+        ANCHOR_SPAN nearest anchors (fewer when there are fewer)."""
+        x_a, x_w = np.log(self.anchor_speeds), np.log(self.speeds)
+        span = min(ANCHOR_SPAN, len(x_a))
+        first = np.clip(np.searchsorted(x_a, x_w) - span // 2, 0, len(x_a) - span)
+        points = x_a[first[:, None] + np.arange(span)]            # (windows, span)
+        weights = np.ones((len(x_w), span))
+        for i in range(span):
+            for j in range(span):
+                if i != j:
+                    weights[:, i] *= (x_w - points[:, j]) / (points[:, i] - points[:, j])
+        return first, weights
 
     def phases(self) -> np.ndarray:
-        """e^{j ((k + 2 m) theta0 + 2 m phi)} per window and line (windows, nodes)."""
+        """e^{j ((k + 2 m) theta0 + 2 m phi)} per window and line (windows, nodes), at the
+        keyphasor's angle (theta0 each window's own)."""
         theta0 = np.array([w.theta0 for w in self.windows])
         return np.exp(1j * (np.outer(theta0, self.angle_order) + np.outer(self.pull_phase, self.pull_order)))
 
     def anchor_coefficients(self, machine, names) -> np.ndarray:
         """The steady state's line coefficients at each anchor, at rotor angle 0
-        (anchors, nodes, 4). They do not move with the alignment, so the last few models'
-        are kept: a fit that aligns at fixed parameters computes them once."""
+        (anchors, nodes, 4), all anchors in one batched solve (SteadyStates). They do
+        not move with the alignment, so the last few models' are kept: a fit that aligns
+        at fixed parameters computes them once."""
         def compute():
             eff = build_effects(machine, added_effects(names))
-            models = [m.with_inputs(eff) for m in self.anchor_models(machine, eff, names)]
-            return np.array([self.windows[0].coefficients(SteadyState(
-                machine, eff, self.speeds[i], self.windows[i].slip, 0.0, self.M, alpha=self.alphas[i], model=model))
-                for i, model in zip(self.anchors, models)])
+            model = self.anchor_model(machine, eff, names).with_inputs(eff)
+            states = SteadyStates(model, self.anchor_speeds, self.anchor_slips, self.anchor_alphas, 0.0, self.M)
+            out = np.zeros((len(self.anchor_speeds), len(self.windows[0].nodes), 4), complex)
+            out[:, [self.windows[0].index[n] for n in states.nodes]] = states.Y
+            return out
 
         key = (tuple(names), json.dumps(machine.data, sort_keys=True, default=str))
         return kept(self._anchor_cache, key, compute)
 
-    def anchor_models(self, machine, eff: dict, names) -> list[LinearModel]:
-        """The linear model at each anchor, kept for the models that differ only in their
-        inputs (INPUT_TERMS: a balance state's or a runout's linear solve builds each once)."""
+    def anchor_model(self, machine, eff: dict, names) -> LinearModel:
+        """The linear model at the middle anchor (the others' follow from it,
+        LinearModel.speed_changes), kept for the models that differ only in their inputs
+        (INPUT_TERMS: a balance state's or a runout's linear solve builds it once)."""
         inputs_only = {n for n, e in eff.items() if all(isinstance(t, INPUT_TERMS) for t in e.linear_part())}
         data = {**machine.data, "effects": {n: p for n, p in machine.data.get("effects", {}).items()
                                             if n not in inputs_only}}
         key = (tuple(names), json.dumps(data, sort_keys=True, default=str))
+        middle = len(self.anchor_speeds) // 2
         return kept(self._model_cache, key,
-                    lambda: [LinearModel(machine, eff, self.speeds[i], self.windows[i].slip) for i in self.anchors])
+                    lambda: LinearModel(machine, eff, self.anchor_speeds[middle], self.anchor_slips[middle]))
 
     def coefficients(self, machine, names) -> np.ndarray:
         """Each window's line coefficients (windows, nodes, 4) at its aligned rotor angle."""
         at_anchor = self.anchor_coefficients(machine, names)
-        below, frac, above = self.weights
-        Y = at_anchor[below] * (1 - frac)[:, None, None] + at_anchor[above] * frac[:, None, None]
+        first, weights = self.weights
+        Y = sum(at_anchor[first + i] * weights[:, i, None, None] for i in range(weights.shape[1]))
         return Y * self._phases[:, :, None]
 
-    def stack(self) -> None:
-        """The windows' projections and Gram matrices gathered onto the anchors (after each
-        alignment). Window w's coefficients are P_w (c_w Y_a + d_w Y_b), P_w its lines'
-        phases, (c_w, d_w) = (1 - f, f) its interpolation between anchors a and b = a + 1,
-        so its squared error's terms add up per anchor: the projections
-        B~_a = sum c conj(P) B (and d for the anchor above), and the Gram matrices
-        Q_aa = sum c^2 G~, Q_ab = sum c d G~, Q_bb = sum d^2 G~, G~ = P^H G P. A trial
-        then costs the anchors' work, not the windows'."""
-        self._phases = self.phases()
-        below, frac, above = self.weights
-        c, d = 1 - frac, frac
-        P = self._phases
-        B = np.array([w.B for w in self.windows]) * P.conj()[:, :, None]
-        G = np.array([w.G for w in self.windows]) * P.conj()[:, :, None] * P[:, None, :]
-        n_anchors, n_windows = len(self.anchors), len(self.windows)
+    # the windows' terms gathered onto the anchors ----------------------------------------
+    def gather(self) -> None:
+        """The windows' projections and Gram matrices gathered onto the anchors, as moments
+        of the alignment's omega shift. Window w's coefficients are P_w sum_i W_wi Y_(f_w + i),
+        P_w its lines' phases, W_wi its interpolation weights on the anchors f_w, f_w + 1, ..
+        (``interpolation``), so its squared error's terms add up per anchor: the
+        projections B~_a = sum_w W_wa conj(P_w) B_w and the Gram matrices between anchors a
+        and a + j, Q_aj = sum_w W_wa W_w(a+j) G~_w, G~ = P^H G P, j = 0..span - 1 (Q is
+        block banded). A trial then costs the anchors' work, not the windows'.
 
-        def gathered(weights_below, weights_above, X):
-            """sum over windows of weight x X, onto the anchors below and above each (anchors, ...)."""
-            to_anchor = np.zeros((n_anchors, n_windows))
-            np.add.at(to_anchor, (below, np.arange(n_windows)), weights_below)
-            np.add.at(to_anchor, (above, np.arange(n_windows)), weights_above)
-            return (to_anchor @ X.reshape(n_windows, -1)).reshape((n_anchors,) + X.shape[1:])
+        The alignment (an angle dth at mid-record, an omega shift dw) turns line n of
+        window w by e^{j o_n (dth + dw tau_w)}, o_n = k + 2 m, tau_w its time from
+        mid-record; within a window the shift's o_n dw (t - t_w) is left out (at most
+        11 dw T_w / 2, ~1e-3 rad on a 20 s ramp's keyphasor bounds). Each anchor's sums are
+        kept as moments in dw about the anchor's own mean time tau_a,
+        sum_r (j o dw)^r / r! sum_w weight G~ (tau_w - tau_a)^r, so an alignment costs no
+        new sums; where the terms needed pass MAX_SHIFT_ORDER (a keyphasor with long
+        gaps) the sums are taken anew at each alignment."""
+        P = self.base_phases
+        self._B_w = np.array([w.B for w in self.windows]) * P.conj()[:, :, None]
+        self._G_w = np.array([w.G for w in self.windows]) * P.conj()[:, :, None] * P[:, None, :]
+        first, weights = self.weights
+        span = weights.shape[1]
+        self._entries = {"B": (first[:, None] + np.arange(span), weights)}    # (row anchors, weights) per window
+        for j in range(span):
+            self._entries[j] = (first[:, None] + np.arange(span - j), weights[:, :span - j] * weights[:, j:])
+        rows, w = self._entries[0]
+        total = np.bincount(rows.ravel(), w.ravel(), minlength=len(self.anchor_speeds))
+        self.tau_anchor = (np.bincount(rows.ravel(), (w * self.tau[:, None]).ravel(), minlength=len(total))
+                           / np.where(total != 0, total, 1.0))
+        rows_b = self._entries["B"][0]
+        spread = float(np.max(np.abs(self.tau[:, None] - self.tau_anchor[rows_b]), initial=0.0))
+        x_max = 2 * float(np.max(np.abs(self.angle_order))) * self._bounds[1] * spread
+        self.shift_order = taylor_order(x_max)
+        self._moments = None
+        if self.shift_order <= MAX_SHIFT_ORDER:
+            self._moments = {(name, r): self.gathered(name, r) for name in self._entries
+                             for r in range(self.shift_order + 1)}
 
-        self._B = gathered(c, d, B)
-        self._Q_diag = gathered(c * c, d * d, G)
-        self._Q_up = gathered(c * d, np.zeros(n_windows), G)[:-1] if n_anchors > 1 else G[:0]   # Q_(a, a+1)
+    def turn_order(self, name) -> np.ndarray:
+        """d (phase) / d (the alignment's angle) of term ``name``'s entries: -o for the
+        projections (nodes, 4), o_m - o_n for the Gram matrices (nodes, nodes)."""
+        o = self.angle_order
+        return -o[:, None] * np.ones(4)[None] if name == "B" else o[None, :] - o[:, None]
+
+    def gathered(self, name, r: int, d_omega: float | None = None) -> np.ndarray:
+        """Moment r of term ``name`` ("B", or j for the Gram matrices between anchors a and
+        a + j) per anchor a: sum_w weight (tau_w - tau_a)^r / r! X_w; or, with ``d_omega``,
+        the whole sum at that omega shift, sum_w weight e^{j o dw (tau_w - tau_a)} X_w."""
+        from scipy.sparse import csr_matrix
+        rows, weights = self._entries[name]
+        windows = np.repeat(np.arange(len(self.windows)), rows.shape[1])
+        rows, weights = rows.ravel(), weights.ravel()
+        X = self._B_w if name == "B" else self._G_w
+        dt = self.tau[windows] - self.tau_anchor[rows]
+        shape = (len(self.anchor_speeds), len(self.windows))
+        if d_omega is None:
+            to_anchor = csr_matrix((weights * dt ** r / math.factorial(r), (rows, windows)), shape=shape)
+            return (to_anchor @ X.reshape(len(X), -1)).reshape((shape[0],) + X.shape[1:])
+        out = np.zeros((shape[0],) + X.shape[1:], complex)
+        order = self.turn_order(name)
+        for a in range(shape[0]):       # exactly, anchor by anchor
+            at = np.nonzero(rows == a)[0]
+            turn = np.exp(1j * order[None] * d_omega * dt[at, None, None])
+            out[a] = np.einsum("w,w...->...", weights[at], X[windows[at]] * turn)
+        return out
+
+    def stack(self, dth: float, dw: float) -> None:
+        """The gathered terms at the alignment (dth rad, dw rad/s): from the moments,
+        e^{j o (dth + dw tau_a)} sum_r (j o dw)^r T_r (o the lines' order, negated for
+        the projections, their difference for the Gram matrices)."""
+        gathered = {}
+        for name in self._entries:
+            order = self.turn_order(name)
+            turn = np.exp(1j * order[None] * (dth + dw * self.tau_anchor)[:, None, None])
+            if self._moments is None:
+                total = self.gathered(name, 0, d_omega=dw)
+            else:
+                x, power = 1j * order * dw, 1.0
+                total = np.zeros_like(self._moments[(name, 0)])
+                for r in range(self.shift_order + 1):
+                    total += power * self._moments[(name, r)]
+                    power = power * x
+            gathered[name] = turn * total
+        self._B = gathered.pop("B")
+        self._Q = [gathered[j] for j in sorted(gathered)]     # Q_j[a]: anchors a and a + j (the last j rows unused)
+        self._phases = self.base_phases * np.exp(1j * np.outer(dth + dw * self.tau, self.angle_order))
+        self._held = {}         # the Gram blocks on subsets of the lines (held_blocks)
 
     def apply_Q(self, Y: np.ndarray) -> np.ndarray:
-        """Q Y for anchor coefficients Y (..., anchors, nodes, 4): Q block tridiagonal."""
-        out = self._Q_diag @ Y
-        if len(self._Q_up):
-            out[..., :-1, :, :] += self._Q_up @ Y[..., 1:, :, :]
-            out[..., 1:, :, :] += np.conj(np.swapaxes(self._Q_up, -1, -2)) @ Y[..., :-1, :, :]
+        """Q Y for anchor coefficients Y (..., anchors, nodes, 4): Q block banded,
+        (Q Y)_a = sum_j Q_j[a] Y_(a+j) + sum_(j>0) Q_j[a-j]^H Y_(a-j). Only the lines Y
+        holds are multiplied (a model without a pull holds 2 of the 54)."""
+        held = np.nonzero(np.any(Y != 0, axis=tuple(i for i in range(Y.ndim) if i != Y.ndim - 2)))[0]
+        blocks = self.held_blocks(held)
+        Y_held = Y[..., held, :]
+        n = Y.shape[-3]
+        part = blocks[0] @ Y_held
+        for j, Q in enumerate(blocks[1:], start=1):
+            part[..., :n - j, :, :] += Q[:n - j] @ Y_held[..., j:, :, :]
+            part[..., j:, :, :] += np.conj(np.swapaxes(Q[:n - j], -1, -2)) @ Y_held[..., :n - j, :, :]
+        out = np.zeros_like(Y, dtype=complex)
+        out[..., held, :] = part
         return out
+
+    def held_blocks(self, held: np.ndarray) -> list[np.ndarray]:
+        """The Q_j on the lines ``held`` only, kept until the alignment moves."""
+        key = held.tobytes()
+        if key not in self._held:
+            self._held[key] = [Q[:, held][:, :, held] for Q in self._Q]
+        return self._held[key]
 
     def sse(self, machine, names) -> np.ndarray:
         return self.sse_of(self.anchor_coefficients(machine, names))
@@ -300,10 +395,7 @@ class RampEvaluator(Evaluator):
         """Align by x = (angle shift, omega shift) in units of the keyphasor's bounds."""
         dth_max, dw_max = self._bounds
         self.position = (float(x[0]), float(x[1]))
-        dth, dw = self.position[0] * dth_max, self.position[1] * dw_max
-        for w in self.windows:
-            w.set_alignment(dth + dw * (w.tc - self.tc), dw)
-        self.stack()
+        self.stack(self.position[0] * dth_max, self.position[1] * dw_max)
 
     def alignment(self) -> dict:
         dth_max, dw_max = self._bounds

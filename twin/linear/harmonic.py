@@ -29,13 +29,17 @@ from twin.linear.model import NS, LinearModel
 M_DEFAULT = 4
 
 
-class SteadyState:
-    """Steady state at spin omega (rad/s), slip (Hz), rotor angle theta(t) = theta0 + omega t.
+class SteadyStates:
+    """Steady states of one linear model at S operating points at once: spins omega
+    (rad/s), slips (Hz) and, on a ramp, angular accelerations alpha (rad/s^2) (S,), the
+    rotor angle theta(t) = theta0 + omega t. The model's matrices move with the operating
+    point as ``LinearModel.speed_changes`` says, and every solve is batched over the
+    points. ``X`` (S, nodes, 16) and ``Y`` (S, nodes, 4) hold the lines of each.
 
-    ``alpha`` (rad/s^2): the quasi-steady state of a slow ramp at that speed, the spin
-    force then (omega^2 - j alpha / k) U e^{j k theta} (PHYSICS.md's unbalance force at
-    order k = 1; a body turning at k theta in general); 0 at constant speed. The response
-    then lags the sweep: with x = X(t) e^{j phi(t)}, phi' = nu(t), the loop's operator
+    ``alpha``: the quasi-steady state of a slow ramp at that speed, the spin force then
+    (omega^2 - j alpha / k) U e^{j k theta} (PHYSICS.md's unbalance force at order k = 1;
+    a body turning at k theta in general); 0 at constant speed. The response then lags
+    the sweep: with x = X(t) e^{j phi(t)}, phi' = nu(t), the loop's operator
     L(nu - j d/dt) X = B U(t) gives to first order in the rates
     X = R B U + j R L' (d/dt)(R B U), R = L(nu)^-1, L' = dL/dnu (j I for the continuous
     law), d/dt(R B U) = -R L' R nu' B U + R B U', nu' = (k + 2 m) alpha, U' the spin
@@ -46,22 +50,21 @@ class SteadyState:
     the SpinForce and ReadingAtOrder terms as direct inputs at their orders, and the
     turning part of every TurningPull as the coupling between lines."""
 
-    def __init__(self, machine, effects: dict, omega: float, slip_hz: float, theta0: float = 0.0,
-                 M: int = M_DEFAULT, alpha: float = 0.0, model: LinearModel | None = None):
-        """``model``: the linear model at (omega, slip_hz) with these effects, when the
-        caller has it (LinearModel.with_inputs); built here otherwise."""
-        self.omega, self.slip_hz, self.theta0 = float(omega), float(slip_hz), float(theta0)
-        self.alpha = float(alpha)
-        self.model = model if model is not None else LinearModel(machine, effects, omega, slip_hz)
-        self.Omega = omega + np.pi * slip_hz      # speed of the pull's axis, rad/s
+    def __init__(self, model: LinearModel, omegas, slips, alphas=None, theta0: float = 0.0, M: int = M_DEFAULT):
+        self.model, self.theta0 = model, float(theta0)
+        self.omega = np.atleast_1d(np.asarray(omegas, float))
+        self.slip_hz = np.atleast_1d(np.asarray(slips, float))
+        self.alpha = np.zeros_like(self.omega) if alphas is None else np.atleast_1d(np.asarray(alphas, float))
+        self.Omega = self.omega + np.pi * self.slip_hz      # speed of the pull's axis, rad/s
         self._place_nodes(M)
+        self.loop = self._loops()
         inputs, self.reading_added = self._direct_inputs()
-        pulls = self.model.pulls
+        pulls = [model.pulls_at(s) for s in self.slip_hz] if model.pulls else None
         X_direct, X_per_pull_force = self._solve_at_nodes(inputs, pulls)
-        if self.alpha:
+        if np.any(self.alpha):
             X_direct = X_direct + self._sweep_lag(X_direct, self._spin_input_rates())
         self.X = X_direct if not pulls else X_direct + self._pull_coupling(pulls, X_direct, X_per_pull_force)
-        self.Y = self.X @ self.model.C_sensors.T + self.reading_added   # reading coefficients (x1, y1, x2, y2)
+        self.Y = self.X @ model.C_sensors.T + self.reading_added   # reading coefficients (x1, y1, x2, y2)
 
     def _place_nodes(self, M: int) -> None:
         """The lines (k, m) at nu = k omega + 2 m Omega: the orders k (1 and every declared
@@ -72,96 +75,143 @@ class SteadyState:
         ms = range(-M, M + 1) if model.pulls else [0]
         self.nodes = [(s * k, m) for k in orders for s in (1, -1) for m in ms]
         self.index = {n: i for i, n in enumerate(self.nodes)}
-        self.nu = np.array([k * self.omega + 2 * m * self.Omega for k, m in self.nodes])
+        k = np.array([k for k, _ in self.nodes], float)
+        m = np.array([m for _, m in self.nodes], float)
+        self.nu = np.outer(self.omega, k) + 2 * np.outer(self.Omega, m)     # (S, nodes)
+        self.nu_order = k + 2 * m                        # d nu / d omega at a fixed slip
+
+    def _loops(self, nu=None) -> np.ndarray:
+        """The loop at each point and line (S, nodes, 16, 16); one point at the model's own
+        operating point reads the model's kept loop matrix."""
+        model, nu = self.model, self.nu if nu is None else nu
+        if len(self.omega) == 1 and self.omega[0] == model.omega and self.slip_hz[0] == model.slip_hz:
+            return model.loop_matrix(nu[0])[None]
+        return model.loop_matrices(nu, model.speed_changes(self.omega, self.slip_hz))
+
+    def _spin_forces(self, rate: bool = False):
+        """[(node of order k, node of -k, state-space input (S, 16) at +k)] of every spin
+        force: F = Re([F_c, -j F_c] e^{j k omega t}), F_c = (omega^2 - j alpha / k) U e^{j k
+        theta0}; with ``rate``, its d/dt on a ramp, (omega^2)' = 2 omega alpha."""
+        out = []
+        for t in self.model.declared(SpinForce):
+            scale = 2 * self.omega * self.alpha if rate else self.omega ** 2 - 1j * self.alpha / t.order
+            F_c = scale * t.U * np.exp(1j * t.order * self.theta0)
+            b = self.model.B_force(t.z) @ np.array([0.5, -0.5j])
+            out.append((self.index[(t.order, 0)], self.index[(-t.order, 0)], F_c[:, None] * b[None]))
+        return out
 
     def _direct_inputs(self) -> tuple[np.ndarray, np.ndarray]:
-        """(state-space input vectors (nodes, 16), reading feedthrough (nodes, 4)) at each node."""
+        """(state-space input vectors (S, nodes, 16), reading feedthrough (S, nodes, 4)) at each node."""
         model, theta0 = self.model, self.theta0
-        inputs = np.zeros((len(self.nodes), NS), complex)
-        readings = np.zeros((len(self.nodes), 4), complex)
-        for t in model.declared(SpinForce):    # F = Re([F_c, -j F_c] e^{j k omega t})
-            F_c = (self.omega ** 2 - 1j * self.alpha / t.order) * t.U * np.exp(1j * t.order * theta0)
-            B = model.B_force(t.z)
-            inputs[self.index[(t.order, 0)]] += B @ np.array([F_c / 2, -1j * F_c / 2])
-            inputs[self.index[(-t.order, 0)]] += B @ np.conj(np.array([F_c / 2, -1j * F_c / 2]))
+        S, N = self.nu.shape
+        inputs = np.zeros((S, N, NS), complex)
+        readings = np.zeros((S, N, 4), complex)
+        for up, down, b in self._spin_forces():
+            inputs[:, up] += b
+            inputs[:, down] += np.conj(b)
         added = model.declared(ReadingAtOrder)
         for t in added:
             c = np.asarray(t.R) * np.exp(1j * t.order * theta0) / 2
-            readings[self.index[(t.order, 0)]] += c
-            readings[self.index[(-t.order, 0)]] += np.conj(c)
+            readings[:, self.index[(t.order, 0)]] += c
+            readings[:, self.index[(-t.order, 0)]] += np.conj(c)
         if added:    # the controller acts on the reading
-            inputs += model.reading_inputs(self.nu, readings)
+            inputs += model.reading_inputs(self.nu.reshape(-1), readings.reshape(-1, 4)).reshape(S, N, NS)
         return inputs, readings
 
     def _spin_input_rates(self) -> np.ndarray:
-        """d/dt of the spin forces' inputs on a ramp (nodes, 16): (omega^2)' = 2 omega alpha."""
-        model, rates = self.model, np.zeros((len(self.nodes), NS), complex)
-        for t in model.declared(SpinForce):
-            F_c = 2 * self.omega * self.alpha * t.U * np.exp(1j * t.order * self.theta0)
-            B = model.B_force(t.z)
-            rates[self.index[(t.order, 0)]] += B @ np.array([F_c / 2, -1j * F_c / 2])
-            rates[self.index[(-t.order, 0)]] += B @ np.conj(np.array([F_c / 2, -1j * F_c / 2]))
+        """d/dt of the spin forces' inputs on a ramp (S, nodes, 16)."""
+        rates = np.zeros(self.nu.shape + (NS,), complex)
+        for up, down, b in self._spin_forces(rate=True):
+            rates[:, up] += b
+            rates[:, down] += np.conj(b)
         return rates
 
     def _sweep_lag(self, X0: np.ndarray, input_rates: np.ndarray) -> np.ndarray:
-        """The first-order lag of the direct response behind a ramp (see the class): (nodes, 16)."""
-        nu = self.nu
-        L = self.model.loop_matrix(nu)
-        eps = 1e-6 * max(abs(self.omega), 1.0)
-        dL = (self.model.loop_matrix(nu + eps) - self.model.loop_matrix(nu - eps)) / (2 * eps)
-        nu_rate = np.array([(k + 2 * m) * self.alpha for k, m in self.nodes])
+        """The first-order lag of the direct response behind a ramp (see the class):
+        (S, nodes, 16), at the lines the direct inputs drive (zero at the others)."""
+        driven = np.nonzero(np.any(X0 != 0, axis=(0, 2)) | np.any(input_rates != 0, axis=(0, 2)))[0]
+        nu = self.nu[:, driven]
+        L = self.loop[:, driven]
+        dL = self.model.loop_derivative(nu)
+        nu_rate = self.alpha[:, None] * self.nu_order[None, driven]
 
-        def R(v):
-            return np.linalg.solve(L, v[:, :, None])[:, :, 0]
+        def dL_times(v):
+            return dL * v if np.isscalar(dL) else np.einsum("snab,snb->sna", dL, v)
 
-        def RdL(v):      # R L' v
-            return R(np.einsum("nab,nb->na", dL, v))
+        def solve(*vs):      # R v for each v, in one batched solve
+            out = self.model.solve_loop(L, nu, np.stack(vs, axis=-1))
+            return [out[..., i] for i in range(len(vs))]
 
-        X0_rate = -nu_rate[:, None] * RdL(X0) + R(input_rates)
-        return 1j * RdL(X0_rate)
+        R_dL_X0, R_rates = solve(dL_times(X0[:, driven]), input_rates[:, driven])
+        X0_rate = -nu_rate[..., None] * R_dL_X0 + R_rates
+        lag = np.zeros_like(X0)
+        lag[:, driven] = 1j * solve(dL_times(X0_rate))[0]
+        return lag
 
     def _solve_at_nodes(self, inputs, pulls):
         """The resolvent (j nu I - A)^-1 (the model's ``loop_matrix``, a digital controller's
-        when it is digital) at every node in one batched solve, applied to the
+        when it is digital) at every point and node in one batched solve, applied to the
         direct inputs and to a unit force (F_x, F_y) at each pull's station: (states of
-        the direct response (nodes, 16), states per pull force (nodes, 16, 2 pulls) or None)."""
-        nn = len(self.nodes)
-        rhs = inputs[:, :, None]
+        the direct response (S, nodes, 16), states per pull force (S, nodes, 16, 2 pulls)
+        or None)."""
+        S, N = self.nu.shape
+        rhs = inputs[..., None]
         if pulls:
-            B_pulls = np.hstack([self.model.B_force(t.z) for t in pulls])
-            rhs = np.concatenate([rhs, np.broadcast_to(B_pulls, (nn, NS, B_pulls.shape[1]))], axis=2)
-        sol = np.linalg.solve(self.model.loop_matrix(self.nu), rhs)
-        return sol[:, :, 0], (sol[:, :, 1:] if pulls else None)
+            B_pulls = np.hstack([self.model.B_force(t.z) for t in pulls[0]])
+            rhs = np.concatenate([rhs, np.broadcast_to(B_pulls, (S, N) + B_pulls.shape)], axis=-1)
+        sol = self.model.solve_loop(self.loop, self.nu, rhs)
+        return sol[..., 0], (sol[..., 1:] if pulls else None)
 
     def _pull_coupling(self, pulls, X_direct, X_per_pull_force) -> np.ndarray:
-        """The states the turning part of the pulls adds at each node (nodes, 16).
+        """The states the turning part of the pulls adds at each point and node (S, nodes, 16).
 
         Turning part: F = P_up d e^{2 j Omega t} + P_down d e^{-2 j Omega t} on the
         displacements d at the pull stations, so line (k, m) feels d of (k, m - 1) through
         P_up and of (k, m + 1) through P_down. Solved for d at all nodes at once:
         d_n = C X_direct_n + C X_per_pull_force_n (P_up d_(k,m-1) + P_down d_(k,m+1))."""
-        nn = len(self.nodes)
-        C_pulls = np.vstack([self.model.C_station(t.z) for t in pulls])   # (2 pulls, 16)
+        S, N = self.nu.shape
+        C_pulls = np.vstack([self.model.C_station(t.z) for t in pulls[0]])   # (2 pulls, 16)
         npf = C_pulls.shape[0]                   # pull force components: (F_x, F_y) per pull
-        P_up = np.zeros((npf, npf), complex)
-        for i, t in enumerate(pulls):
-            c0 = t.k_c / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
-            P_up[2 * i:2 * i + 2, 2 * i:2 * i + 2] = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
+        P_up = np.zeros((S, npf, npf), complex)
+        for s, at_point in enumerate(pulls):
+            for i, t in enumerate(at_point):
+                c0 = t.k_c / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
+                P_up[s, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
         P_down = np.conj(P_up)
         below = np.array([self.index.get((k, m - 1), -1) for k, m in self.nodes])   # node (k, m-1), -1: none
         above = np.array([self.index.get((k, m + 1), -1) for k, m in self.nodes])   # node (k, m+1)
-        H = C_pulls[None] @ X_per_pull_force          # (nodes, 2 pulls, 2 pulls): receptance at the stations
-        system = np.zeros((nn, npf, nn, npf), complex)   # I - H P, node by node
-        system[np.arange(nn), :, np.arange(nn), :] = np.eye(npf)
+        H = C_pulls @ X_per_pull_force                # (S, nodes, 2 pulls, 2 pulls): receptance at the stations
+        system = np.zeros((S, N, npf, N, npf), complex)   # I - H P, node by node
+        system[:, np.arange(N), :, np.arange(N), :] = np.eye(npf)
         for other, P in ((below, P_up), (above, P_down)):
             ok = np.nonzero(other >= 0)[0]
-            system[ok, :, other[ok], :] -= H[ok] @ P
-        d = np.linalg.solve(system.reshape(npf * nn, npf * nn), (X_direct @ C_pulls.T).reshape(-1)).reshape(nn, npf)
-        force = np.zeros((nn, npf), complex)        # the turning pull force at each node
+            system[:, ok, :, other[ok], :] -= np.swapaxes(H[:, ok] @ P[:, None], 0, 1)
+        d = np.linalg.solve(system.reshape(S, npf * N, npf * N),
+                            (X_direct @ C_pulls.T).reshape(S, -1, 1))[..., 0].reshape(S, N, npf)
+        force = np.zeros((S, N, npf), complex)        # the turning pull force at each node
         for other, P in ((below, P_up), (above, P_down)):
             ok = np.nonzero(other >= 0)[0]
-            force[ok] += d[other[ok]] @ P.T
-        return np.einsum("nsa,na->ns", X_per_pull_force, force)
+            force[:, ok] += d[:, other[ok]] @ np.swapaxes(P, 1, 2)
+        return np.einsum("snab,snb->sna", X_per_pull_force, force)
+
+
+class SteadyState:
+    """Steady state at spin omega (rad/s), slip (Hz), rotor angle theta(t) = theta0 + omega t:
+    ``SteadyStates`` at one operating point (see it for ``alpha``, the quasi-steady state
+    of a slow ramp). ``X`` (nodes, 16) and ``Y`` (nodes, 4) hold its lines at ``nu``."""
+
+    def __init__(self, machine, effects: dict, omega: float, slip_hz: float, theta0: float = 0.0,
+                 M: int = M_DEFAULT, alpha: float = 0.0, model: LinearModel | None = None):
+        """``model``: the linear model at (omega, slip_hz) with these effects, when the
+        caller has it (LinearModel.with_inputs); built here otherwise."""
+        self.omega, self.slip_hz, self.theta0 = float(omega), float(slip_hz), float(theta0)
+        self.alpha = float(alpha)
+        self.model = model if model is not None else LinearModel(machine, effects, omega, slip_hz)
+        self.Omega = omega + np.pi * slip_hz      # speed of the pull's axis, rad/s
+        states = SteadyStates(self.model, [omega], [slip_hz], [alpha], theta0, M)
+        self.nodes, self.index = states.nodes, states.index
+        self.nu, self.X, self.Y = states.nu[0], states.X[0], states.Y[0]
+        self.reading_added = states.reading_added[0]
 
     # evaluation -------------------------------------------------------------------
     def _sum(self, coef: np.ndarray, t) -> np.ndarray:

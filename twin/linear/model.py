@@ -130,10 +130,11 @@ class LinearModel:
                      + [t for e in effects.values() for t in e.linear_part() if isinstance(t, INPUT_TERMS)])
         return out
 
-    def _with_factors(self, pull: TurningPull) -> TurningPull:
+    def _with_factors(self, pull: TurningPull, slip_hz: float | None = None) -> TurningPull:
+        """The pull with its k_c times the PullFactors at ``slip_hz`` (default the model's)."""
         k_c = pull.k_c
         for t in self.declared(PullFactor):
-            k_c = k_c * t.of_slip(self.slip_hz)
+            k_c = k_c * t.of_slip(self.slip_hz if slip_hz is None else slip_hz)
         return replace(pull, k_c=k_c)
 
     def _add_force_gradient(self, zeta: float, dF_dX: np.ndarray):
@@ -183,6 +184,7 @@ class LinearModel:
         Ac[4:8, 8:16] = A[4:8, 8:16]
         self._A_current, self._A_rest = Ac, A - Ac
         self._B_current = Minv @ Tb.T * a.k_i            # 4x4: q'' per ampere of the axes' currents
+        self._reducible = self._loop_is_reducible()
         self._Ki = (Ki_q, Ki_I, Ki_w)
 
     @property
@@ -219,14 +221,99 @@ class LinearModel:
         return self._loops[key]
 
     def _loop_matrix(self, nu: np.ndarray) -> np.ndarray:
-        if not self.sampled:
-            return 1j * nu[:, None, None] * np.eye(NS)[None] - self.A[None]
-        s_T, hold = self._tustin_and_hold(nu)
-        diag = np.concatenate([np.broadcast_to(1j * nu[:, None], (len(nu), 8)),
-                               np.broadcast_to(s_T[:, None], (len(nu), 8))], axis=1)
-        out = -self._A_rest[None] - hold[:, None, None] * self._A_current[None]
-        out[:, np.arange(NS), np.arange(NS)] += diag
+        return self.loop_matrices(nu[None], np.zeros((1, NS, NS)))[0]
+
+    # the same model at other speeds ---------------------------------------------------
+    def pulls_at(self, slip_hz: float) -> list[TurningPull]:
+        """The turning pulls with their k_c at another slip (the PullFactors' of it)."""
+        if slip_hz == self.slip_hz:
+            return self.pulls
+        return [self._with_factors(t, slip_hz) for t in self.declared(TurningPull)]
+
+    def speed_changes(self, omegas, slips) -> np.ndarray:
+        """(S, 16, 16): A at each (omega rad/s, slip Hz) less this model's A. Two terms of
+        the assembly move with the operating point, the gyroscopic coupling (J_p omega) and
+        the pulls' isotropic part (k_c d / 2 with k_c at the slip); the rest stays."""
+        omegas, slips = np.asarray(omegas, float), np.asarray(slips, float)
+        out = np.zeros((len(omegas), NS, NS))
+        G_rate = np.zeros((NQ, NQ))                      # d G / d omega
+        G_rate[2, 3], G_rate[3, 2] = self.J_p, -self.J_p
+        out[:, 4:8, 4:8] = -(omegas - self.omega)[:, None, None] * (self._Minv @ G_rate)[None]
+        for i, slip in enumerate(slips):
+            if slip == self.slip_hz or not self.pulls:
+                continue
+            dK = np.zeros((NQ, NQ))
+            for new, old in zip(self.pulls_at(slip), self.pulls):
+                T = station_rows(new.z)
+                dK += T.T @ cplx_matrix((new.k_c - old.k_c) / 2) @ T
+            out[i, 4:8, 0:4] += self._Minv @ dK
         return out
+
+    def loop_matrices(self, nu, changes: np.ndarray) -> np.ndarray:
+        """``loop_matrix`` of the models whose A is this one's plus ``changes`` (S, 16, 16)
+        (``speed_changes``), at the frequencies nu (S, N) rad/s: (S, N, 16, 16)."""
+        nu = np.asarray(nu)
+        rest = (self._A_rest if self.sampled else self.A)[None] + changes
+        out = -np.repeat(rest[:, None], nu.shape[1], axis=1).astype(complex)
+        diagonal = np.arange(NS)
+        if not self.sampled:
+            out[..., diagonal, diagonal] += 1j * nu[..., None]
+            return out
+        s_T, hold = self._tustin_and_hold(nu)
+        out -= hold[..., None, None] * self._A_current
+        out[..., diagonal[:8], diagonal[:8]] += 1j * nu[..., None]
+        out[..., diagonal[8:], diagonal[8:]] += s_T[..., None]
+        return out
+
+    def solve_loop(self, loop: np.ndarray, nu, rhs: np.ndarray) -> np.ndarray:
+        """X with loop X = rhs, for this model's loops (..., 16, 16) at the frequencies nu
+        (...) (``loop_matrix``, ``loop_matrices``) and rhs (..., 16, r). The kinematic rows
+        (j nu q - q' = b_q) and the controller's states (each coupled only to itself: the
+        PID's integral and filter, x_c = D^-1 (b_c - L_cq q - L_cv q')) are eliminated
+        first, which leaves a 4x4 solve for q per line, ten times cheaper than the 16x16
+        (a line at nu = 0, where the integral's D vanishes, takes the 16x16)."""
+        diagonal = np.diagonal(loop[..., 8:16, 8:16], axis1=-2, axis2=-1)
+        if not self._reducible or np.min(np.abs(diagonal), initial=np.inf) < 1e-9:
+            return np.linalg.solve(loop, rhs)
+        jnu = 1j * np.asarray(nu)[..., None, None]
+        b_q, b_v, b_c = rhs[..., 0:4, :], rhs[..., 4:8, :], rhs[..., 8:16, :]
+        L_vq, L_vv, L_vc = loop[..., 4:8, 0:4], loop[..., 4:8, 4:8], loop[..., 4:8, 8:16]
+        L_cq, L_cv = loop[..., 8:16, 0:4], loop[..., 8:16, 4:8]
+        D_inv = (1 / diagonal)[..., :, None]
+        Z = L_vq + jnu * L_vv - L_vc @ (D_inv * (L_cq + jnu * L_cv))
+        q = np.linalg.solve(Z, b_v + L_vv @ b_q - L_vc @ (D_inv * (b_c + L_cv @ b_q)))
+        v = jnu * q - b_q
+        return np.concatenate([q, v, D_inv * (b_c - L_cq @ q - L_cv @ v)], axis=-2)
+
+    def _loop_is_reducible(self) -> bool:
+        """Whether the loop has the structure ``solve_loop`` eliminates: rows 0:4 the
+        kinematics (q' only) and the controller states' block diagonal, at any frequency."""
+        A, current = self.A, self._A_current
+        kinematic = np.zeros((4, NS))
+        kinematic[:, 4:8] = np.eye(4)
+        block = A[8:16, 8:16]
+        return (np.array_equal(A[0:4], kinematic) and np.array_equal(block, np.diag(np.diagonal(block)))
+                and not np.any(current[0:4]) and not np.any(current[8:16]))
+
+    def loop_derivative(self, nu):
+        """d loop_matrix / d nu at the frequencies nu (any shape): j (times the identity)
+        for the continuous law, the same at any speed; for a digital controller the
+        Tustin and hold terms' (..., 16, 16), by a central difference (they do not move
+        with the speed either)."""
+        if not self.sampled:
+            return 1j
+        nu = np.asarray(nu, float)
+        eps = 1e-6 * max(float(np.max(np.abs(nu), initial=0.0)), 1.0)
+
+        def moving(v):      # the terms of the loop that depend on nu
+            s_T, hold = self._tustin_and_hold(v)
+            out = -hold[..., None, None] * self._A_current
+            diagonal = np.arange(NS)
+            out[..., diagonal[:8], diagonal[:8]] += 1j * v[..., None]
+            out[..., diagonal[8:], diagonal[8:]] += s_T[..., None]
+            return out
+
+        return (moving(nu + eps) - moving(nu - eps)) / (2 * eps)
 
     def reading_inputs(self, nu, readings: np.ndarray) -> np.ndarray:
         """The inputs (len(nu), 16) of additions to the probe readings (len(nu), 4) at the
