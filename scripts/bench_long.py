@@ -1,7 +1,10 @@
-"""Benchmark: ``twin compare`` and ``twin diagnose`` of a 10-minute record at 5 kHz (a
-hidden pull, 0.3 um probe noise), each as a whole process: wall time as a share of the
-record's length and peak memory, quiet and with one other core busy. Goals: <= 0.25 of the
-record's length, under 1.5 GB.
+"""Benchmark: long records as a user gets them, each command a whole process: ``twin
+simulate --duration 600 --fs 5000 --out F.csv.gz`` (a hidden pull, 0.3 um probe noise),
+then ``twin compare`` and ``twin diagnose`` of that 10-minute record: wall time as a share
+of the record's length and peak resident memory, quiet and with one other core busy (the
+benchmark starts its own busy process and stops it). Goals: simulate under 300 MB, flat in
+the duration (it streams its file); compare and diagnose <= 0.25 of the record's length,
+under 1.5 GB.
 
     python scripts/bench_long.py [--duration 600] [--skip-diagnose]
 """
@@ -36,21 +39,25 @@ def main():
     print(load_line())
     with tempfile.TemporaryDirectory() as d:
         rec = str(Path(d) / "long.csv.gz")
-        wall, peak = run(["simulate", "--rpm", "2304", "--duration", f"{a.duration:g}", "--effects", "ump",
-                          "--set", "ump.scale=1.3", "--noise-um", "0.3", "--offset-um", "5", "--seed", "1",
-                          "--settle", "3", "--out", rec])
-        size = Path(rec).stat().st_size / 1e6
-        print(f"record: {a.duration:g} s at 5 kHz, 2304 rpm, hidden pull; made in {wall:.0f} s, peak {peak:.0f} MB, "
-              f"file {size:.0f} MB")
-        commands = {"compare": ["compare", rec, "--json", str(Path(d) / "c.json")]}
+
+        def simulate(duration, out):     # the same file each time it is made
+            return ["simulate", "--rpm", "2304", "--duration", f"{duration:g}", "--fs", "5000", "--effects", "ump",
+                    "--set", "ump.scale=1.3", "--noise-um", "0.3", "--offset-um", "5", "--seed", "1", "--settle", "3",
+                    "--out", out]
+        short = min(60.0, a.duration)
+        commands = {f"simulate {short:g} s": (simulate(short, str(Path(d) / "short.csv.gz")), short),
+                    f"simulate {a.duration:g} s": (simulate(a.duration, rec), a.duration),
+                    "compare": (["compare", rec, "--json", str(Path(d) / "c.json")], a.duration)}
         if not a.skip_diagnose:
-            commands["diagnose"] = ["diagnose", rec, "--json", str(Path(d) / "d.json")]
-        quiet, busy = quiet_and_busy(lambda: {k: run(v) for k, v in commands.items()})
-    print(f"{'':10s} {'wall s':>8} {'/ record':>9} {'peak MB':>8} {'busy wall':>10} {'/ record':>9} {'busy MB':>8}")
-    for k in commands:
+            commands["diagnose"] = (["diagnose", rec, "--json", str(Path(d) / "d.json")], a.duration)
+        quiet, busy = quiet_and_busy(lambda: {k: run(v) for k, (v, _) in commands.items()})
+        size = Path(rec).stat().st_size / 1e6
+    print(f"record: {a.duration:g} s at 5 kHz, 2304 rpm, hidden pull, 0.3 um noise; file {size:.0f} MB (gzip)")
+    print(f"{'':15s} {'wall s':>8} {'/ record':>9} {'peak MB':>8} {'busy wall':>10} {'/ record':>9} {'busy MB':>8}")
+    for k, (_, length) in commands.items():
         (w, p), (wb, pb) = quiet[k], busy[k]
-        print(f"{k:10s} {w:8.1f} {w / a.duration:9.3f} {p:8.0f} {wb:10.1f} {wb / a.duration:9.3f} {pb:8.0f}")
-    print("goals: <= 0.25 of the record's length, under 1500 MB")
+        print(f"{k:15s} {w:8.1f} {w / length:9.3f} {p:8.0f} {wb:10.1f} {wb / length:9.3f} {pb:8.0f}")
+    print("goals: simulate under 300 MB; compare and diagnose <= 0.25 of the record's length, under 1500 MB")
 
 
 if __name__ == "__main__":

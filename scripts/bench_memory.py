@@ -3,10 +3,10 @@ forces, beside a ``twin modes`` process (what importing twin costs), quiet and w
 other core busy. Goals: ``twin simulate --duration 600 --fs 5000`` under 300 MB, flat in
 the duration.
 
-- ``twin simulate`` as a command (it keeps the record, adds the coil currents and the
-  probe errors and writes the file);
+- ``twin simulate --out`` as a command (it streams: each block with its coil currents and
+  probe errors written as it comes, twin.io.stream);
 - the engine streaming (``simulate(..., keep=False)``), each block written as it comes
-  (the measurement format's CSV, gzip): what a streaming command holds.
+  (the measurement format's CSV, gzip, no currents or probe errors): the engine's own share.
 
     python scripts/bench_memory.py [--durations 60,600]
 """
@@ -27,13 +27,8 @@ from twin.analysis import measurement
 from twin.core.machine import Machine
 from twin.sim.engine import Options, simulate
 out = gzip.open(sys.argv[2], "wb", compresslevel=6)
-t0 = []
 def write(block, i0, i1):
-    chunks = measurement.csv_chunks(block)
-    head = next(chunks)
-    if i0 == 0:
-        out.write(head)
-    for c in chunks:
+    for c in measurement.csv_chunks(block, t0=0.0, header=i0 == 0):
         out.write(c)
 m = Machine.reference()
 simulate(m, ["ump", "anisotropy", "touchdown"], rpm=2200, duration=float(sys.argv[1]), settle=1.0,

@@ -180,12 +180,17 @@ class Comparison:
 def compare(meas, machine, names, engine: str = "auto", slow_roll=None) -> Comparison:
     """Hold the model against the measurement: errors, 1X, beats, residual lines, worst stretches.
     ``slow_roll`` (twin.analysis.slow_roll.SlowRoll of the same model): the 1X vectors shown
-    are compensated, the measured ones by the slow roll's runout and the model's by its own."""
+    are compensated, the measured ones by the slow roll's runout and the model's by its own.
+    Each whole-record array is let go once its last use is past, so that the spectra and the
+    currents of a long record run beside no more than the record and the model."""
     evaluator = evaluator_for(meas, names, engine)
     alignment = evaluator.align(machine, names)
     model = evaluator.signals(machine, names)
+    kind = evaluator.kind
+    del evaluator                     # its copy of the record and its projections
     measured = meas.displacements()
-    resid = analysis.residual(measured, model, meas.mask)
+    errors = {"nrmse": analysis.nrmse(measured, model, meas.mask),
+              "nrmse_channels": dict(zip(CHANNELS, analysis.nrmse_channels(measured, model, meas.mask)))}
     noise_rms, noise_floor_nrmse = noise_floor(meas)
     th = meas["theta"]
     f_rot, f_slip = frequencies(meas)
@@ -195,21 +200,22 @@ def compare(meas, machine, names, engine: str = "auto", slow_roll=None) -> Compa
         Xm, Xy = analysis.one_x(measured[i], th), analysis.one_x(model[i], th)
         one_x[c] = one_x_entry(Xm, Xy, sub, i)
         beat[c] = {"measured": beat_of(meas, measured[i], noise_rms[i]), "model": beat_of(meas, model[i], noise_rms[i])}
+    resid = analysis.residual(measured, model, meas.mask)
+    del measured
+    lines, stretches = residual_lines(meas, resid), worst_stretches(meas.t, resid)
+    del resid
     return Comparison(
         measurement=meas.meta.get("source"),
         model_effects=[*ALWAYS_ON, *[n for n in names if n not in ALWAYS_ON]],
-        engine=evaluator.kind,
+        engine=kind,
         speed_rpm=float(np.mean(meas["speed_rpm"])), steady=is_steady(meas),
-        f_rot_hz=f_rot, f_slip_hz=f_slip,
-        nrmse=analysis.nrmse(measured, model, meas.mask),
-        nrmse_channels=dict(zip(CHANNELS, analysis.nrmse_channels(measured, model, meas.mask))),
+        f_rot_hz=f_rot, f_slip_hz=f_slip, **errors,
         masked_samples=int(meas.meta.get("masked_samples", 0)),
         phases_referenced=meas.meta.get("angle_from") == "keyphasor",
         noise_floor_nrmse=noise_floor_nrmse,
         noise_rms_m=dict(zip(CHANNELS, map(float, noise_rms))),
         one_x=one_x, beat=beat, angle_alignment=alignment,
-        residual_lines=residual_lines(meas, resid),
-        worst_stretches=worst_stretches(meas.t, resid),
+        residual_lines=lines, worst_stretches=stretches,
         model=Result(meas.t, {**dict(zip(CHANNELS, model)), "theta": th}, {"source": "model"}),
         currents=current_comparison(meas, model, machine, names),
         slow_roll=None if sub is None else slow_roll_report(slow_roll, sub),
