@@ -59,11 +59,10 @@ class SteadyStates:
         self._place_nodes(M)
         self.loop = self._loops()
         inputs, self.reading_added = self._direct_inputs()
-        pulls = [model.pulls_at(s) for s in self.slip_hz] if model.pulls else None
-        X_direct, X_per_pull_force = self._solve_at_nodes(inputs, pulls)
+        X_direct = self._direct_response(inputs)
         if np.any(self.alpha):
             X_direct = X_direct + self._sweep_lag(X_direct, self._spin_input_rates())
-        self.X = X_direct if not pulls else X_direct + self._pull_coupling(pulls, X_direct, X_per_pull_force)
+        self.X = X_direct if not model.pulls else X_direct + self._pull_coupling(X_direct)
         self.Y = self.X @ model.C_sensors.T + self.reading_added   # reading coefficients (x1, y1, x2, y2)
 
     def _place_nodes(self, M: int) -> None:
@@ -86,7 +85,8 @@ class SteadyStates:
         model, nu = self.model, self.nu if nu is None else nu
         if len(self.omega) == 1 and self.omega[0] == model.omega and self.slip_hz[0] == model.slip_hz:
             return model.loop_matrix(nu[0])[None]
-        return model.loop_matrices(nu, model.speed_changes(self.omega, self.slip_hz))
+        return model.kept(("loops", nu.tobytes(), self.omega.tobytes(), self.slip_hz.tobytes()),
+                          lambda: model.loop_matrices(nu, model.speed_changes(self.omega, self.slip_hz)))
 
     def _spin_forces(self, rate: bool = False):
         """[(node of order k, node of -k, state-space input (S, 16) at +k)] of every spin
@@ -139,7 +139,7 @@ class SteadyStates:
             return dL * v if np.isscalar(dL) else np.einsum("snab,snb->sna", dL, v)
 
         def solve(*vs):      # R v for each v, in one batched solve
-            out = self.model.solve_loop(L, nu, np.stack(vs, axis=-1))
+            out = np.linalg.solve(L, np.stack(vs, axis=-1))
             return [out[..., i] for i in range(len(vs))]
 
         R_dL_X0, R_rates = solve(dL_times(X0[:, driven]), input_rates[:, driven])
@@ -148,51 +148,71 @@ class SteadyStates:
         lag[:, driven] = 1j * solve(dL_times(X0_rate))[0]
         return lag
 
-    def _solve_at_nodes(self, inputs, pulls):
-        """The resolvent (j nu I - A)^-1 (the model's ``loop_matrix``, a digital controller's
-        when it is digital) at every point and node in one batched solve, applied to the
-        direct inputs and to a unit force (F_x, F_y) at each pull's station: (states of
-        the direct response (S, nodes, 16), states per pull force (S, nodes, 16, 2 pulls)
-        or None)."""
-        S, N = self.nu.shape
-        rhs = inputs[..., None]
-        if pulls:
-            B_pulls = np.hstack([self.model.B_force(t.z) for t in pulls[0]])
-            rhs = np.concatenate([rhs, np.broadcast_to(B_pulls, (S, N) + B_pulls.shape)], axis=-1)
-        sol = self.model.solve_loop(self.loop, self.nu, rhs)
-        return sol[..., 0], (sol[..., 1:] if pulls else None)
+    def _direct_response(self, inputs: np.ndarray) -> np.ndarray:
+        """The loop's response to the direct inputs (S, nodes, 16), solved at the lines they
+        drive only (the others' is zero)."""
+        driven = np.nonzero(np.any(inputs != 0, axis=(0, 2)))[0]
+        X = np.zeros_like(inputs)
+        if len(driven):
+            X[:, driven] = np.linalg.solve(self.loop[:, driven], inputs[:, driven, :, None])[..., 0]
+        return X
 
-    def _pull_coupling(self, pulls, X_direct, X_per_pull_force) -> np.ndarray:
-        """The states the turning part of the pulls adds at each point and node (S, nodes, 16).
+    def _pull_response(self):
+        """(states per unit force (F_x, F_y) at each pull's station (S, nodes, 16, 2 pulls),
+        the pull stations' output rows (2 pulls, 16), P_up (S, 2 pulls, 2 pulls), and per
+        chain of lines of one order k (the turning part couples (k, m) to (k, m +- 1) only)
+        its nodes and the inverse of its system I - H P), kept with the model's matrices:
+        a model that differs only in its inputs (a balance state, a runout) reuses them.
 
         Turning part: F = P_up d e^{2 j Omega t} + P_down d e^{-2 j Omega t} on the
         displacements d at the pull stations, so line (k, m) feels d of (k, m - 1) through
-        P_up and of (k, m + 1) through P_down. Solved for d at all nodes at once:
-        d_n = C X_direct_n + C X_per_pull_force_n (P_up d_(k,m-1) + P_down d_(k,m+1))."""
+        P_up and of (k, m + 1) through P_down: d_n = C X_direct_n + H_n (P_up d_(k,m-1) +
+        P_down d_(k,m+1)), H = C X_per_pull_force the receptance at the stations."""
+        model = self.model
+
+        def compute():
+            S, N = self.nu.shape
+            pulls = [model.pulls_at(s) for s in self.slip_hz]
+            B_pulls = np.hstack([model.B_force(t.z) for t in pulls[0]])
+            X_force = np.linalg.solve(self.loop, np.broadcast_to(B_pulls, (S, N) + B_pulls.shape))
+            C_pulls = np.vstack([model.C_station(t.z) for t in pulls[0]])
+            npf = C_pulls.shape[0]                   # pull force components: (F_x, F_y) per pull
+            P_up = np.zeros((S, npf, npf), complex)
+            for s, at_point in enumerate(pulls):
+                for i, t in enumerate(at_point):
+                    c0 = t.k_c / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
+                    P_up[s, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
+            H = C_pulls @ X_force                    # (S, nodes, 2 pulls, 2 pulls)
+            out = [X_force, C_pulls, P_up]
+            for k in sorted({k for k, _ in self.nodes}):
+                chain = np.array(sorted((i for i, (kk, _) in enumerate(self.nodes) if kk == k),
+                                        key=lambda i: self.nodes[i][1]))          # m ascending
+                n = len(chain)
+                system = np.zeros((S, n, npf, n, npf), complex)
+                system[:, np.arange(n), :, np.arange(n), :] = np.eye(npf)
+                Hc = H[:, chain]
+                lower, upper = np.arange(n - 1), np.arange(1, n)
+                system[:, upper, :, lower, :] -= np.swapaxes(Hc[:, 1:] @ P_up[:, None], 0, 1)   # d of m - 1
+                system[:, lower, :, upper, :] -= np.swapaxes(Hc[:, :-1] @ np.conj(P_up)[:, None], 0, 1)
+                out += [chain, np.linalg.inv(system.reshape(S, n * npf, n * npf))]
+            return tuple(out)
+
+        return model.kept(("pull response", self.nu.tobytes(), self.slip_hz.tobytes(), self.theta0), compute)
+
+    def _pull_coupling(self, X_direct) -> np.ndarray:
+        """The states the turning part of the pulls adds at each point and node (S, nodes, 16)
+        (``_pull_response``)."""
+        X_force, C_pulls, P_up, *chains = self._pull_response()
         S, N = self.nu.shape
-        C_pulls = np.vstack([self.model.C_station(t.z) for t in pulls[0]])   # (2 pulls, 16)
-        npf = C_pulls.shape[0]                   # pull force components: (F_x, F_y) per pull
-        P_up = np.zeros((S, npf, npf), complex)
-        for s, at_point in enumerate(pulls):
-            for i, t in enumerate(at_point):
-                c0 = t.k_c / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
-                P_up[s, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
-        P_down = np.conj(P_up)
-        below = np.array([self.index.get((k, m - 1), -1) for k, m in self.nodes])   # node (k, m-1), -1: none
-        above = np.array([self.index.get((k, m + 1), -1) for k, m in self.nodes])   # node (k, m+1)
-        H = C_pulls @ X_per_pull_force                # (S, nodes, 2 pulls, 2 pulls): receptance at the stations
-        system = np.zeros((S, N, npf, N, npf), complex)   # I - H P, node by node
-        system[:, np.arange(N), :, np.arange(N), :] = np.eye(npf)
-        for other, P in ((below, P_up), (above, P_down)):
-            ok = np.nonzero(other >= 0)[0]
-            system[:, ok, :, other[ok], :] -= np.swapaxes(H[:, ok] @ P[:, None], 0, 1)
-        d = np.linalg.solve(system.reshape(S, npf * N, npf * N),
-                            (X_direct @ C_pulls.T).reshape(S, -1, 1))[..., 0].reshape(S, N, npf)
-        force = np.zeros((S, N, npf), complex)        # the turning pull force at each node
-        for other, P in ((below, P_up), (above, P_down)):
-            ok = np.nonzero(other >= 0)[0]
-            force[:, ok] += d[:, other[ok]] @ np.swapaxes(P, 1, 2)
-        return np.einsum("snab,snb->sna", X_per_pull_force, force)
+        npf = C_pulls.shape[0]
+        d_direct = X_direct @ C_pulls.T                     # (S, nodes, 2 pulls)
+        force = np.zeros((S, N, npf), complex)              # the turning pull force at each node
+        for chain, inverse in zip(chains[0::2], chains[1::2]):
+            n = len(chain)
+            d = (inverse @ d_direct[:, chain].reshape(S, n * npf, 1)).reshape(S, n, npf)
+            force[:, chain[1:]] += d[:, :-1] @ np.swapaxes(P_up, 1, 2)       # from m - 1 through P_up
+            force[:, chain[:-1]] += d[:, 1:] @ np.swapaxes(np.conj(P_up), 1, 2)
+        return np.einsum("snab,snb->sna", X_force, force)
 
 
 class SteadyState:

@@ -46,7 +46,7 @@ from twin.effects.base import axes_params
 from twin.effects.linear_terms import (GainFactors, PullFactor, ReadingAtOrder, SpinForce, Stiffness, Suspension,
                                       TurningPull)
 
-LOOPS_KEPT = 4      # loop matrices a model keeps (by their frequencies),
+LOOPS_KEPT = 6      # results of its matrices a model keeps (loop matrices by their frequencies, ..),
 LOOP_KEPT_SIZE = 256  # each at most this many frequencies (a harmonic steady state's lines)
 #: terms that only drive the model (forces locked to the rotor angle, additions to the
 #: readings): they leave its matrices as they are
@@ -114,7 +114,7 @@ class LinearModel:
         for t in self.pulls:               # the pull's isotropic part, F = k_c d / 2
             self._add_force_gradient(t.z, cplx_matrix(t.k_c / 2))
         self._build()
-        self._loops: dict[bytes, np.ndarray] = {}
+        self._loops: dict = {}            # results of the matrices (kept)
 
     def declared(self, kind: type) -> list:
         """The effects' terms of one type, in the effects' order."""
@@ -184,7 +184,6 @@ class LinearModel:
         Ac[4:8, 8:16] = A[4:8, 8:16]
         self._A_current, self._A_rest = Ac, A - Ac
         self._B_current = Minv @ Tb.T * a.k_i            # 4x4: q'' per ampere of the axes' currents
-        self._reducible = self._loop_is_reducible()
         self._Ki = (Ki_q, Ki_I, Ki_w)
 
     @property
@@ -211,13 +210,19 @@ class LinearModel:
         nu = np.asarray(nu)
         if nu.size > LOOP_KEPT_SIZE:      # a sweep: computed, not kept
             return self._loop_matrix(nu)
-        key = nu.tobytes()
-        if key not in self._loops:      # kept: a model driven by other inputs (with_inputs) shares them
+        return self.kept(("loop", nu.tobytes()), lambda: self._loop_matrix(nu))
+
+    def kept(self, key, compute):
+        """A result of this model's matrices, ``compute()`` the first time, then kept (the
+        last LOOPS_KEPT) for this model and the models that share its matrices
+        (``with_inputs``): arrays made read-only, for a caller must not change them."""
+        if key not in self._loops:
             if len(self._loops) >= LOOPS_KEPT:
                 self._loops.pop(next(iter(self._loops)))
-            loop = self._loop_matrix(nu)
-            loop.setflags(write=False)      # shared: a caller must not change it
-            self._loops[key] = loop
+            value = compute()
+            for array in (value if isinstance(value, tuple) else (value,)):
+                array.setflags(write=False)
+            self._loops[key] = value
         return self._loops[key]
 
     def _loop_matrix(self, nu: np.ndarray) -> np.ndarray:
@@ -264,36 +269,6 @@ class LinearModel:
         out[..., diagonal[:8], diagonal[:8]] += 1j * nu[..., None]
         out[..., diagonal[8:], diagonal[8:]] += s_T[..., None]
         return out
-
-    def solve_loop(self, loop: np.ndarray, nu, rhs: np.ndarray) -> np.ndarray:
-        """X with loop X = rhs, for this model's loops (..., 16, 16) at the frequencies nu
-        (...) (``loop_matrix``, ``loop_matrices``) and rhs (..., 16, r). The kinematic rows
-        (j nu q - q' = b_q) and the controller's states (each coupled only to itself: the
-        PID's integral and filter, x_c = D^-1 (b_c - L_cq q - L_cv q')) are eliminated
-        first, which leaves a 4x4 solve for q per line, ten times cheaper than the 16x16
-        (a line at nu = 0, where the integral's D vanishes, takes the 16x16)."""
-        diagonal = np.diagonal(loop[..., 8:16, 8:16], axis1=-2, axis2=-1)
-        if not self._reducible or np.min(np.abs(diagonal), initial=np.inf) < 1e-9:
-            return np.linalg.solve(loop, rhs)
-        jnu = 1j * np.asarray(nu)[..., None, None]
-        b_q, b_v, b_c = rhs[..., 0:4, :], rhs[..., 4:8, :], rhs[..., 8:16, :]
-        L_vq, L_vv, L_vc = loop[..., 4:8, 0:4], loop[..., 4:8, 4:8], loop[..., 4:8, 8:16]
-        L_cq, L_cv = loop[..., 8:16, 0:4], loop[..., 8:16, 4:8]
-        D_inv = (1 / diagonal)[..., :, None]
-        Z = L_vq + jnu * L_vv - L_vc @ (D_inv * (L_cq + jnu * L_cv))
-        q = np.linalg.solve(Z, b_v + L_vv @ b_q - L_vc @ (D_inv * (b_c + L_cv @ b_q)))
-        v = jnu * q - b_q
-        return np.concatenate([q, v, D_inv * (b_c - L_cq @ q - L_cv @ v)], axis=-2)
-
-    def _loop_is_reducible(self) -> bool:
-        """Whether the loop has the structure ``solve_loop`` eliminates: rows 0:4 the
-        kinematics (q' only) and the controller states' block diagonal, at any frequency."""
-        A, current = self.A, self._A_current
-        kinematic = np.zeros((4, NS))
-        kinematic[:, 4:8] = np.eye(4)
-        block = A[8:16, 8:16]
-        return (np.array_equal(A[0:4], kinematic) and np.array_equal(block, np.diag(np.diagonal(block)))
-                and not np.any(current[0:4]) and not np.any(current[8:16]))
 
     def loop_derivative(self, nu):
         """d loop_matrix / d nu at the frequencies nu (any shape): j (times the identity)
