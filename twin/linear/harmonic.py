@@ -184,9 +184,7 @@ class SteadyStates:
                     P_up[s, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
             H = C_pulls @ X_force                    # (S, nodes, 2 pulls, 2 pulls)
             out = [X_force, C_pulls, P_up]
-            for k in sorted({k for k, _ in self.nodes}):
-                chain = np.array(sorted((i for i, (kk, _) in enumerate(self.nodes) if kk == k),
-                                        key=lambda i: self.nodes[i][1]))          # m ascending
+            for chain in self.chains():
                 n = len(chain)
                 system = np.zeros((S, n, npf, n, npf), complex)
                 system[:, np.arange(n), :, np.arange(n), :] = np.eye(npf)
@@ -198,6 +196,11 @@ class SteadyStates:
             return tuple(out)
 
         return model.kept(("pull response", self.nu.tobytes(), self.slip_hz.tobytes(), self.theta0), compute)
+
+    def chains(self) -> list[np.ndarray]:
+        """The lines of each order k, by m ascending (the nodes list them so: k, then m)."""
+        ks = np.array([k for k, _ in self.nodes])
+        return [np.nonzero(ks == k)[0] for k in dict.fromkeys(ks.tolist())]
 
     def _pull_coupling(self, X_direct) -> np.ndarray:
         """The states the turning part of the pulls adds at each point and node (S, nodes, 16)
