@@ -26,9 +26,10 @@ def add_parser(sub) -> None:
     s.add_argument("--apply", metavar="FITTED.toml", help="write the machine file with every effect of the verdict, jointly fitted "
                         "(a fitted unbalance goes into [unbalance])")
     s.add_argument("--rrd", metavar="PATH", help="save a Rerun recording")
-    s.add_argument("--ramp-windows", action="store_true",
-                   help="fit a ramp slow against the modes' damping on quasi-steady harmonic windows instead of "
-                        "MuJoCo runs (exact to the sweep's lag, counted in the model's floor)")
+    s.add_argument("--ramp-by-runs", action="store_true",
+                   help="fit a ramp by MuJoCo runs at every trial, not on quasi-steady harmonic windows (the "
+                        "default for a ramp slow against the modes' damping; exact to the sweep's lag, counted "
+                        "in the model's floor, and checked by runs at the end)")
     allow_gaps_opt(s)
     s.set_defaults(func=run)
 
@@ -44,8 +45,8 @@ def run(args) -> int:
     meas = records[0]
     t0 = time.monotonic()
     progress = StageProgress()     # a bar on a terminal, one line per stage otherwise
-    diagnosis = (diagnose_records(records, machine, names, progress=progress, ramp_windows=args.ramp_windows)
-                 if args.more else diagnose(meas, machine, names, progress=progress, ramp_windows=args.ramp_windows))
+    diagnosis = (diagnose_records(records, machine, names, progress=progress, ramp_windows=not args.ramp_by_runs)
+                 if args.more else diagnose(meas, machine, names, progress=progress, ramp_windows=not args.ramp_by_runs))
     progress.close()
     print(report_text(diagnosis))
     print(f"({time.monotonic() - t0:.1f} s)")

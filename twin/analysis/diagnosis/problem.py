@@ -128,7 +128,7 @@ class Problem(ModelSpace):
     level, or the level near the shaft orders where it is higher: coloured noise) and the
     model's own floor. ``noise_floor_nrmse`` is the probe noise alone, as the report gives it."""
 
-    def __init__(self, meas, machine, model_names, ramp_windows: bool = False):
+    def __init__(self, meas, machine, model_names, ramp_windows: bool = True):
         self.meas, self.machine = meas, machine
         self.base = [n for n in model_names if n not in (*ALWAYS_ON, "touchdown")]
         self.probe_noise_rms, self.noise_floor_nrmse = noise_floor(meas)
@@ -191,7 +191,7 @@ class JointProblem(ModelSpace):
     a ``Problem`` of its own (its noise, its evaluators, its alignment), the squared errors
     summed with the weights of twin.analysis.joint_evaluator."""
 
-    def __init__(self, records, machine, model_names, ramp_windows: bool = False):
+    def __init__(self, records, machine, model_names, ramp_windows: bool = True):
         self.parts = [Problem(meas, machine, model_names, ramp_windows) for meas in records]
         self.machine, self.base = machine, self.parts[0].base
         self.engine = "+".join(dict.fromkeys(p.engine for p in self.parts))

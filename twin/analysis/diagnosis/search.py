@@ -24,17 +24,18 @@ from twin.effects import ALWAYS_ON
 
 
 def diagnose(meas, machine, model_names=None, max_effects: int = 3, progress=None,
-             ramp_windows: bool = False) -> Diagnosis:
+             ramp_windows: bool = True) -> Diagnosis:
     """Find, name and fit the effects the model lacks in the record ``meas``
     (``model_names``: the model's effects, by default the machine's).
     ``ramp_windows``: fit a ramp slow against the modes' damping on quasi-steady windows
-    (twin.analysis.ramp_evaluator) instead of by MuJoCo runs."""
+    (twin.analysis.ramp_evaluator), checked at the end by MuJoCo runs; False: fit it by
+    MuJoCo runs (a ramp fast against the damping is fitted so either way)."""
     return diagnose_records([meas], machine, model_names, max_effects, progress, ramp_windows)
 
 
 @one_blas_thread
 def diagnose_records(records, machine, model_names=None, max_effects: int = 3, progress=None,
-                     ramp_windows: bool = False) -> Diagnosis:
+                     ramp_windows: bool = True) -> Diagnosis:
     """As ``diagnose``, for several records of the machine (at several speeds, a slow
     roll, ramps) fitted together: one set of effect parameters, each record with its own
     alignment, probe offsets and slip."""
