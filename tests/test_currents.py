@@ -63,17 +63,25 @@ def test_the_currents_carry_the_weight(run):
     assert np.allclose(weight_currents(m), [0, weight, 0, weight], rtol=1e-12)
 
 
+def pid_on_the_readings(res, cur, tol):
+    """Assert that the 1X of each current is the PID's response to the 1X of what its own
+    probe read (ALL's gain factors) within ``tol``; the currents' 1X (complex A)."""
+    d1, d2 = ALL["anisotropy"]["delta1"], ALL["anisotropy"]["delta2"]
+    G = pid(M, RPM / 60, (1 - d1, 1 + d1, 1 - d2, 1 + d2))
+    th = res["theta"]
+    out = []
+    for k, (name, ch) in enumerate(zip(CURRENTS, ("x1", "y1", "x2", "y2"))):
+        reading = one_x(res[ch] - res[ch].mean(), th)
+        out.append(one_x(cur[name] - cur[name].mean(), th))
+        assert abs(out[-1] / (-G[k] * reading) - 1) < tol, name
+    return out
+
+
 def test_the_currents_are_the_controller_on_the_readings(run):
     """1X of each current against the PID's response to the 1X of what its probe read
     (runout included: the controller acts on the reading), with each axis' gain factor."""
     m, res, cur = run
-    d1, d2 = ALL["anisotropy"]["delta1"], ALL["anisotropy"]["delta2"]
-    G = pid(M, RPM / 60, (1 - d1, 1 + d1, 1 - d2, 1 + d2))
-    th = res["theta"]
-    for k, (name, ch) in enumerate(zip(CURRENTS, ("x1", "y1", "x2", "y2"))):
-        reading = one_x(res[ch] - res[ch].mean(), th)
-        current = one_x(cur[name] - cur[name].mean(), th)
-        assert abs(current / (-G[k] * reading) - 1) < 1e-3, name     # measured 1e-5 (digital) to 3e-4
+    current = pid_on_the_readings(res, cur, 1e-3)[-1]     # measured 1e-5 (digital) to 3e-4
     assert 0.1 < abs(current) < 1.0
 
 

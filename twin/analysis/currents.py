@@ -4,7 +4,9 @@ file's columns i_b1x, i_b1y, i_b2x, i_b2y, A) beside the model's.
 The model's current is its controller acting on the model's probe readings
 (``controller_currents``: the PID on a cubic spline through the readings), plus the
 current that carries the weight, which the integrators settle to with the rotor centred
-on its probes: k_i (i_y1 + i_y2) = m g and z_b1 i_y1 + z_b2 i_y2 = 0.
+on its probes: the bearings' upward forces W_1 + W_2 = m g and z_b1 W_1 + z_b2 W_2 = 0,
+each shared by its coil pairs as their axes see it (geometry.actuator_angle_deg a_j: the
+x coils W_j sin a_j / k_i, the y coils, a quarter turn further, W_j cos a_j / k_i).
 """
 from __future__ import annotations
 
@@ -51,7 +53,14 @@ def weight_currents(machine) -> np.ndarray:
     g, k_i = machine["geometry"], machine.k_i
     z1, z2 = g["bearing1_z"], g["bearing2_z"]
     w = -GRAVITY[1] * machine["rotor"]["mass"]          # N, upward force the bearings carry
-    return np.array([0.0, w * z2 / (z2 - z1) / k_i, 0.0, -w * z1 / (z2 - z1) / k_i])
+    up = (w * z2 / (z2 - z1), -w * z1 / (z2 - z1))      # N, at bearings 1 and 2
+    if not any(machine.actuator_angles_deg):
+        return np.array([0.0, up[0] / k_i, 0.0, up[1] / k_i])
+    out = np.zeros(4)
+    for j, deg in enumerate(machine.actuator_angles_deg):   # (0, W) along the coils' x and y
+        a = np.radians(deg)
+        out[2 * j:2 * j + 2] = up[j] * np.sin(a) / k_i, up[j] * np.cos(a) / k_i
+    return out
 
 
 def controller_currents(model, t: np.ndarray, readings: np.ndarray) -> np.ndarray:

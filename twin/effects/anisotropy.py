@@ -3,6 +3,9 @@ on x and K_c (1 + delta_j) on y (PHYSICS.md catalogue).
 
 As a force law this is the difference from the nominal AMB force:
 dF = k_i * (-K_a K_c) * (-/+ delta_j) * PID bracket of that axis.
+The split is per loop (probe and coil pair): with the bearings' axes turned
+(geometry.sensor_angle_deg, actuator_angle_deg) the bracket is that of axis a's probe and
+the force is along coil pair a (``actuator_frame``), as the linear model's GainFactors take it.
 """
 from twin.effects.amb import pid_bracket
 from twin.effects.base import READ, Effect, Param, register
@@ -32,6 +35,7 @@ class Anisotropy(Effect):
         "delta2": Param(0.0, "1", "relative gain split of bearing 2", lo=-0.9, hi=0.9, step=0.03),
     }
     law = staticmethod(anisotropy_law)
+    actuator_frame = True   # the rows are along the coil pairs, as the AMB's
 
     def gain_factors(self) -> tuple[float, float, float, float]:
         """Controller gain factors of the axes x1, y1, x2, y2."""

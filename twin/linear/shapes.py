@@ -16,6 +16,21 @@ bearing acts on the mode as F = -(k + j nu c) X_b with
     k + j nu c = sum over the bearing's axes of conj(X_b) (k_i G X_s - k_s X_b) / sum |X_b|^2,
 the non-collocation (X_s != X_b) included. A rigid rotor on springs k and dampers c at the
 actuator planes then has the mode's frequency and damping (tests/test_stability.py).
+
+With the bearings' axes turned (geometry.sensor_angle_deg, actuator_angle_deg) axis a's
+PID acts on probe a, X_s,a = (R_s X_s)_a, and drives coil pair a, whose force turns back
+into the machine's frame by R_a^T (R_s, R_a: a bearing's 2x2 blocks of the model's
+``R_sensors``, ``R_actuators``; k_s is isotropic). In the machine's frame
+    F = k_s X_b - k_i R_a^T G R_s X_s,   G = diag(G_x, G_y) of the bearing's two axes,
+so in the sums above k_i G X_s is k_i R_a^T G R_s X_s: equal angles with equal gains leave
+it as it is (the aligned bearing turned), probes off their coils (R_a^T R_s a turn by the
+angle between them) or unequal gains (anisotropy) at an angle do not. The bearing as a 2x2
+dynamic stiffness on X_b (F = -K X_b), with the mode's plane ratio rho = X_s/X_b (least
+squares over x and y) for the non-collocation, is
+    K = k_i rho R_a^T G R_s - k_s I,
+the stiffness matrix Re K and the damping matrix Im K / nu (``BearingEquivalent.matrix``):
+its cross terms are the coupling a turn between probe and coils makes, and a rigid rotor on
+these 2x2 springs and dampers has the mode's frequency and damping (tests/test_axes_currents.py).
 """
 from __future__ import annotations
 
@@ -70,12 +85,30 @@ def describe_pole(model, v: np.ndarray) -> str:
 
 @dataclass(frozen=True)
 class BearingEquivalent:
-    """A bearing as a spring and a damper at its actuator plane, for one mode."""
+    """A bearing as a spring and a damper at its actuator plane, for one mode; ``matrix``:
+    the 2x2 complex dynamic stiffness K (machine frame, F = -K X_b) at the mode's frequency,
+    whose real part is the stiffness matrix and imaginary part over nu the damping matrix."""
     stiffness_n_m: float
     damping_n_s_m: float
+    matrix: np.ndarray = field(repr=False, compare=False, default=None)
+    nu: float = field(repr=False, compare=False, default=0.0)
+
+    @property
+    def stiffness_matrix(self) -> np.ndarray:
+        """2x2, N/m: Re K (machine frame, F_x, F_y per X_b, Y_b)."""
+        return self.matrix.real
+
+    @property
+    def damping_matrix(self) -> np.ndarray:
+        """2x2, N s/m: Im K / nu."""
+        return self.matrix.imag / self.nu
 
     def to_dict(self) -> dict:
-        return {"stiffness_n_m": self.stiffness_n_m, "damping_n_s_m": self.damping_n_s_m}
+        out = {"stiffness_n_m": self.stiffness_n_m, "damping_n_s_m": self.damping_n_s_m}
+        if self.matrix is not None:
+            out["stiffness_matrix_n_m"] = self.stiffness_matrix.tolist()
+            out["damping_matrix_n_s_m"] = self.damping_matrix.tolist()
+        return out
 
 
 @dataclass(frozen=True)
@@ -105,9 +138,14 @@ def equivalent_bearings(model, nu: float, v: np.ndarray) -> tuple[BearingEquival
     Xs = plane_displacements(model, v, model.z_s)
     out = []
     for j in range(2):
-        xb, xs, g = Xb[j], Xs[j], G[2 * j:2 * j + 2]
-        K = np.sum(np.conj(xb) * (a.k_i * g * xs - a.k_s * xb)) / np.sum(np.abs(xb) ** 2)
-        out.append(BearingEquivalent(float(K.real), float(K.imag / nu)))
+        xb, xs, b = Xb[j], Xs[j], slice(2 * j, 2 * j + 2)
+        # the bearing's current force per metre of sensor-plane displacement, machine frame
+        KG = model.R_actuators[b, b].T @ np.diag(a.k_i * G[b]) @ model.R_sensors[b, b]
+        den = np.sum(np.abs(xb) ** 2)
+        K = np.vdot(xb, KG @ xs - a.k_s * xb) / den
+        rho = np.vdot(xb, xs) / den
+        matrix = rho * KG - a.k_s * np.eye(2)
+        out.append(BearingEquivalent(float(K.real), float(K.imag / nu), matrix, float(nu)))
     return tuple(out)
 
 

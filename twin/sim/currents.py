@@ -12,6 +12,13 @@ g the controller gain factors the effects declare (``GainFactors``: an effect th
 scales an axis' gain scales its current). A digital controller's current is the held
 one (the record samples at its ticks). With gravity the y currents carry the weight
 (m g z_b2 / (k_i (z_b2 - z_b1)) at bearing 1 when the rotor sits centred).
+
+With the bearings' axes turned (geometry.sensor_angle_deg, actuator_angle_deg) axis a is
+probe a and the coil pair its PID drives: the readings are the probes' (turned back into
+the machine's frame for the rotor's position), the recorded forces the machine's (the
+kernel turned the AMB's rows out of the coils' axes), and F and X_b above are their
+components along coil axis a, where the AMB's law is F_a = k_s X_a + k_i i_a. The weight
+then shares out over each bearing's two coil pairs (twin.analysis.currents.weight_currents).
 """
 from __future__ import annotations
 
@@ -21,7 +28,9 @@ import numpy as np
 
 from twin.core.state import ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, THETA, T, X, Y
 from twin.effects import ALWAYS_ON, build_effects
+from twin.effects.base import axes_params
 from twin.effects.linear_terms import GainFactors
+from twin.linear.model import axis_rotation
 
 CURRENTS = ("i_b1x", "i_b1y", "i_b2x", "i_b2y")   # A, the axes of x1, y1, x2, y2
 UNIT = "A"
@@ -52,6 +61,8 @@ def reading_additions(res, machine, effects: dict) -> np.ndarray:
         n_x += len(e.state_names)
     z1, z2 = machine["geometry"]["sensor1_z"], machine["geometry"]["sensor2_z"]
     r = res.displacements()
+    R_s = axis_rotations(machine)[0]
+    r = r if R_s is None else R_s.T @ r   # the probes' readings in the machine's frame
     slope = (r[2:4] - r[0:2]) / (z2 - z1)
     centre = r[0:2] - z1 * slope
     w = res["speed_rpm"] * math.pi / 30
@@ -72,6 +83,16 @@ def reading_additions(res, machine, effects: dict) -> np.ndarray:
     return out
 
 
+def axis_rotations(machine) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    """The 4x4 maps (twin.linear.model.axis_rotation) of the machine frame's (X1, Y1, X2, Y2)
+    to the components along each bearing's probe axes and along its coils' axes; (None,
+    None) when no axis is turned (geometry.sensor_angle_deg, actuator_angle_deg)."""
+    axes = axes_params(machine)
+    if axes[0] == 0.0:
+        return None, None
+    return axis_rotation(axes[1:5]), axis_rotation(axes[5:9])
+
+
 def _callable(law):
     """The law compiled by numba (an interpreted law loop costs ~10 us a sample), or as it is."""
     try:
@@ -89,14 +110,25 @@ def control_currents(res, machine, names) -> dict[str, np.ndarray] | None:
     effects = build_effects(machine, [n for n in names if n not in ALWAYS_ON])
     g = machine["geometry"]
     zs, zb = (g["sensor1_z"], g["sensor2_z"]), (g["bearing1_z"], g["bearing2_z"])
-    true = res.displacements() - reading_additions(res, machine, effects)
+    R_s, R_a = axis_rotations(machine)
+    true = res.displacements() - reading_additions(res, machine, effects)   # the probes', less runout
+    true = true if R_s is None else R_s.T @ true                            # in the machine's frame
     slope = (true[2:4] - true[0:2]) / (zs[1] - zs[0])
     gains = gain_factors(effects)
+
+    def at_actuator(a):   # the rotor's displacement at bearing a // 2 along the machine's axis a % 2
+        return true[a % 2] + (zb[a // 2] - zs[0]) * slope[a % 2]
+
     out = {}
     for a, name in enumerate(CURRENTS):
-        j, c = a // 2, a % 2
-        X_b = true[c] + (zb[j] - zs[0]) * slope[c]
-        out[name] = gains[a] * (res[_FORCES[a]] - machine.k_s * X_b) / machine.k_i
+        if R_a is None:
+            F, X_b = res[_FORCES[a]], at_actuator(a)
+        else:   # the force and the displacement at the actuator plane along coil axis a
+            b = 2 * (a // 2)
+            u, v = R_a[a, b], R_a[a, b + 1]
+            F = u * res[_FORCES[b]] + v * res[_FORCES[b + 1]]
+            X_b = u * at_actuator(b) + v * at_actuator(b + 1)
+        out[name] = gains[a] * (F - machine.k_s * X_b) / machine.k_i
     return out
 
 
