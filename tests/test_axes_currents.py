@@ -2,16 +2,19 @@
 (issue 15, items 3, 5 and 6): axis a is probe a and the coil pair its PID drives.
 
 Held against the PID written here from PHYSICS.md acting on each probe's own reading
-(test_currents.pid), the weight shared out over the turned coils by hand, MuJoCo against
-the linear steady state with the anisotropy's gain split per loop, and a rigid rotor on
+(test_currents.pid), the weight shared out over the turned coils by hand, MuJoCo and the
+independent plant (tests/plant.py) against the linear steady state with the anisotropy's
+gain split per loop, and a rigid rotor on
 each bearing's 2x2 equivalent springs and dampers against the linear model's modes."""
 import math
 
 import numpy as np
 import pytest
 
+import plant
 from test_axes_angle import steady_readings, turned
 from test_currents import ALL, M, RPM, pid_on_the_readings, whole_revolutions
+from test_independent_plant import constant, nrmse
 from twin.analysis.currents import current_comparison, weight_currents
 from twin.core.slip import slip_hz
 from twin.core.units import RPM as RAD_S_PER_RPM
@@ -55,6 +58,17 @@ def test_anisotropy_at_an_angle_is_the_linear_models(run):
     one = lambda a: 2 * (a - a.mean(axis=1, keepdims=True)) @ e / len(e)
     sim, lin = one(res.displacements()), one(model)
     assert np.all(np.abs(sim - lin) < 1e-3 * np.abs(lin))
+
+
+def test_anisotropy_at_an_angle_is_the_independent_plants():
+    """The same split in the independent plant (tests/plant.py: each loop's gain factor on
+    its probe's PID, the force along its coils) against the steady state, probes at 30 and
+    coils at 35 degrees: measured 1.2e-5 (0.22 without the split)."""
+    rpm, fs, (d1, d2) = RPM, 5000.0, ANISO["anisotropy"].values()
+    m = turned(30, 35, ANISO)
+    r = plant.record(fs, 1.0, *constant(rpm), settle=3.0, gain_factors=(1 - d1, 1 + d1, 1 - d2, 1 + d2),
+                     sensor_deg=(30, 30), actuator_deg=(35, 35))
+    assert nrmse(r, steady_readings(m, rpm, slip_hz(m, rpm), np.arange(r.shape[1]) / fs)) < 1e-4
 
 
 # --- the coil currents ----------------------------------------------------------------------
