@@ -26,7 +26,13 @@ import numpy as np
 from twin.effects.linear_terms import PullFactor, ReadingAtOrder, SpinForce, TurningPull
 from twin.linear.model import NS, LinearModel
 
-M_DEFAULT = 4
+#: the lines m = -M..M of the pull's ladder the steady state carries. A turning pull alone
+#: couples 1X only to the field frequency (k = -1, m = 1) and back, the lines past |m| = 1
+#: vanish (1e-20 of the largest); anisotropy lets the ladder go on, each rung ~1e-4 of the
+#: last: leaving out |m| > 2 misses at most 4e-6 of the largest line on the reference
+#: machine with the pull x3 and delta 0.3 (6e-5 with the pull x5 and delta 0.4 at 1200 rpm;
+#: M = 4 took 1.8 times the solves for under 1e-11 more)
+M_DEFAULT = 2
 
 
 class SteadyStates:
