@@ -22,12 +22,6 @@ from twin.core.machine import Machine
 from twin.core.units import RPM
 
 RPM_, SLIP, NOISE = 2000.0, 1.0, 0.3e-6
-#: the record is read with the angle's jitter told from a wander (twin.analysis.measurement)
-JITTER_READ = hasattr(measurement, "wanders")
-needs_jitter_fix = pytest.mark.xfail(not JITTER_READ, strict=True,
-                                     reason="the rotor angle follows the keyphasor's one-sample jitter "
-                                            "(twin.analysis.measurement, not this change)")
-
 
 def pull_record(path, fs, duration, extra=None, runout=None, seed=1):
     """The plant's record of the pull at 2000 rpm, with ``extra(t)`` (4, N) m added to the
@@ -44,7 +38,6 @@ def pull_record(path, fs, duration, extra=None, runout=None, seed=1):
     return measurement.read(path, m)
 
 
-@needs_jitter_fix
 @pytest.mark.parametrize("fs,duration", [(2500.0, 1.0), (5000.0, 1.0), (2500.0, 2.0), (5000.0, 2.0), (3000.0, 1.0)])
 def test_the_pulses_of_a_locked_speed_give_a_straight_angle(fs, duration):
     """Crossings on the samples: each pulse on its sample or the next (rounding), which is
@@ -60,7 +53,6 @@ def test_the_pulses_of_a_locked_speed_give_a_straight_angle(fs, duration):
     assert np.max(np.abs(err)) < 0.25 * RPM_ * RPM / fs        # a quarter of a sample of angle
 
 
-@needs_jitter_fix
 def test_a_right_model_on_a_short_locked_record_leaves_white_noise_and_no_line(tmp_path):
     """1 s at 2500 Hz (the other rates and lengths read the same angle, above)."""
     fs, duration = 2500.0, 1.0
@@ -88,7 +80,6 @@ def runout_2x(theta):
     return np.array([rho[0](theta), rho[0](theta - np.pi / 2), rho[1](theta), rho[1](theta - np.pi / 2)])
 
 
-@needs_jitter_fix
 def test_what_the_model_lacks_on_a_short_locked_record_is_still_found(tmp_path):
     """A 2X runout of the probe tracks (0.6 um) and a forward 0.5 um whirl at 57 Hz (no order
     of 33.3 Hz, no slip sideband) on the same 1 s record at 2500 Hz: the verdict adds the

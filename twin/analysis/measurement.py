@@ -596,9 +596,11 @@ def rotor_angle(t, speed_rpm, keyphasor=None, details: dict | None = None):
             coef = np.polynomial.polynomial.polyfit((tk - t[0]) / sc, k, deg)
             count = np.polynomial.polynomial.polyval((t - t[0]) / sc, coef)
             ratio, dof = crossing_residuals(tk, k, t[0], sc, coef, dt)
+            r_time = crossing_time_residuals(tk, k, t[0], sc, coef)
             details.update(angle_fit="line" if deg == 1 else f"polynomial of degree {deg}",
-                           crossing_residual_ratio=ratio)
-            if beyond_quantisation(ratio, dof):
+                           crossing_residual_ratio=ratio,
+                           crossing_jitter=timing_variance(r_time, dt) / (dt * dt / 12))
+            if beyond_quantisation(ratio, dof) and wanders(r_time):
                 smooth = smooth_count(tk, k, t[0], sc, coef, dt, t)
                 if smooth is not None:
                     count = smooth
@@ -632,8 +634,64 @@ def crossing_residuals(tk, k, t0, sc, coef, h) -> tuple[float, int]:
     dof = len(tk) - len(coef)
     if dof < 1:
         return 0.0, 0
-    r_time = (k - np.polynomial.polynomial.polyval((tk - t0) / sc, coef)) / _count_rate(tk, t0, sc, coef)
+    r_time = crossing_time_residuals(tk, k, t0, sc, coef)
     return float(np.sum(r_time ** 2) / (h * h / 12) / dof), dof
+
+
+def crossing_time_residuals(tk, k, t0, sc, coef) -> np.ndarray:
+    """The crossings' time residuals from the polynomial count, s."""
+    return (k - np.polynomial.polynomial.polyval((tk - t0) / sc, coef)) / _count_rate(tk, t0, sc, coef)
+
+
+#: the pulses' jitter is read within blocks of this many successive crossings
+JITTER_BLOCK = 4
+#: the most the sampling's quantisation shows within such blocks, in units of h^2/12 (a
+#: pulse phase stepping phi of a sample a revolution: at most 1.33, at phi = 0.31)
+JITTER_SHOWN = 1.5
+
+
+#: a wander is told from the pulses' jitter at this false-alarm probability (``wanders``)
+WANDER_P = 1e-4
+
+
+def wanders(r_time: np.ndarray) -> bool:
+    """Whether the crossings' time residuals wander: blocks of JITTER_BLOCK successive
+    crossings differ in their means by more than their scatter within allows (an F test
+    at WANDER_P). Jitter independent from pulse to pulse, of any size, scatters the block
+    means only by its own scatter over the block; a wander slow against the revolutions
+    moves them together. Too few blocks to tell: the variance test alone decides."""
+    from scipy.stats import f as f_dist
+
+    nb = len(r_time) // JITTER_BLOCK
+    if nb < 3:
+        return True
+    blocks, within = _scatter_within_blocks(r_time)
+    between = JITTER_BLOCK * float(np.var(blocks.mean(axis=1), ddof=1))
+    return between > f_dist.isf(WANDER_P, nb - 1, nb * (JITTER_BLOCK - 1)) * max(within, 1e-300)
+
+
+def _scatter_within_blocks(r_time: np.ndarray) -> tuple[np.ndarray, float]:
+    """(the residuals in blocks of JITTER_BLOCK successive crossings, their variance about
+    each block's own mean)."""
+    nb = len(r_time) // JITTER_BLOCK
+    blocks = r_time[:nb * JITTER_BLOCK].reshape(nb, JITTER_BLOCK)
+    return blocks, float(np.sum((blocks - blocks.mean(axis=1, keepdims=True)) ** 2) / (nb * (JITTER_BLOCK - 1)))
+
+
+def timing_variance(r_time: np.ndarray, h: float) -> float:
+    """The variance of each crossing's own timing error, s^2: the sampling's quantisation,
+    h^2/12 (a crossing uniform within a sample), or the jitter of the pulses from one to
+    the next where that is more than the quantisation can show (JITTER_SHOWN). The jitter
+    is the crossings' scatter about their own mean within blocks of JITTER_BLOCK, which a
+    wander slow against the revolutions hardly moves. A revolution of a whole number of
+    samples whose crossings fall on the samples themselves puts each pulse on that sample
+    or the next (by rounding, or by the trigger's noise): a one-sample jitter of variance
+    up to h^2/4, independent from pulse to pulse, which is timing, not a wandering speed."""
+    quantisation = h * h / 12
+    if len(r_time) < 2 * JITTER_BLOCK:
+        return quantisation
+    within = _scatter_within_blocks(r_time)[1]
+    return within if within > JITTER_SHOWN * quantisation else quantisation
 
 
 def beyond_quantisation(ratio: float, dof: int) -> bool:
@@ -650,9 +708,10 @@ def beyond_quantisation(ratio: float, dof: int) -> bool:
 def smooth_count(tk, k, t0, sc, coef, h, t):
     """The revolution count at times ``t`` through the crossings (tk, k): the polynomial
     count plus a cubic smoothing spline of what it leaves at the crossings, its smoothing
-    chosen so that the weighted residual at the crossings is the quantisation's (each
+    chosen so that the weighted residual at the crossings is their timing's (each
     crossing time uniform within a sample: variance h^2/12, a count variance of
-    (rate h)^2/12), not less: the quantisation is noise, not signal. Linear beyond the
+    (rate h)^2/12; the pulses' jitter where that is more, timing_variance), not less: the
+    timing is noise, not signal. Linear beyond the
     first and last crossings; monotone (a non-increasing count falls back to a monotone
     cubic through the smoothed crossings). None when the spline cannot be made."""
     from scipy.interpolate import PchipInterpolator, make_smoothing_spline
@@ -663,7 +722,7 @@ def smooth_count(tk, k, t0, sc, coef, h, t):
         return None
     rate = _count_rate(tk, t0, sc, coef)
     y = k - np.polynomial.polynomial.polyval((tk - t0) / sc, coef)
-    wt = 12.0 / (rate * h) ** 2                # 1 / count variance of each crossing
+    wt = 1.0 / (rate ** 2 * timing_variance(y / rate, h))     # 1 / count variance of each crossing
     u = (tk - t0) / sc
 
     def chi(log_lam):
