@@ -23,10 +23,38 @@ import numpy as np
 
 from twin.core.catalogue import ALWAYS_ON
 from twin.core.result import Result
+from twin.linear.model import LinearModel, model_key
 
 #: effects a model never builds as added effects: the always-on ones (each evaluator's
 #: model has them anyway) and the backup bearings' contact
 NOT_ADDED = (*ALWAYS_ON, "touchdown")
+
+
+MODELS_KEPT = 64      # linear models (or results of them) an evaluator remembers
+
+
+def kept(cache: dict, key, compute, size: int = MODELS_KEPT):
+    """cache[key], computed by ``compute()`` when missing; past ``size`` entries the least
+    recently used goes. A key of None is never kept."""
+    if key is None:
+        return compute()
+    if key in cache:
+        cache[key] = cache.pop(key)       # now the most recently used
+        return cache[key]
+    cache[key] = compute()
+    while len(cache) > size:
+        cache.pop(next(iter(cache)))
+    return cache[key]
+
+
+def linear_model(cache: dict, machine, effects: dict, omega: float, slip_hz: float):
+    """The linear model of ``effects`` at (omega rad/s, slip Hz), driven by their inputs,
+    its matrices kept in ``cache`` for the models that differ only in their inputs (a
+    balance state's or a runout's trials build them once)."""
+    key = model_key(machine, effects, inputs=False)
+    model = kept(cache, None if key is None else (key, float(omega), float(slip_hz)),
+                 lambda: LinearModel(machine, effects, omega, slip_hz))
+    return model.with_inputs(effects)
 
 
 def added_effects(names) -> list[str]:

@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from twin.analysis.evaluator import Evaluator, added_effects, coverage_gap
+from twin.analysis.evaluator import Evaluator, added_effects, coverage_gap, linear_model
 from twin.effects import build_effects
 from twin.linear.harmonic import M_DEFAULT, SteadyState
 
@@ -135,6 +135,7 @@ class HarmonicEvaluator(Evaluator):
         self.h = meas.step
         self.shift = (0.0, 0.0)
         self._bounds = bounds
+        self._models: dict = {}       # linear models by their matrices (linear_model)
         self.wander = angle_wander(meas, self.omega, self.theta0)    # None: theta(t) is a line
         if self.wander is not None:
             self._prepare_wander()
@@ -345,12 +346,9 @@ class HarmonicEvaluator(Evaluator):
         """Fit the angle alignment alone, for this model."""
         from scipy.optimize import minimize
 
-        eff = build_effects(machine, added_effects(names))
-
         def sse(x):
             self.set_shift(x)
-            return float(np.sum(self.sse_of(self.coefficients(
-                SteadyState(machine, eff, self.omega, self.slip, self.theta0, self.M)))))
+            return float(np.sum(self.sse_of(self.coefficients(self.steady_state(machine, names)))))
 
         r = minimize(sse, np.zeros(2), method="Nelder-Mead", bounds=[(-1, 1), (-1, 1)],
                      options={"initial_simplex": [[0, 0], [0.3, 0], [0, 0.3]], "xatol": 1e-3, "fatol": 0})
@@ -359,8 +357,11 @@ class HarmonicEvaluator(Evaluator):
 
     # the model and its error ----------------------------------------------------------
     def steady_state(self, machine, names) -> SteadyState:
+        """The steady state of the model at the aligned operating point; its linear model
+        kept for the trials that change only its inputs (``linear_model``)."""
         eff = build_effects(machine, added_effects(names))
-        return SteadyState(machine, eff, self.omega, self.slip, self.theta0, self.M)
+        model = linear_model(self._models, machine, eff, self.omega, self.slip)
+        return SteadyState(machine, eff, self.omega, self.slip, self.theta0, self.M, model=model)
 
     def coefficients(self, ss: SteadyState) -> np.ndarray:
         """The steady state's reading coefficients on this evaluator's lines (nodes, 4)."""
@@ -408,7 +409,7 @@ class HarmonicEvaluator(Evaluator):
             x = zero.copy()
             x[k] = step
             cols.append((self.coefficients(self.steady_state(model(x), names)) - Y0) / step)
-        R = self.B - self.G @ Y0
-        H = np.array([[np.real(np.sum(np.conj(Di) * (self.G @ Dj))) for Dj in cols] for Di in cols])
-        g = np.array([np.real(np.sum(np.conj(Di) * R)) for Di in cols])
+        D = np.array(cols)                                  # (n, nodes, 4)
+        H = np.real(np.einsum("inc,jnc->ij", np.conj(D), self.G @ D))
+        g = np.real(np.einsum("inc,nc->i", np.conj(D), self.B - self.G @ Y0))
         return H, g

@@ -34,17 +34,16 @@ QUASI_STEADY_ETA the diagnosis falls back to MuJoCo runs (twin.analysis.evaluate
 """
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 
-from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds
+from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds, kept, linear_model
 from twin.analysis.harmonic_evaluator import HarmonicEvaluator
 from twin.effects import build_effects
 from twin.analysis.harmonic_evaluator import taylor_order
 from twin.linear.harmonic import M_DEFAULT, SteadyStates
-from twin.linear.model import INPUT_TERMS, LinearModel
+from twin.linear.model import LinearModel, model_key
 
 REVS_PER_WINDOW = 4          # a window holds at most this many revolutions,
 WINDOW_SPEED_CHANGE = 0.005  # the speed changes by at most this share within it,
@@ -53,7 +52,6 @@ MIN_WINDOW_SAMPLES = 32      # but it holds at least this many samples
 ANCHOR_SPEED_STEP = 0.03     # the most relative speed between the anchors the steady state is computed at
 ANCHOR_SPAN = 4              # anchors a window's lines are interpolated from (a cubic)
 QUASI_STEADY_ETA = 0.05      # the largest sweep rate alpha / (2 zeta^2 omega_n^2) served
-ANCHOR_MODELS_KEPT = 64      # models whose anchor coefficients are remembered
 ALIGN_TOL = 0.02             # the alignment's tolerance, in units of the keyphasor's bounds (each trial moves every window)
 ALIGN_TRIALS = 60            # and its most trials
 MAX_SHIFT_ORDER = 24         # the most terms of the anchors' expansion in the omega shift (beyond: summed exactly)
@@ -106,18 +104,6 @@ def window_speed_change(meas, machine) -> float:
     narrowest rotor mode's zeta omega_n."""
     widths = [m.zeta * 2 * np.pi * m.freq_hz for m in rotor_modes(meas, machine)]
     return WINDOW_BANDWIDTH_SHARE * min(widths) if widths else math.inf
-
-
-def kept(cache: dict, key, compute):
-    """cache[key], computed by ``compute()`` when missing; past ANCHOR_MODELS_KEPT entries
-    the least recently used goes."""
-    if key in cache:
-        cache[key] = cache.pop(key)       # now the most recently used
-        return cache[key]
-    cache[key] = compute()
-    while len(cache) > ANCHOR_MODELS_KEPT:
-        cache.pop(next(iter(cache)))
-    return cache[key]
 
 
 class RampEvaluator(Evaluator):
@@ -214,31 +200,21 @@ class RampEvaluator(Evaluator):
 
     def anchor_coefficients(self, machine, names) -> np.ndarray:
         """The steady state's line coefficients at each anchor, at rotor angle 0
-        (anchors, nodes, 4), all anchors in one batched solve (SteadyStates). They do
-        not move with the alignment, so the last few models' are kept: a fit that aligns
-        at fixed parameters computes them once."""
+        (anchors, nodes, 4), all anchors in one batched solve (SteadyStates) of the
+        linear model at the middle anchor (the others' follow from it,
+        LinearModel.speed_changes). They do not move with the alignment, so the last few
+        models' are kept: a fit that aligns at fixed parameters computes them once."""
+        eff = build_effects(machine, added_effects(names))
+
         def compute():
-            eff = build_effects(machine, added_effects(names))
-            model = self.anchor_model(machine, eff, names).with_inputs(eff)
+            middle = len(self.anchor_speeds) // 2
+            model = linear_model(self._model_cache, machine, eff, self.anchor_speeds[middle], self.anchor_slips[middle])
             states = SteadyStates(model, self.anchor_speeds, self.anchor_slips, self.anchor_alphas, 0.0, self.M)
             out = np.zeros((len(self.anchor_speeds), len(self.windows[0].nodes), 4), complex)
             out[:, [self.windows[0].index[n] for n in states.nodes]] = states.Y
             return out
 
-        key = (tuple(names), json.dumps(machine.data, sort_keys=True, default=str))
-        return kept(self._anchor_cache, key, compute)
-
-    def anchor_model(self, machine, eff: dict, names) -> LinearModel:
-        """The linear model at the middle anchor (the others' follow from it,
-        LinearModel.speed_changes), kept for the models that differ only in their inputs
-        (INPUT_TERMS: a balance state's or a runout's linear solve builds it once)."""
-        inputs_only = {n for n, e in eff.items() if all(isinstance(t, INPUT_TERMS) for t in e.linear_part())}
-        data = {**machine.data, "effects": {n: p for n, p in machine.data.get("effects", {}).items()
-                                            if n not in inputs_only}}
-        key = (tuple(names), json.dumps(data, sort_keys=True, default=str))
-        middle = len(self.anchor_speeds) // 2
-        return kept(self._model_cache, key,
-                    lambda: LinearModel(machine, eff, self.anchor_speeds[middle], self.anchor_slips[middle]))
+        return kept(self._anchor_cache, model_key(machine, eff), compute)
 
     def coefficients(self, machine, names) -> np.ndarray:
         """Each window's line coefficients (windows, nodes, 4) at its aligned rotor angle."""

@@ -46,7 +46,7 @@ from twin.effects.base import axes_params
 from twin.effects.linear_terms import (GainFactors, PullFactor, ReadingAtOrder, SpinForce, Stiffness, Suspension,
                                       TurningPull)
 
-LOOPS_KEPT = 6      # results of its matrices a model keeps (loop matrices by their frequencies, ..),
+LOOPS_KEPT = 16     # results of its matrices a model keeps (loop matrices by their frequencies, ..),
 LOOP_KEPT_SIZE = 256  # each at most this many frequencies (a harmonic steady state's lines)
 #: terms that only drive the model (forces locked to the rotor angle, additions to the
 #: readings): they leave its matrices as they are
@@ -74,6 +74,21 @@ def axis_rotation(cos_sin) -> np.ndarray:
 def cplx_matrix(a: complex) -> np.ndarray:
     """Real 2x2 matrix of z -> a z in complex coordinates z = x + j y."""
     return np.array([[a.real, -a.imag], [a.imag, a.real]])
+
+
+def model_key(machine, effects: dict, inputs: bool = True) -> tuple | None:
+    """What a linear model of these effects is built from: the rotor and the geometry, and
+    every declared term (with ``inputs`` False, all but the INPUT_TERMS, which only drive
+    it: the key of its matrices, equal for models that differ only in their inputs,
+    ``with_inputs``). None when a term cannot be compared (it then has no key)."""
+    terms = tuple(t for e in effects.values() for t in e.linear_part() if inputs or not isinstance(t, INPUT_TERMS))
+    frame = tuple(sorted((section, k, repr(v)) for section in ("rotor", "geometry")
+                         for k, v in machine[section].items()))
+    try:
+        hash(terms)
+    except TypeError:
+        return None
+    return frame, terms
 
 
 class LinearModel:
@@ -331,10 +346,12 @@ class LinearModel:
         return out
 
     def B_force(self, zeta: float) -> np.ndarray:
-        """16x2 input matrix of a force (F_x, F_y) at station zeta, N."""
-        B = np.zeros((NS, 2))
-        B[4:8] = self._Minv @ station_rows(zeta).T
-        return B
+        """16x2 input matrix of a force (F_x, F_y) at station zeta, N (read-only)."""
+        def compute():
+            B = np.zeros((NS, 2))
+            B[4:8] = self._Minv @ station_rows(zeta).T
+            return B
+        return self.kept(("B_force", float(zeta)), compute)
 
     def C_station(self, zeta: float) -> np.ndarray:
         """2x16 output matrix of the displacement (X, Y) at station zeta, m."""
