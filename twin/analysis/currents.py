@@ -73,12 +73,16 @@ def controller_currents(model, t: np.ndarray, readings: np.ndarray) -> np.ndarra
     current at its ticks differs from this by its Tustin warping, (nu T)^2/12."""
     from scipy.interpolate import CubicSpline
     a = model.suspension
-    spline = CubicSpline(t, np.asarray(readings, float).T, axis=0)
-    r, d1, d2, d3 = (spline(t, k).T for k in range(4))
-    integral = spline.antiderivative()(t).T
-    integral -= integral.mean(axis=1, keepdims=True)
-    bracket = r + a.inv_ti * integral + a.t_d * (d1 - a.tau_d * d2 + a.tau_d ** 2 * d3)
-    return -(a.K_ac * model.gains * a.K_t)[:, None] * bracket
+    readings = np.asarray(readings, float)
+    out = np.empty(readings.shape)
+    for k, reading in enumerate(readings):      # an axis at a time: a 10-minute record's four at once is ~2.5 GB
+        spline = CubicSpline(t, reading)
+        integral = spline.antiderivative()(t)
+        integral -= integral.mean()
+        d1, d2, d3 = (spline(t, n) for n in (1, 2, 3))
+        out[k] = spline(t) + a.inv_ti * integral + a.t_d * (d1 - a.tau_d * d2 + a.tau_d ** 2 * d3)
+    out *= -(a.K_ac * model.gains * a.K_t)[:, None]
+    return out
 
 
 def model_currents(meas, readings: np.ndarray, machine, names) -> np.ndarray:

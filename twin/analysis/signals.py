@@ -168,18 +168,104 @@ def _beat_errors(t, X, f0: float, f1: float, n: int, block: int = 200):
     return np.where(det > 1e-9 * N * N, XX - explained, np.inf)
 
 
+SPLIT_POINTS = 1 << 20     # padded_amplitude's transforms, at most: a longer one is taken in parts
+SPLIT_BLOCK = 1 << 16      # and the record folded onto them this many samples at a time
+
+
+def padded_amplitude(z: np.ndarray, w: np.ndarray, n: int, shift: bool = False,
+                     one_sided: bool = False) -> np.ndarray:
+    """|DFT(z w, n)| / sum(w): the amplitude spectrum of z (N,), real or complex, under the
+    window w (N,), zero-padded to n >= N points: all n bins in numpy's order (0, positive,
+    negative frequency), in fftshift's (``shift``), or bins 0..n/2 (``one_sided``, those
+    of np.fft.rfft for a real z). The values of np.abs(np.fft.fft(z * w, n)) / np.sum(w)
+    to rounding (~1e-16 of the largest).
+
+    A padded 10-minute record is 2^23-2^24 points, and the plain transform held the padded
+    copy, its transform, the magnitudes and their shift at once (~0.8 GB). Here, for n a
+    power of two past SPLIT_POINTS, the bins k = P m + r (P = n / M, M = SPLIT_POINTS) are
+    taken one residue r at a time: Z[P m + r] = sum_j (z_j w_j e^{-2 pi i r j / n})
+    e^{-2 pi i j m / M}, an M-point transform of the twiddled record folded modulo M. It
+    needs the result and one M-point buffer, no more."""
+    import scipy.fft
+    N = len(z)
+    M = n
+    if n & (n - 1) == 0:
+        while M > SPLIT_POINTS:
+            M //= 2
+    P, B = n // M, min(M, SPLIT_BLOCK)
+    out = np.empty(n // 2 + 1 if one_sided else n)
+    y = np.empty(M, complex)
+    for r in range(P):
+        y[:] = 0.0
+        base = np.exp((np.arange(B) * r % n) * (-2j * np.pi / n)) if r else None    # e^{-2 pi i r l / n}, l < B
+        for j0 in range(0, N, B):
+            j1 = min(j0 + B, N)
+            part = z[j0:j1] * w[j0:j1]
+            if r:
+                part = part * base[:j1 - j0]
+                part *= np.exp((j0 * r % n) * (-2j * np.pi / n))
+            y[j0 % M:j0 % M + j1 - j0] += part
+        scipy.fft.fft(y, overwrite_x=True, workers=1)
+        mine = out[r::P]                            # the bins P m + r, in the order asked for
+        if one_sided:
+            np.abs(y[:len(mine)], out=mine)
+        elif shift:                                 # n even: bin k sits at (k + n/2) mod n, so m at m + M/2
+            np.abs(y[M // 2:], out=mine[:M - M // 2])
+            np.abs(y[:M // 2], out=mine[M - M // 2:])
+        else:
+            np.abs(y, out=mine)
+    out /= np.sum(w)
+    return out
+
+
 def full_spectrum(x, y, fs: float, pad: int = 4):
-    """Full spectrum of x + j y (Hann window): (frequency Hz, amplitude m), both signs."""
-    z = (x - np.mean(x)) + 1j * (y - np.mean(y))
-    w = np.hanning(len(z))
+    """Full spectrum of x + j y (Hann window): (frequency Hz, amplitude m), both signs.
+    The frequencies are a ``FrequencyAxis``, the array's values without building it (a
+    10-minute record's is 2^24 points)."""
+    z = np.empty(len(x), complex)
+    z.real, z.imag = x, y
+    z.real -= np.mean(x)
+    z.imag -= np.mean(y)
     n = int(2 ** np.ceil(np.log2(len(z) * pad)))
-    z *= w
-    Z = np.fft.fft(z, n)
-    Z /= np.sum(w)
-    A = np.fft.fftshift(np.abs(Z))   # shifted once it is real: a padded 10-minute record's spectrum is 2^24 points
-    del Z
-    f = np.arange(-(n // 2), n - n // 2) * (1.0 / (n * (1.0 / fs)))   # fftshift(fftfreq(n, 1/fs)), the same values
-    return f, A
+    return FrequencyAxis(n, fs), padded_amplitude(z, np.hanning(len(z)), n, shift=True)
+
+
+class FrequencyAxis:
+    """The frequencies of an fftshifted spectrum of n (even) points at sampling rate fs, Hz:
+    f[k] = (k - n/2) fs / n, the values of np.fft.fftshift(np.fft.fftfreq(n, 1/fs)). An
+    index (or an index array) gives its frequencies, a comparison its mask, np.asarray
+    all of them."""
+
+    def __init__(self, n: int, fs: float):
+        self.n, self.df = n, 1.0 / (n * (1.0 / fs))
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __array__(self, dtype=None, copy=None):
+        f = np.arange(-(self.n // 2), self.n - self.n // 2) * self.df
+        return f if dtype is None else f.astype(dtype)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice) or np.asarray(k).dtype == bool:
+            return np.asarray(self)[k]
+        k = np.asarray(k)
+        if np.any((k < -self.n) | (k >= self.n)):
+            raise IndexError(f"index out of range for {self.n} frequencies")
+        out = (np.where(k < 0, k + self.n, k) - self.n // 2) * self.df
+        return float(out) if out.ndim == 0 else out
+
+    def __lt__(self, v):
+        return np.asarray(self) < v
+
+    def __le__(self, v):
+        return np.asarray(self) <= v
+
+    def __gt__(self, v):
+        return np.asarray(self) > v
+
+    def __ge__(self, v):
+        return np.asarray(self) >= v
 
 
 def spectral_lines(f, A, *, n: int = 12, floor: float = 0.0, min_sep_hz: float = 0.0):
@@ -257,10 +343,14 @@ def line_frequency(x: np.ndarray, fs: float, near_hz: float, width_hz: float) ->
     where to look)."""
     n = len(x)
     nfft = 4 * int(2 ** np.ceil(np.log2(n)))
-    f = np.fft.rfftfreq(nfft, 1 / fs)
-    amplitude = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(n), nfft))
+    df = 1.0 / (nfft * (1 / fs))                          # np.fft.rfftfreq's step
+    k = np.arange(max(int((near_hz - width_hz) / df) - 1, 0), min(int((near_hz + width_hz) / df) + 2, nfft // 2 + 1))
+    f = k * df
     near = np.abs(f - near_hz) <= width_hz
-    return float(f[near][np.argmax(amplitude[near])]) if np.any(near) else near_hz
+    if not np.any(near):
+        return near_hz
+    amplitude = padded_amplitude(x - x.mean(), np.hanning(n), nfft, one_sided=True)
+    return float(f[near][np.argmax(amplitude[k[near]])])
 
 
 def whiteness(residual: np.ndarray, fs: float) -> tuple[bool, str]:

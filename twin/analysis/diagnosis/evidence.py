@@ -243,15 +243,21 @@ def unexplained_in(parts, model_signals, n: int = 8, joint: bool = False) -> lis
 class Spectrum:
     """Amplitude spectra of a residual (4, N) sampled at equal steps ``d`` (s, or
     revolutions), Hann window ``w``, padded to n_fft: per channel (A, one-sided, m) and
-    of each plane's x + j y (Z, both signs: forward whirl at positive, backward at
-    negative frequency), with the noise's level of a line at one frequency."""
+    of both planes' x + j y together (``whirl``, both signs in numpy's order: forward whirl
+    at positive, backward at negative frequency; the root sum of squares of the two
+    planes' amplitudes), with the noise's level of a line at one frequency. Each a channel
+    or a plane at a time (analysis.padded_amplitude): a 10-minute record's are 2^23 bins."""
 
     def __init__(self, r: np.ndarray, w: np.ndarray, d: float, n_fft: int, noise_rms: np.ndarray):
         self.step = 1.0 / (n_fft * d)
         self.resolution = 1.0 / (r.shape[1] * d)      # 1/T (Hz), or one cycle over the record's revolutions
         self.axis = np.fft.rfftfreq(n_fft, d)
-        self.A = 2 * np.abs(np.fft.rfft(r * w, n_fft, axis=1)) / np.sum(w)
-        self.Z = np.fft.fft(np.vstack([r[0] + 1j * r[1], r[2] + 1j * r[3]]) * w, n_fft, axis=1) / np.sum(w)
+        self.A = np.empty((len(r), n_fft // 2 + 1))
+        for c, channel in enumerate(r):
+            self.A[c] = analysis.padded_amplitude(channel, w, n_fft, one_sided=True)
+        self.A *= 2
+        self.whirl = analysis.padded_amplitude(r[0] + 1j * r[1], w, n_fft)
+        np.hypot(self.whirl, analysis.padded_amplitude(r[2] + 1j * r[3], w, n_fft), out=self.whirl)
         self.noise_line = 2 * noise_rms * np.sqrt(np.sum(w ** 2)) / np.sum(w)
         self.threshold = np.maximum(8 * self.noise_line, 0.5 * noise_rms)
 
@@ -290,7 +296,7 @@ class Spectrum:
         """How the line at ``x`` whirls: forward or backward when that part of the full
         spectrum (both planes) is WHIRL_RATIO times the other, linear otherwise."""
         i = int(round(x / self.step))
-        fwd, bwd = np.linalg.norm(self.Z[:, i]), np.linalg.norm(self.Z[:, -i])
+        fwd, bwd = self.whirl[i], self.whirl[-i]
         return "forward" if fwd >= WHIRL_RATIO * bwd else "backward" if bwd >= WHIRL_RATIO * fwd else "linear"
 
 
