@@ -20,11 +20,7 @@ def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, opt
     run_law = controller_options(machine, options)   # a machine whose loop is unstable is refused (exit 3)
     require_stable_over(machine, names, rpm, rpm_end, run_law.controller_hz if run_law.controller == "digital" else 0.0)
     stopped, res = None, None
-    streamer = None
-    if getattr(args, "connect", None):
-        from twin.io import recording
-        recording.check_viewer(args.connect)     # before the run: no viewer is one line, not a lost run
-        streamer = recording.Streamer(args.connect)
+    streamer = open_viewer(args)
     try:
         res = simulate(machine, names, rpm=rpm, duration=duration, rpm_end=rpm_end,
                        settle=args.settle, options=options, on_block=streamer)
@@ -48,6 +44,22 @@ def run_to_outputs(args, machine, names, command, *, rpm, rpm_end, duration, opt
         print(f"wrote {args.rrd}")
     if said:
         print(f"twin {command}: {said}", file=sys.stderr)
+    return exit_status(command, stopped, streamer)
+
+
+def open_viewer(args):
+    """The viewer a run streams to (--connect), or None: checked before the run, so that no
+    viewer is one line, not a lost run."""
+    if not getattr(args, "connect", None):
+        return None
+    from twin.io import recording
+    recording.check_viewer(args.connect)
+    return recording.Streamer(args.connect)
+
+
+def exit_status(command: str, stopped, streamer) -> int:
+    """A run's exit, its outputs written: 3 when it had to stop (``stopped``, the
+    SimulationError), 2 when its viewer failed, else 0; each said on stderr."""
     if stopped is not None:
         print(f"twin {command}: stopped: {stopped}", file=sys.stderr)
         return 3

@@ -1,10 +1,9 @@
 """twin simulate: a run written as a measurement file."""
 from __future__ import annotations
 
-import sys
-
 from twin.cli.options import machine_from_args, machine_opts, run_output_opts
-from twin.cli.running import check_run_opts, check_speeds, effect_values, plugin_origins, run_to_outputs
+from twin.cli.running import (check_run_opts, check_speeds, effect_values, exit_status, open_viewer, plugin_origins,
+                              run_to_outputs)
 from twin.core.errors import UsageError
 from twin.io.output import refuse_overwrite
 from twin.linear.stability import require_stable_over
@@ -62,11 +61,7 @@ def stream_to_file(args, machine, names, opts, sidecar) -> int:
 
     require_stable_over(machine, names, args.rpm, args.rpm_end,
                         opts.controller_hz if opts.controller == "digital" else 0.0)
-    streamer = None
-    if args.connect:
-        from twin.io import recording
-        recording.check_viewer(args.connect)
-        streamer = recording.Streamer(args.connect)
+    streamer = open_viewer(args)
     out = MeasurementStream(args.out, machine, names, args.noise_um, args.offset_um, args.seed)
 
     def on_block(block, i0, i1):
@@ -95,13 +90,7 @@ def stream_to_file(args, machine, names, opts, sidecar) -> int:
         out.abort()
     for event in res.events if res is not None else []:
         print(event.format())
-    if stopped is not None:
-        print(f"twin {NAME}: stopped: {stopped}", file=sys.stderr)
-        return 3
-    if streamer is not None and streamer.error:
-        print(f"twin {NAME}: {streamer.error}; the outputs were written", file=sys.stderr)
-        return 2
-    return 0
+    return exit_status(NAME, stopped, streamer)
 
 
 def describe_run(args, machine, names, opts) -> dict:

@@ -22,6 +22,7 @@ then shares out over each bearing's two coil pairs (twin.analysis.currents.weigh
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -93,8 +94,10 @@ def axis_rotations(machine) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]
     return axis_rotation(axes[1:5]), axis_rotation(axes[5:9])
 
 
+@functools.lru_cache(maxsize=None)
 def _callable(law):
-    """The law compiled by numba (an interpreted law loop costs ~10 us a sample), or as it is."""
+    """The law compiled by numba (an interpreted law loop costs ~10 us a sample), or as it
+    is; compiled once a law (the laws are module functions), not once a streamed block."""
     try:
         import numba
         return numba.njit(error_model="numpy")(law)
