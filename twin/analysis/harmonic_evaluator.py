@@ -357,10 +357,12 @@ class HarmonicEvaluator(Evaluator):
 
     # the model and its error ----------------------------------------------------------
     def steady_state(self, machine, names) -> SteadyState:
-        """The steady state of the model at the aligned operating point; its linear model
-        kept for the trials that change only its inputs (``linear_model``)."""
+        """The steady state of the model at the aligned operating point; its linear model,
+        at the keyphasor's speed (the steady state moves it to the aligned one,
+        LinearModel.speed_changes), kept for the trials that change only its inputs or the
+        alignment (``linear_model``)."""
         eff = build_effects(machine, added_effects(names))
-        model = linear_model(self._models, machine, eff, self.omega, self.slip)
+        model = linear_model(self._models, machine, eff, self.omega_kp, self.slip)
         return SteadyState(machine, eff, self.omega, self.slip, self.theta0, self.M, model=model)
 
     def coefficients(self, ss: SteadyState) -> np.ndarray:

@@ -231,8 +231,9 @@ class SteadyState:
 
     def __init__(self, machine, effects: dict, omega: float, slip_hz: float, theta0: float = 0.0,
                  M: int = M_DEFAULT, alpha: float = 0.0, model: LinearModel | None = None):
-        """``model``: the linear model at (omega, slip_hz) with these effects, when the
-        caller has it (LinearModel.with_inputs); built here otherwise."""
+        """``model``: the linear model with these effects, when the caller has it
+        (LinearModel.with_inputs), at this or another operating point (its matrices follow
+        the speed and slip, LinearModel.speed_changes); built here otherwise."""
         self.omega, self.slip_hz, self.theta0 = float(omega), float(slip_hz), float(theta0)
         self.alpha = float(alpha)
         self.model = model if model is not None else LinearModel(machine, effects, omega, slip_hz)
