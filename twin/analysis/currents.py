@@ -88,7 +88,9 @@ def controller_currents(model, t: np.ndarray, readings: np.ndarray) -> np.ndarra
 def model_currents(meas, readings: np.ndarray, machine, names) -> np.ndarray:
     """The model's control currents (4, N), A, from its readings (4, N), m, on the record's samples."""
     model = loop_model(machine, names, float(np.mean(meas["speed_rpm"])))
-    return controller_currents(model, meas.t, readings) + weight_currents(machine)[:, None]
+    out = controller_currents(model, meas.t, readings)
+    out += weight_currents(machine)[:, None]
+    return out
 
 
 def current_comparison(meas, readings: np.ndarray, machine, names) -> dict | None:
@@ -96,10 +98,10 @@ def current_comparison(meas, readings: np.ndarray, machine, names) -> dict | Non
     and lag deg, NRMSE of the variation), or None when the record has no currents."""
     if not all(c in meas for c in CURRENTS):
         return None
-    measured = np.vstack([meas[c] for c in CURRENTS])
-    if not np.all(np.isfinite(measured)):
+    if not all(np.all(np.isfinite(meas[c])) for c in CURRENTS):
         return None
     model = model_currents(meas, readings, machine, names)
+    measured = np.vstack([meas[c] for c in CURRENTS])     # after the model's: not held beside its splines
     th = meas["theta"]
     rev = analysis.revolutions(th)
     whole = slice(0, int(np.searchsorted(rev, rev[-1], side="left")) if rev[-1] >= 1 else len(th))

@@ -188,6 +188,8 @@ def padded_amplitude(z: np.ndarray, w: np.ndarray, n: int, shift: bool = False,
     needs the result and one M-point buffer, no more."""
     import scipy.fft
     N = len(z)
+    if N > n:
+        raise ValueError(f"padded_amplitude: {N} samples do not fit in {n} points")
     M = n
     if n & (n - 1) == 0:
         while M > SPLIT_POINTS:
@@ -209,9 +211,9 @@ def padded_amplitude(z: np.ndarray, w: np.ndarray, n: int, shift: bool = False,
         mine = out[r::P]                            # the bins P m + r, in the order asked for
         if one_sided:
             np.abs(y[:len(mine)], out=mine)
-        elif shift:                                 # n even: bin k sits at (k + n/2) mod n, so m at m + M/2
-            np.abs(y[M // 2:], out=mine[:M - M // 2])
-            np.abs(y[:M // 2], out=mine[M - M // 2:])
+        elif shift:                                 # fftshift: bin k sits at (k + n//2) mod n, so m at m + M//2
+            np.abs(y[M - M // 2:], out=mine[:M // 2])
+            np.abs(y[:M - M // 2], out=mine[M // 2:])
         else:
             np.abs(y, out=mine)
     out /= np.sum(w)
