@@ -1,5 +1,6 @@
 """Benchmark: ``twin simulate --rpm 2000 --duration 3`` as a whole process (start-up, the
-default 3 s of settling, 3 s recorded and written), with a warm kernel cache, beside a bare
+default 3 s of settling, 3 s recorded and written, the default step: the engine's
+Options.dt, 2e-4 s), the same at half the step, with a warm kernel cache, beside a bare
 interpreter that imports numpy and mujoco; quiet and with one other core busy. Goal: <= 1.0 s.
 
 Each figure is the median of ``--runs`` runs after a warm-up run (which fills the kernel
@@ -51,8 +52,8 @@ def main():
         commands = {
             "twin simulate --rpm 2000 --duration 3": [sys.executable, "-m", "twin", "simulate", "--rpm", "2000",
                                                       "--duration", "3", "--out", out],
-            "  the same with --dt 2e-4 (the engine's default step)": [
-                sys.executable, "-m", "twin", "simulate", "--rpm", "2000", "--duration", "3", "--dt", "2e-4",
+            "  the same with --dt 1e-4 (half the default step)": [
+                sys.executable, "-m", "twin", "simulate", "--rpm", "2000", "--duration", "3", "--dt", "1e-4",
                 "--out", out],
             bare: [sys.executable, "-c", "import numpy, mujoco"],
         }
