@@ -114,6 +114,7 @@ class Diagnosis:
     records: list[RecordFit] = field(default_factory=list)   # several records diagnosed together: each one's figures
     nrmse_by_runs: float | None = None   # ramps fitted on quasi-steady windows: the final model's NRMSE by MuJoCo runs
     explained_equally_by: list[str] = field(default_factory=list)   # candidates that explain the records as well as the verdict
+    axes_doubt: str | None = None        # the coil currents disagree with the machine file's axes (the first note)
 
     def empty_verdict(self) -> str:
         """The verdict line when nothing significant is missing: "down to the noise" only
@@ -136,10 +137,20 @@ class Diagnosis:
     @property
     def balancing(self) -> list[BalancingPlane] | None:
         """The balancing answer when the verdict names the unbalance: per plane, the
-        correction that cancels the fitted unbalance; None otherwise."""
-        if BALANCE not in self.verdict or BALANCE not in self.fitted:
+        correction that cancels the fitted unbalance; None otherwise, and withheld (None)
+        when the coil currents put the machine file's axes in doubt: its angles would be off
+        by the axes' error (``balancing_withheld``)."""
+        if BALANCE not in self.verdict or BALANCE not in self.fitted or self.axes_doubt:
             return None
         return [BalancingPlane.cancelling(j, self.fitted[BALANCE]) for j in BALANCE_PLANES]
+
+    @property
+    def balancing_withheld(self) -> str | None:
+        """Why the balancing answer of an unbalance verdict is withheld, or None."""
+        if BALANCE in self.verdict and self.axes_doubt:
+            return ("withheld: the coil currents disagree with the machine file's axes (see the first note), "
+                    "so the fitted balance state's angles may be off by the axes' error")
+        return None
 
     def to_dict(self) -> dict:
         return {"measurement": self.measurement, "model_effects": list(self.model_effects),
@@ -153,6 +164,8 @@ class Diagnosis:
                 "residual_white": self.residual_white, "residual_left": self.residual_left,
                 "balancing": None if self.balancing is None else {f"plane{b.plane}": b.to_dict()
                                                                   for b in self.balancing}} \
+            | ({"axes_doubt": self.axes_doubt} if self.axes_doubt else {}) \
+            | ({"balancing_withheld": self.balancing_withheld} if self.balancing_withheld else {}) \
             | ({"records": [r.to_dict() for r in self.records]} if self.records else {}) \
             | ({"nrmse_by_runs": self.nrmse_by_runs} if self.nrmse_by_runs is not None else {}) \
             | ({"explained_equally_by": list(self.explained_equally_by)} if self.explained_equally_by else {})
@@ -177,7 +190,9 @@ class Diagnosis:
             L.append(f"verdict       {', '.join(self.verdict)}   (NRMSE {self.nrmse:.4f} -> {self.nrmse_after:.4f})"
                      + (f"; {', '.join(self.explained_equally_by)} "
                         f"{'explains' if len(self.explained_equally_by) == 1 else 'explain'} the record as well: "
-                        "the simplest is named, see the notes" if self.explained_equally_by else ""))
+                        "the simplest is named, see the notes" if self.explained_equally_by else "")
+                     + ("; the machine file's axes are in doubt (the coil currents): see the first note"
+                        if self.axes_doubt else ""))
             L.append(f"evidence      {self.candidate(self.verdict[0]).evidence}")
             L.append("residual      " + ("white noise: the model explains the record down to the noise"
                                         if self.residual_white else f"not white: {self.residual_left}"))
@@ -185,6 +200,8 @@ class Diagnosis:
                 L.append("balancing     " + ", ".join(b.format() for b in self.balancing)
                          + ": angles from the keyphasor mark, with rotation; cancels the fitted unbalance"
                          + ("; see the notes" if self.notes else ""))
+            elif self.balancing_withheld:
+                L.append(f"balancing     {self.balancing_withheld}")
         else:
             L.append(self.empty_verdict())
         L += [s.format() for s in self.skipped]

@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from twin.analysis import signals as analysis
+from twin.analysis.diagnosis.axes import axes_doubt
 from twin.analysis.diagnosis.evidence import alternatives, evidence, unexplained_in
 from twin.analysis.diagnosis.fitting import Fit, fit_candidate
 from twin.analysis.diagnosis.judging import contained, judge, nested, ranked
@@ -56,6 +57,7 @@ def diagnose_records(records, machine, model_names=None, max_effects: int = 3, p
     white, left = residual_whiteness(problem, final_signals)
     power = problem.measured_power
     joint = len(records) > 1
+    doubt = axes_doubt(records, machine)
     return Diagnosis(
         measurement=[m.meta.get("source") for m in records] if joint else records[0].meta.get("source"),
         model_effects=[*ALWAYS_ON, *model_names],
@@ -70,7 +72,8 @@ def diagnose_records(records, machine, model_names=None, max_effects: int = 3, p
         engine=problem.engine,
         angle_alignment=angle_alignment,
         applied=found.applied,
-        notes=[*found.notes, *alternatives(problem, found.verdict, found.chosen, found.sse, found.first_round),
+        axes_doubt=doubt,
+        notes=[*([doubt] if doubt else []), *found.notes, *alternatives(problem, found.verdict, found.chosen, found.sse, found.first_round),
                *inseparable(problem, found.verdict, found.chosen, found.shift, found.first_round),
                *untested(skipped, found.verdict)],
         skipped=skipped,

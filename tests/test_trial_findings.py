@@ -1,0 +1,113 @@
+"""Findings of an independent user trial of the AMB toolkit (issue 15), each held by a
+test that would have caught it.
+
+1. A record of a machine whose probes and coils are at 45 degrees, diagnosed with the
+   0 degree machine file, fitted a balance state turned by 45 degrees and gave balancing
+   advice 45 degrees off, with nothing hinting at the axes. The displacements cannot
+   tell (rotating an isotropic machine is their symmetry); the coil currents can: the
+   weight is carried by each bearing's coils as their axes see it.
+"""
+import math
+
+import numpy as np
+import pytest
+
+import plant
+from test_axes_angle import turned
+from test_independent_plant import constant
+from twin.analysis import measurement
+from twin.analysis.diagnosis import diagnose
+from twin.analysis.diagnosis.axes import axes_doubt, bearing_currents
+from twin.core.machine import Machine
+from twin.core.units import RPM
+
+RPM_, FS, SLIP = 2000.0, 5000.0, 1.0
+
+
+def weight_split(angle_deg: float) -> np.ndarray:
+    """Per axis (x1, y1, x2, y2), A: the steady coil currents that carry the weight, from
+    PHYSICS.md alone (W_1 + W_2 = m g, z_1 W_1 + z_2 W_2 = 0; the x coils at angle a from
+    the machine's x see the upward force's share sin a, the y coils cos a; i = F / k_i)."""
+    v = plant.machine_values()
+    r, g, a = v["rotor"], v["geometry"], v["amb"]
+    k_i = 4 * a["magnet_gain"] * a["bias_current"] / a["gap"] ** 2
+    w = 9.81 * r["mass"]
+    z1, z2 = g["bearing1_z"], g["bearing2_z"]
+    up = (w * z2 / (z2 - z1), -w * z1 / (z2 - z1))
+    s, c = math.sin(math.radians(angle_deg)), math.cos(math.radians(angle_deg))
+    return np.array([up[0] * s, up[0] * c, up[1] * s, up[1] * c]) / k_i
+
+
+def write_with_currents(path, angle_deg: float, seed: int) -> None:
+    """1 s of the independent plant at 2000 rpm, probes and coils at ``angle_deg``, the
+    pull at 1.3 k_m with a 1 Hz slip, 0.3 um probe noise; coil currents: the weight's
+    share along the coils, 2 % off (a bias error), a 1X ripple of 0.3 A and 20 mA noise."""
+    m = Machine.reference()
+    w = RPM_ * RPM
+    readings = plant.record(FS, 1.0, *constant(RPM_), settle=3.0, k_pull=1.3 * m.k_m, field_angle=1.0,
+                            slip_hz=SLIP, sensor_deg=(angle_deg, angle_deg), actuator_deg=(angle_deg, angle_deg))
+    rng = np.random.default_rng(seed)
+    readings = readings + 0.3e-6 * rng.standard_normal(readings.shape)
+    n = readings.shape[1]
+    t = np.arange(n) / FS
+    plant.write_csv(path, t, readings, np.full(n, RPM_), np.full(n, SLIP), plant.keyphasor(w * t))
+    cur = 1.02 * weight_split(angle_deg)[:, None] + 0.3 * np.cos(w * t + np.arange(4)[:, None]) \
+        + 0.02 * rng.standard_normal((4, n))
+    lines = path.read_text().splitlines()
+    out = [lines[0] + ",i_b1x,i_b1y,i_b2x,i_b2y"]
+    out += [f"{row},{i[0]:.6e},{i[1]:.6e},{i[2]:.6e},{i[3]:.6e}" for row, i in zip(lines[1:], cur.T)]
+    path.write_text("\n".join(out) + "\n")
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory):
+    d = tmp_path_factory.mktemp("trial")
+    out = {}
+    for angle in (0.0, 45.0):
+        out[angle] = d / f"turned{angle:.0f}.csv"
+        write_with_currents(out[angle], angle, seed=int(angle) + 3)
+    return out
+
+
+def test_a_45_degree_record_read_with_the_0_degree_file_says_the_currents_imply_45_degrees(records):
+    m = Machine.reference()
+    meas = measurement.read(records[45.0], m)
+    bearings = bearing_currents(meas, m)
+    assert [b.implied_angle_deg for b in bearings] == [pytest.approx(45.0, abs=2.0)] * 2
+    assert all(b.disagrees and b.angle_off for b in bearings)
+    d = diagnose(meas, m, [], max_effects=1)     # one effect: the full search adds the pull on top (22 s)
+    assert d.verdict == ["unbalance"]      # the displacements alone fit a balance state turned by 45 degrees
+    assert d.axes_doubt and d.notes[0] == d.axes_doubt
+    assert d.axes_doubt.count("coils at 45.") == 2 and "geometry.actuator_angle_deg" in d.axes_doubt
+    assert d.balancing is None and d.balancing_withheld
+    text = d.format()
+    assert "g mm at" not in text and "balancing     withheld" in text and "axes are in doubt" in text
+    js = d.to_dict()
+    assert js["balancing"] is None and js["axes_doubt"] == d.axes_doubt
+
+
+@pytest.mark.parametrize("angle", [0.0, 45.0])
+def test_a_record_read_with_its_own_machine_file_gives_no_axes_note(records, angle):
+    """The 45 degree case by the check the diagnosis makes (test_axes_angle diagnoses it);
+    the 0 degree one whole."""
+    m = turned(angle, angle) if angle else Machine.reference()
+    meas = measurement.read(records[angle], m)
+    assert not any(b.disagrees for b in bearing_currents(meas, m))
+    assert axes_doubt([meas], m) is None
+    if angle == 0.0:
+        d = diagnose(meas, m, [])
+        assert d.verdict == ["ump"]
+        assert d.axes_doubt is None and not any("coil currents" in n for n in d.notes)
+
+
+def test_the_twins_own_currents_carry_the_weight_along_its_turned_coils():
+    """MuJoCo's coil currents (twin simulate's columns) on a 45 degree machine: the same
+    reading of the axes, so the trial's record would have been caught."""
+    from twin.sim.currents import with_currents
+    from twin.sim.engine import Options, simulate
+    m45 = turned(45, 45)
+    res = with_currents(simulate(m45, [], rpm=RPM_, duration=0.3, settle=1.0, options=Options(progress=False)), m45, [])
+    zero = bearing_currents(res, Machine.reference())
+    assert [b.implied_angle_deg for b in zero] == [pytest.approx(45.0, abs=2.0)] * 2
+    assert all(b.disagrees for b in zero)
+    assert not any(b.disagrees for b in bearing_currents(res, m45))
