@@ -6,6 +6,9 @@ test that would have caught it.
    advice 45 degrees off, with nothing hinting at the axes. The displacements cannot
    tell (rotating an isotropic machine is their symmetry); the coil currents can: the
    weight is carried by each bearing's coils as their axes see it.
+2. ``twin bode`` never looked within 5 points of the 1X track's ends: on a spin-down
+   3500 -> 1700 rpm at 600 rpm/s the critical speed near 2050 rpm, the track's 4th point
+   from its low end, was dropped (x2, y2: "none").
 """
 import math
 
@@ -111,3 +114,53 @@ def test_the_twins_own_currents_carry_the_weight_along_its_turned_coils():
     assert [b.implied_angle_deg for b in zero] == [pytest.approx(45.0, abs=2.0)] * 2
     assert all(b.disagrees for b in zero)
     assert not any(b.disagrees for b in bearing_currents(res, m45))
+
+
+# --- 2. bode near the track's ends --------------------------------------------------------
+@pytest.fixture(scope="module")
+def fast_spin_down():
+    """The twin's spin-down 3500 -> 1700 rpm at 600 rpm/s (3 s), 0.3 um probe noise: its
+    1X track has ~32 points, the first critical speed (~2050 rpm) 3-4 from the low end."""
+    from twin.sim.engine import Options, simulate
+    from twin.sim.sensors import add_sensor_errors
+    m = Machine.reference()
+    res = simulate(m, [], rpm=3500.0, rpm_end=1700.0, duration=3.0, settle=1.0, options=Options(progress=False))
+    return add_sensor_errors(res, 0.3, 0.0, seed=2)
+
+
+def test_a_critical_speed_near_the_low_end_of_a_fast_spin_down_is_found(fast_spin_down):
+    from twin.analysis.bode import bode, linear_bode_peaks
+    from twin.effects import build_effects
+    m = Machine.reference()
+    b = bode(fast_spin_down)
+    sp = np.asarray(b.track["speed_rpm"])
+    eff = build_effects(m, [])
+    for c in ("x1", "y1", "x2", "y2"):
+        want = linear_bode_peaks(m, eff, c)[0]
+        assert np.sum(sp < want) <= 5            # it sits where the old search never looked
+        got = b.critical_speeds_rpm[c]
+        assert got[0] == pytest.approx(want, rel=0.03)
+        assert b.critical_peaks[c][0].phase_swing_deg > 60
+    assert "none" not in b.format()
+
+
+def test_a_maximum_at_the_very_end_of_the_track_is_only_a_rising_edge():
+    """A resonance cut at its peak: no critical speed is claimed, the end is said to rise;
+    and a track that falls into its end says nothing."""
+    from twin.analysis.bode import critical_peaks, rising_edges
+
+    def bode_edges_and_peaks(*track):
+        return critical_peaks(*track), rising_edges(*track)
+
+    rpm = np.linspace(1500.0, 2400.0, 40)
+    w, wn, zeta = rpm, 2450.0, 0.08
+    h = 1.0 / (wn ** 2 - w ** 2 + 2j * zeta * wn * w) * w ** 2
+    peaks, edges = bode_edges_and_peaks(rpm, 2 * np.abs(h), np.degrees(np.unwrap(-np.angle(h))))
+    assert peaks == [] and len(edges) == 1
+    assert edges[0].beyond == "above" and edges[0].rpm == pytest.approx(2400.0) and edges[0].phase_swing_deg > 10
+    assert "a critical speed may lie above, not located" in edges[0].format()
+    down = slice(None, None, -1)
+    peaks, edges = bode_edges_and_peaks(rpm, 2 * np.abs(h)[down], np.degrees(np.unwrap(-np.angle(h)))[down])
+    assert peaks == [] and len(edges) == 1 and edges[0].beyond == "below"
+    peaks, edges = bode_edges_and_peaks(rpm + 1500.0, 2 * np.abs(h)[down], np.zeros(len(rpm)))
+    assert peaks == [] and edges == []

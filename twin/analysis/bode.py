@@ -70,30 +70,89 @@ def critical_speeds(speed, amp, lag, smooth: int = 5) -> list[float]:
     return [c.rpm for c in critical_peaks(speed, amp, lag, smooth)]
 
 
+def smoothed(amp, smooth: int = 5) -> np.ndarray:
+    """A centred running mean over ``smooth`` points (odd; an even one is taken one
+    larger), shrinking towards the track's ends so that every point has its value: the
+    end points are their own."""
+    amp = np.asarray(amp, float)
+    n, half = len(amp), max(smooth, 1) // 2
+    cs = np.concatenate([[0.0], np.cumsum(amp)])
+    i = np.arange(n)
+    h = np.minimum(half, np.minimum(i, n - 1 - i))
+    return (cs[i + h + 1] - cs[i - h]) / (2 * h + 1)
+
+
+def flanks(speed, i: int) -> tuple[int, int, bool]:
+    """The points at -+FLANK of point i's speed (the last below, the first above), or the
+    track's ends where it stops short of them; True when one of them did."""
+    lo = np.nonzero(speed < speed[i] * (1 - FLANK))[0]
+    hi = np.nonzero(speed > speed[i] * (1 + FLANK))[0]
+    return (int(lo[-1]) if len(lo) else 0), (int(hi[0]) if len(hi) else len(speed) - 1), not (len(lo) and len(hi))
+
+
 def critical_peaks(speed, amp, lag, smooth: int = 5) -> list[CriticalSpeed]:
-    """Amplitude peaks with their phase swing."""
-    if len(amp) < 2 * smooth + 3:
+    """Amplitude peaks with their phase swing. Every point of the track is looked at (the
+    smoothing shrinks at its ends): a peak near an end is tested with the flank the track
+    has there. A maximum at the very end is only a rising edge (``rising_edges``)."""
+    speed, amp, lag = (np.asarray(v, float) for v in (speed, amp, lag))
+    if len(amp) < 3:
         return []
-    ker = np.ones(smooth) / smooth
-    a = np.convolve(amp, ker, mode="same")
+    a = smoothed(amp, smooth)
     out = []
-    for i in range(smooth, len(a) - smooth):
+    for i in range(1, len(a) - 1):
         if not (a[i] >= a[i - 1] and a[i] > a[i + 1]):
             continue
-        lo = np.nonzero(speed < speed[i] * (1 - FLANK))[0]
-        hi = np.nonzero(speed > speed[i] * (1 + FLANK))[0]
-        if not len(lo) or not len(hi) or a[i] < a[lo[-1]:hi[0] + 1].max():
+        lo, hi, _ = flanks(speed, i)
+        if a[i] < a[lo:hi + 1].max():
             continue
-        flank = min(a[lo[-1]], a[hi[0]])
+        flank = min(a[lo], a[hi])
         if a[i] < (1 + PROMINENCE) * flank:
             continue
-        if abs(lag[hi[0]] - lag[lo[-1]]) < SWING_DEG:
+        if abs(lag[hi] - lag[lo]) < SWING_DEG:
             continue
         y0, y1, y2 = a[i - 1], a[i], a[i + 1]
         den = y0 - 2 * y1 + y2
         d = 0.5 * (y0 - y2) / den if den != 0 else 0.0
         out.append(CriticalSpeed(rpm=float(speed[i] + d * (speed[i + 1] - speed[i - 1]) / 2),
-                                 amplitude_pkpk_m=float(a[i]), phase_swing_deg=float(lag[hi[0]] - lag[lo[-1]])))
+                                 amplitude_pkpk_m=float(a[i]), phase_swing_deg=float(lag[hi] - lag[lo])))
+    return out
+
+
+@dataclass(frozen=True)
+class RisingEdge:
+    """The 1X amplitude still rising, with a phase swing, at an end of the track: a
+    critical speed may lie beyond it, not located."""
+    rpm: float                  # the track's end
+    amplitude_pkpk_m: float
+    phase_swing_deg: float      # over the last FLANK of speed (or the whole track)
+    beyond: str                 # "below" or "above"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def format(self) -> str:
+        return (f"rising at the track's end, {self.rpm:.0f} rpm ({self.amplitude_pkpk_m * 1e6:.1f} um pk-pk, phase "
+                f"swing {self.phase_swing_deg:.0f} deg): a critical speed may lie {self.beyond}, not located")
+
+
+def rising_edges(speed, amp, lag, smooth: int = 5) -> list[RisingEdge]:
+    """The track's ends where the amplitude is still rising into them with a phase swing."""
+    speed, amp, lag = (np.asarray(v, float) for v in (speed, amp, lag))
+    if len(amp) < 3:
+        return []
+    a = smoothed(amp, smooth)
+    out = []
+    for e, step in ((0, 1), (len(a) - 1, -1)):
+        if not a[e] > a[e + step]:
+            continue
+        lo, hi, _ = flanks(speed, e)
+        far = hi if step == 1 else lo
+        if a[e] < a[min(e, far):max(e, far) + 1].max() or a[e] < (1 + PROMINENCE) * a[far]:
+            continue
+        if abs(lag[e] - lag[far]) < SWING_DEG:
+            continue
+        out.append(RisingEdge(float(speed[e]), float(a[e]), float(lag[e] - lag[far]),
+                              "below" if speed[e] < speed[far] else "above"))
     return out
 
 
@@ -106,6 +165,7 @@ class Bode:
     track: dict                 # "speed_rpm" and per channel the track() columns, as lists
     slow_roll: dict | None = None                # the slow roll subtracted (twin.analysis.slow_roll), if any
     slow_roll_lines: list[str] = field(default_factory=list, repr=False, compare=False)
+    rising_edges: dict[str, list[RisingEdge]] = field(default_factory=dict)   # per channel, the ends still rising
 
     @property
     def critical_speeds_rpm(self) -> dict[str, list[float]]:
@@ -115,6 +175,7 @@ class Bode:
         return {"measurement": self.measurement, "revolutions_per_point": self.revolutions_per_point,
                 "critical_speeds_rpm": self.critical_speeds_rpm,
                 "critical_peaks": {c: [p.to_dict() for p in v] for c, v in self.critical_peaks.items()},
+                "rising_edges": {c: [e.to_dict() for e in v] for c, v in self.rising_edges.items()},
                 "bode": self.track, "slow_roll": self.slow_roll}
 
     def format(self) -> str:
@@ -125,7 +186,9 @@ class Bode:
              *self.slow_roll_lines,
              "critical speeds (amplitude peak with phase swing), rpm:"]
         for c, v in self.critical_peaks.items():
-            L.append(f"  {c:<3} " + (", ".join(p.format() for p in v) if v else "none"))
+            edges = self.rising_edges.get(c, [])
+            L.append(f"  {c:<3} " + "; ".join([", ".join(p.format() for p in v) if v else "none",
+                                                 *(e.format() for e in edges)]))
         return "\n".join(L)
 
 
@@ -134,13 +197,14 @@ def bode(meas, revs: int = 4, slow_roll=None) -> Bode:
     tr = track(meas, revs, slow_roll)
     peaks = {c: critical_peaks(tr["speed_rpm"], tr[c]["amplitude_pkpk_m"], tr[c]["phase_lag_deg"])
              for c in CHANNELS}
+    edges = {c: rising_edges(tr["speed_rpm"], tr[c]["amplitude_pkpk_m"], tr[c]["phase_lag_deg"]) for c in CHANNELS}
     report, lines = None, []
     if slow_roll is not None:
         report, lines = slow_roll_summary(slow_roll, tr["speed_rpm"])
     return Bode(measurement=meas.meta.get("source"), revolutions_per_point=revs, critical_peaks=peaks,
                 track={"speed_rpm": tr["speed_rpm"].tolist(),
                        **{c: {k: v.tolist() for k, v in tr[c].items()} for c in CHANNELS}},
-                slow_roll=report, slow_roll_lines=lines)
+                slow_roll=report, slow_roll_lines=lines, rising_edges=edges)
 
 
 def slow_roll_summary(sr, speed_rpm) -> tuple[dict, list[str]]:
