@@ -9,6 +9,9 @@ test that would have caught it.
 2. ``twin bode`` never looked within 5 points of the 1X track's ends: on a spin-down
    3500 -> 1700 rpm at 600 rpm/s the critical speed near 2050 rpm, the track's 4th point
    from its low end, was dropped (x2, y2: "none").
+3. ``twin compare`` on a 3 s record at 2750 rpm with the pull (f_slip 0.117 Hz, beat
+   period 8.5 s) reported a beat of 0.3387 Hz on both sides: the search's floor,
+   1/(record length). A beat longer than the record cannot be measured.
 """
 import math
 
@@ -164,3 +167,45 @@ def test_a_maximum_at_the_very_end_of_the_track_is_only_a_rising_edge():
     assert peaks == [] and len(edges) == 1 and edges[0].beyond == "below"
     peaks, edges = bode_edges_and_peaks(rpm + 1500.0, 2 * np.abs(h)[down], np.zeros(len(rpm)))
     assert peaks == [] and edges == []
+
+
+# --- 3. a beat longer than the record -----------------------------------------------------
+def pull_record(path, duration: float, fs: float = 2000.0, slip_column: float | None = None):
+    """The independent plant at 2750 rpm with the pull (1.3 k_m) at the machine's slip, 0.3 um
+    noise; the file's slip column that slip, or ``slip_column``."""
+    from twin.core.slip import slip_hz
+    m = Machine.reference()
+    rpm, w = 2750.0, 2750.0 * RPM
+    f_slip = slip_hz(m, rpm)
+    readings = plant.record(fs, duration, *constant(rpm), settle=3.0, k_pull=1.3 * m.k_m, field_angle=1.0,
+                            slip_hz=f_slip)
+    readings = readings + 0.3e-6 * np.random.default_rng(5).standard_normal(readings.shape)
+    t = np.arange(readings.shape[1]) / fs
+    plant.write_csv(path, t, readings, np.full_like(t, rpm), np.full_like(t, f_slip if slip_column is None else slip_column),
+                    plant.keyphasor(w * t))
+    return path, f_slip
+
+
+def test_a_beat_longer_than_the_record_is_said_so_not_measured(tmp_path):
+    from twin.analysis.compare import compare
+    m = Machine.reference()
+    pull = m.with_effects({"ump": {"scale": 1.3, "field_angle": 1.0}})
+    short, f_slip = pull_record(tmp_path / "short.csv", 3.0)
+    assert 1 / f_slip > 3.0
+    c = compare(measurement.read(short, pull), pull, ["ump"])
+    for v in c.beat.values():
+        for side in ("measured", "model"):
+            assert v[side]["frequency_hz"] is None
+            assert v[side]["why"].startswith(f"the slip beat ({f_slip:.3g} Hz, period {1 / f_slip:.3g} s) "
+                                             "is longer than the record (3 s)")
+    assert "no beat: the slip beat" in c.format()
+    # a file whose slip column says 0: the fit lands on the search's floor, said as such
+    blind, _ = pull_record(tmp_path / "blind.csv", 3.0, slip_column=0.0)
+    c = compare(measurement.read(blind, m), m, [])
+    for v in c.beat.values():
+        assert v["measured"]["frequency_hz"] is None and "search's floor" in v["measured"]["why"]
+    long_, _ = pull_record(tmp_path / "long.csv", 16.0)
+    c = compare(measurement.read(long_, pull), pull, ["ump"])
+    for ch in ("x1", "y1", "x2", "y2"):       # 0.2-0.4 % off on this record
+        for side in ("measured", "model"):
+            assert c.beat[ch][side]["frequency_hz"] == pytest.approx(f_slip, rel=0.05)

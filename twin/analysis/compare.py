@@ -75,18 +75,30 @@ BEAT_DEPTH_MIN = 5e-4    # an amplitude modulation below this is no beat (the re
 BEAT_Z = 5.0             # and it must stand this many standard errors of the record's noise above zero
 
 
+#: a fitted beat frequency within this share of the search's floor 1/(track's span) or its
+#: ceiling is the search's bound, not a measured beat
+BEAT_BOUND_SHARE = 0.05
+
+
 def beat_of(meas, x, noise_rms: float = 0.0) -> dict:
     """The beat of a channel's 1X track, or none: a modulation of the 1X amplitude over at
     least one whole period of the record (a slower change is a drift, not a beat), at least
     BEAT_DEPTH_MIN deep and BEAT_Z standard errors above what the record's probe noise
     (``noise_rms``, m) leaves in it. The model's track is held to the same record's noise, so
-    a model with no pull, whose 1X only turns slowly with the alignment, has none."""
+    a model with no pull, whose 1X only turns slowly with the alignment, has none.
+    A beat that cannot be measured is none with the reason (``why``): the slip beat when
+    its period 1/f_slip is longer than the record, and a fit that lands on the search's
+    bounds (the modulation of part of a slower period)."""
     none = {"frequency_hz": None, "depth": None}
     f_rot, f_slip = frequencies(meas)
     tm, X = analysis.one_x_track(meas.t, x, meas["theta"])
     if len(tm) < 8:
         return none
-    f_min, f_max = 1.0 / (tm[-1] - tm[0]), min(2.0, f_rot / 4)
+    span = tm[-1] - tm[0]
+    if f_slip > 0 and 1.0 / f_slip > span:
+        return {**none, "why": f"the slip beat ({f_slip:.3g} Hz, period {1 / f_slip:.3g} s) is longer than the "
+                               f"record ({meas.duration:.3g} s): it cannot be measured"}
+    f_min, f_max = 1.0 / span, min(2.0, f_rot / 4)
     if f_min >= f_max:
         return none
     found = analysis.beat(tm, X, f_max=f_max, f_min=f_min)
@@ -97,6 +109,10 @@ def beat_of(meas, x, noise_rms: float = 0.0) -> dict:
     swing = float(np.hypot(c[1], c[2]))
     if c[0] <= 0 or swing < BEAT_DEPTH_MIN * c[0] or swing < BEAT_Z * error:
         return none
+    if not (1 + BEAT_BOUND_SHARE) * f_min < found["frequency_hz"] < (1 - BEAT_BOUND_SHARE) * f_max:
+        bound = "floor, one period in the record" if found["frequency_hz"] < 2 * f_min else "ceiling"
+        return {**none, "why": f"the 1X modulation fits at the beat search's {bound} ({found['frequency_hz']:.4g} Hz): "
+                               "a change slower (or faster) than the record can measure, not a beat"}
     return found
 
 
@@ -164,6 +180,9 @@ class Comparison:
             fa = f"{a['frequency_hz']:.4f} {a['depth']:5.3f}" if a.get("frequency_hz") else "   -"
             fb = f"{b['frequency_hz']:.4f} {b['depth']:5.3f}" if b.get("frequency_hz") else "   -"
             L.append(f"  {c:<4}                  {fa:<17} {fb}")
+        whys = dict.fromkeys(v[side]["why"] for v in self.beat.values() for side in ("measured", "model")
+                             if v[side].get("why"))
+        L += [f"  no beat: {why}" for why in whys]
         L.append("")
         L.append("residual lines (full spectrum of x + j y)")
         for ln in self.residual_lines[:8]:
