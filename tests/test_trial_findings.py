@@ -167,6 +167,10 @@ def test_a_maximum_at_the_very_end_of_the_track_is_only_a_rising_edge():
     assert peaks == [] and len(edges) == 1 and edges[0].beyond == "below"
     peaks, edges = bode_edges_and_peaks(rpm + 1500.0, 2 * np.abs(h)[down], np.zeros(len(rpm)))
     assert peaks == [] and edges == []
+    near = slice(14, 20)        # a track of 6 points over 3 % of speed: too short for any flank
+    lag = np.degrees(np.unwrap(-np.angle(h)))
+    bump = 2 * np.abs(h)[near] * (1 + 0.3 * np.array([0, 0, 1, 1, 0, 0]))   # a peak, were it tested
+    assert bode_edges_and_peaks(rpm[near], bump, lag[near] * 20) == ([], [])
 
 
 # --- 3. a beat longer than the record -----------------------------------------------------

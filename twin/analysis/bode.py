@@ -82,18 +82,19 @@ def smoothed(amp, smooth: int = 5) -> np.ndarray:
     return (cs[i + h + 1] - cs[i - h]) / (2 * h + 1)
 
 
-def flanks(speed, i: int) -> tuple[int, int, bool]:
+def flanks(speed, i: int) -> tuple[int, int, int]:
     """The points at -+FLANK of point i's speed (the last below, the first above), or the
-    track's ends where it stops short of them; True when one of them did."""
+    track's ends where it stops short of them; and how many of the two it reaches."""
     lo = np.nonzero(speed < speed[i] * (1 - FLANK))[0]
     hi = np.nonzero(speed > speed[i] * (1 + FLANK))[0]
-    return (int(lo[-1]) if len(lo) else 0), (int(hi[0]) if len(hi) else len(speed) - 1), not (len(lo) and len(hi))
+    return (int(lo[-1]) if len(lo) else 0), (int(hi[0]) if len(hi) else len(speed) - 1), bool(len(lo)) + bool(len(hi))
 
 
 def critical_peaks(speed, amp, lag, smooth: int = 5) -> list[CriticalSpeed]:
     """Amplitude peaks with their phase swing. Every point of the track is looked at (the
     smoothing shrinks at its ends): a peak near an end is tested with the flank the track
-    has there. A maximum at the very end is only a rising edge (``rising_edges``)."""
+    has there (the other must reach its full FLANK). A maximum at the very end is only a
+    rising edge (``rising_edges``)."""
     speed, amp, lag = (np.asarray(v, float) for v in (speed, amp, lag))
     if len(amp) < 3:
         return []
@@ -102,8 +103,8 @@ def critical_peaks(speed, amp, lag, smooth: int = 5) -> list[CriticalSpeed]:
     for i in range(1, len(a) - 1):
         if not (a[i] >= a[i - 1] and a[i] > a[i + 1]):
             continue
-        lo, hi, _ = flanks(speed, i)
-        if a[i] < a[lo:hi + 1].max():
+        lo, hi, full = flanks(speed, i)
+        if not full or a[i] < a[lo:hi + 1].max():
             continue
         flank = min(a[lo], a[hi])
         if a[i] < (1 + PROMINENCE) * flank:
@@ -124,7 +125,7 @@ class RisingEdge:
     critical speed may lie beyond it, not located."""
     rpm: float                  # the track's end
     amplitude_pkpk_m: float
-    phase_swing_deg: float      # over the last FLANK of speed (or the whole track)
+    phase_swing_deg: float      # over the last FLANK of speed
     beyond: str                 # "below" or "above"
 
     def to_dict(self) -> dict:
@@ -145,9 +146,9 @@ def rising_edges(speed, amp, lag, smooth: int = 5) -> list[RisingEdge]:
     for e, step in ((0, 1), (len(a) - 1, -1)):
         if not a[e] > a[e + step]:
             continue
-        lo, hi, _ = flanks(speed, e)
+        lo, hi, full = flanks(speed, e)
         far = hi if step == 1 else lo
-        if a[e] < a[min(e, far):max(e, far) + 1].max() or a[e] < (1 + PROMINENCE) * a[far]:
+        if not full or a[e] < a[min(e, far):max(e, far) + 1].max() or a[e] < (1 + PROMINENCE) * a[far]:
             continue
         if abs(lag[e] - lag[far]) < SWING_DEG:
             continue
