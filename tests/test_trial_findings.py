@@ -24,6 +24,7 @@ from test_independent_plant import constant
 from twin.analysis import measurement
 from twin.analysis.diagnosis import diagnose
 from twin.analysis.diagnosis.axes import axes_doubt, bearing_currents
+from twin.cli.diagnose import write_applied
 from twin.core.machine import Machine
 from twin.core.units import RPM
 
@@ -90,6 +91,9 @@ def test_a_45_degree_record_read_with_the_0_degree_file_says_the_currents_imply_
     assert "g mm at" not in text and "balancing     withheld" in text and "axes are in doubt" in text
     js = d.to_dict()
     assert js["balancing"] is None and js["axes_doubt"] == d.axes_doubt
+    # and --apply does not write the turned balance state into a machine file
+    out = records[45.0].with_suffix(".fitted.toml")
+    assert write_applied(out, d, m) == 2 and not out.exists()
 
 
 @pytest.mark.parametrize("angle", [0.0, 45.0])
@@ -104,6 +108,8 @@ def test_a_record_read_with_its_own_machine_file_gives_no_axes_note(records, ang
         d = diagnose(meas, m, [])
         assert d.verdict == ["ump"]
         assert d.axes_doubt is None and not any("coil currents" in n for n in d.notes)
+        out = records[angle].with_suffix(".fitted.toml")
+        assert write_applied(out, d, m) == 0 and "ump" in Machine.load(out).effects
 
 
 def test_the_twins_own_currents_carry_the_weight_along_its_turned_coils():

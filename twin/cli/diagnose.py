@@ -52,17 +52,28 @@ def run(args) -> int:
     print(f"({time.monotonic() - t0:.1f} s)")
     if args.json:
         write_json(args.json, diagnosis)
-    if args.apply:
-        fitted = applied_machine(diagnosis, machine)
-        if fitted is None:
-            print(f"nothing significant to apply; {args.apply} not written")
-        else:
-            atomic_write_bytes(args.apply, fitted.to_toml().encode())
-            print(f"wrote {args.apply} with {', '.join(diagnosis.verdict)} fitted (jointly)")
+    status = write_applied(args.apply, diagnosis, machine) if args.apply else 0
     if args.rrd:
         from twin.io import recording
         recording.save_diagnosis(meas, diagnosis, args.rrd)
         print(f"wrote {args.rrd}")
+    return status
+
+
+def write_applied(path, diagnosis, machine) -> int:
+    """--apply: the machine file with the verdict's effects fitted, written to ``path``;
+    the exit status. Not written (status 2) when the coil currents put the machine file's
+    axes in doubt: its fit holds a balance state turned by the axes' error."""
+    if diagnosis.axes_doubt:
+        print(f"--apply: {path} not written: the coil currents put the machine file's axes in doubt (the first "
+              "note); set geometry.actuator_angle_deg and diagnose again")
+        return 2
+    fitted = applied_machine(diagnosis, machine)
+    if fitted is None:
+        print(f"nothing significant to apply; {path} not written")
+    else:
+        atomic_write_bytes(path, fitted.to_toml().encode())
+        print(f"wrote {path} with {', '.join(diagnosis.verdict)} fitted (jointly)")
     return 0
 
 
