@@ -125,6 +125,10 @@ def test_a_touchdown_event_gives_its_dict_and_its_line():
                                "y_m": -4e-6, "radius_m": radius, "angle_deg": angle}
     assert list(event.to_dict()) == ["event", "time_s", "bearing", "x_m", "y_m", "radius_m", "angle_deg"]
     assert event.format() == "event: touchdown at t = 0.0358 s, bearing 1, -1 deg, radius 250 um"
+    # while settling, before the record's t = 0: said so, not left as a negative time
+    settling = TouchdownEvent(-0.6404, 1, 2.5e-4, -4e-6)
+    assert settling.format() == ("event: touchdown at t = -0.6404 s, during the settling (0.6404 s before the "
+                                 "record begins), bearing 1, -1 deg, radius 250 um")
 
 
 def test_touchdown_contact_holds_the_rotor_in_the_clearance(machine):

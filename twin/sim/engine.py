@@ -403,9 +403,10 @@ class Simulation:
         """A run that does not study touchdown ends at the first contact, its record cut there."""
         t = event.time_s
         recorder.filled = min(recorder.filled, recorder.samples_until(t))
+        recorded = "" if t >= 0 else "; nothing was recorded"
         raise SimulationError(
-            f"touchdown at t = {t:.4f} s on backup bearing {event.bearing} at {event.angle_deg:.0f} deg (radius "
-            f"{event.radius_m * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um); add the effect "
+            f"touchdown {event.when} on backup bearing {event.bearing} at {event.angle_deg:.0f} deg (radius "
+            f"{event.radius_m * 1e6:.0f} um, clearance {self.clearance * 1e6:.0f} um){recorded}; add the effect "
             f"'touchdown' to study it")
 
     def _set_contact(self, on: bool):

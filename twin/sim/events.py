@@ -31,7 +31,15 @@ class TouchdownEvent:
         return {"event": self.event, "time_s": self.time_s, "bearing": self.bearing,
                 "x_m": self.x_m, "y_m": self.y_m, "radius_m": self.radius_m, "angle_deg": self.angle_deg}
 
+    @property
+    def when(self) -> str:
+        """The instant in words: t on the record's clock, and before the record begins
+        (t < 0, during the settling) said so."""
+        if self.time_s < 0:
+            return f"at t = {self.time_s:.4f} s, during the settling ({-self.time_s:.4f} s before the record begins)"
+        return f"at t = {self.time_s:.4f} s"
+
     def format(self) -> str:
         """One line for the terminal."""
-        return (f"event: {self.event} at t = {self.time_s:.4f} s, bearing {self.bearing}, "
+        return (f"event: {self.event} {self.when}, bearing {self.bearing}, "
                 f"{self.angle_deg:.0f} deg, radius {self.radius_m * 1e6:.0f} um")
