@@ -25,7 +25,9 @@ model's floor, twin.analysis.diagnosis.problem). A record that sweeps back and f
 reads its anchors' slip and acceleration from the windows at that speed, of either sweep.
 
 The alignment is that of the whole ramp (the keyphasor's bounds for all of it; an angle
-at mid-record and a drift of omega), which each window reads at its own time.
+at mid-record and a drift of omega), which each window reads at its own time; the
+windows' terms are gathered onto the anchors as moments in the omega shift, so an
+alignment costs the anchors' work (``gather``).
 
 Quasi-steady holds while a mode's transient (decaying in 1/(zeta omega_n)) is short
 against the time the 1X line takes to cross its half-power band (2 zeta omega_n / alpha):
@@ -39,9 +41,8 @@ import math
 import numpy as np
 
 from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds, kept, linear_model
-from twin.analysis.harmonic_evaluator import HarmonicEvaluator
+from twin.analysis.harmonic_evaluator import HarmonicEvaluator, taylor_order
 from twin.effects import build_effects
-from twin.analysis.harmonic_evaluator import taylor_order
 from twin.linear.harmonic import M_DEFAULT, SteadyStates
 from twin.linear.model import LinearModel, model_key
 
@@ -52,7 +53,7 @@ MIN_WINDOW_SAMPLES = 32      # but it holds at least this many samples
 ANCHOR_SPEED_STEP = 0.03     # the most relative speed between the anchors the steady state is computed at
 ANCHOR_SPAN = 4              # anchors a window's lines are interpolated from (a cubic)
 QUASI_STEADY_ETA = 0.05      # the largest sweep rate alpha / (2 zeta^2 omega_n^2) served
-ALIGN_TOL = 0.02             # the alignment's tolerance, in units of the keyphasor's bounds (each trial moves every window)
+ALIGN_TOL = 0.02             # the alignment's tolerance, in units of the keyphasor's bounds (``align``)
 ALIGN_TRIALS = 60            # and its most trials
 MAX_SHIFT_ORDER = 24         # the most terms of the anchors' expansion in the omega shift (beyond: summed exactly)
 
