@@ -299,3 +299,22 @@ def test_modes_command_prints_shapes_bearings_and_the_derived_constants(tmp_path
     assert [m["shape"] for m in d["modes"]] == ["cylindrical", "cylindrical", "conical", "conical"]
     assert d["modes"][0]["freq_hz"] == pytest.approx(33.33, abs=0.01)
     assert d["modes"][0]["bearings"][0]["stiffness_n_m"] > 0
+    assert "cross-coupled" not in text      # aligned probes and coils: no cross terms to show
+
+
+def test_modes_shows_the_cross_coupling_of_probes_and_coils_apart(tmp_path, capsys):
+    """Coils 5 degrees from their probes turn the controller's force: K = (k + k_s) R(5 deg)
+    - k_s I with k the aligned machine's equivalent stiffness, so the cross term is
+    (k + k_s) sin 5 deg (analytic), and the table says the 2x2 matrices."""
+    m = Machine.reference()
+    data = {k: dict(v) for k, v in m.data.items()}
+    data["geometry"].update(sensor_angle_deg=45.0, actuator_angle_deg=40.0)
+    path = tmp_path / "m5.toml"
+    path.write_text(Machine(data, m.source).to_toml())
+    aligned = mode_shapes(loop_model(m, [], 0.0))[0].bearings[0].stiffness_n_m
+    out = tmp_path / "m5.json"
+    assert main(["modes", "--machine", str(path), "--json", str(out)]) == 0
+    assert "cross-coupled bearings" in capsys.readouterr().out
+    K = np.array(json.loads(out.read_text())["modes"][0]["bearings"][0]["stiffness_matrix_n_m"])
+    want = (aligned + m.k_s) * math.sin(math.radians(5.0))
+    assert abs(K[0, 1]) == pytest.approx(want, rel=0.02) and K[1, 0] == pytest.approx(-K[0, 1], rel=1e-6)
