@@ -205,6 +205,11 @@ def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: 
         if not significant:
             break
         best = significant[0]
+        if verdict:
+            cancelling = cancels(problem, best, chosen, verdict)
+            if cancelling:
+                notes.append(cancelling)
+                break
         verdict.append(best.effect)
         best, chosen, shift, sse = adopt(problem, best, chosen)
         if round_ == 0:
@@ -218,6 +223,43 @@ def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: 
                                                              or r.effect in (held_on_top or ())))
                    for r in first_round]
     return Found(verdict, chosen, sse, shift, first_round, applied, notes)
+
+
+CANCEL_LIMIT = 3.0    # effects whose own changes of the lines sum to this many times their joint change cancel
+
+
+def cancels(problem, best: Candidate, chosen: dict, verdict: list[str]) -> str | None:
+    """A note when ``best`` joins the verdict only by cancelling it: each effect's own change
+    of the model's lines (the model with all, less the model without it) is large and they
+    nearly sum to nothing, in every record. Two 1X effects over a narrow speed range then
+    stand in for a slow change of the 1X they cannot tell apart (a beat longer than the
+    record, a drift), with opposed values far from any the record shows alone. None when
+    they do not cancel, or when the models have no lines (MuJoCo runs)."""
+    effects = [*verdict, best.effect]
+    params = {**chosen, **best.fit.params}
+    ratios = []
+    for part, shift in zip(problem.parts, problem.split(best.fit.names, best.fit.shift)):
+        evaluator = part.evaluator(best.fit.names)
+        evaluator.set_shift(shift)
+
+        def lines(without):
+            kept_params = {e: p for e, p in params.items() if e not in without}
+            got = evaluator.lines(part.machine_with(kept_params), part.names_with(kept_params))
+            return None if got is None else got[1]
+
+        every = lines(())
+        if every is None:
+            return None
+        own = sum(float(np.linalg.norm(every - lines((e,)))) for e in effects)
+        joint = float(np.linalg.norm(every - lines(tuple(effects))))
+        ratios.append(own / max(joint, 1e-300))
+    ratio = min(ratios)
+    if ratio < CANCEL_LIMIT:
+        return None
+    return (f"{best.effect} on top of {', '.join(verdict)} fitted by cancelling: each changes the model's lines "
+            f"{ratio:.1f} times as much as they change them together, so the record does not tell them apart here "
+            f"(a change of the 1X response along a narrow speed range, or a beat longer than the record); "
+            f"{best.effect} was not added to the verdict")
 
 
 def fit_round(problem: Problem, effects: list[str], chosen: dict, verdict: list[str], sse: float,
