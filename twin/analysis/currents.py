@@ -54,8 +54,6 @@ def weight_currents(machine) -> np.ndarray:
     z1, z2 = g["bearing1_z"], g["bearing2_z"]
     w = -GRAVITY[1] * machine["rotor"]["mass"]          # N, upward force the bearings carry
     up = (w * z2 / (z2 - z1), -w * z1 / (z2 - z1))      # N, at bearings 1 and 2
-    if not any(machine.actuator_angles_deg):
-        return np.array([0.0, up[0] / k_i, 0.0, up[1] / k_i])
     out = np.zeros(4)
     for j, deg in enumerate(machine.actuator_angles_deg):   # (0, W) along the coils' x and y
         a = np.radians(deg)

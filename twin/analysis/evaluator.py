@@ -22,6 +22,7 @@ from typing import Callable, ClassVar
 import numpy as np
 
 from twin.core.catalogue import ALWAYS_ON
+from twin.core import memo
 from twin.core.result import Result
 from twin.linear.model import LinearModel, model_key
 
@@ -34,17 +35,8 @@ MODELS_KEPT = 64      # linear models (or results of them) an evaluator remember
 
 
 def kept(cache: dict, key, compute, size: int = MODELS_KEPT):
-    """cache[key], computed by ``compute()`` when missing; past ``size`` entries the least
-    recently used goes. A key of None is never kept."""
-    if key is None:
-        return compute()
-    if key in cache:
-        cache[key] = cache.pop(key)       # now the most recently used
-        return cache[key]
-    cache[key] = compute()
-    while len(cache) > size:
-        cache.pop(next(iter(cache)))
-    return cache[key]
+    """cache[key], computed by ``compute()`` when missing (twin.core.memo, MODELS_KEPT of them)."""
+    return memo.kept(cache, key, compute, size)
 
 
 def linear_model(cache: dict, machine, effects: dict, omega: float, slip_hz: float):

@@ -85,10 +85,10 @@ class SteadyStates:
         self.nu = np.outer(self.omega, k) + 2 * np.outer(self.Omega, m)     # (S, nodes)
         self.nu_order = k + 2 * m                        # d nu / d omega at a fixed slip
 
-    def _loops(self, nu=None) -> np.ndarray:
+    def _loops(self) -> np.ndarray:
         """The loop at each point and line (S, nodes, 16, 16); one point at the model's own
         operating point reads the model's kept loop matrix."""
-        model, nu = self.model, self.nu if nu is None else nu
+        model, nu = self.model, self.nu
         if len(self.omega) == 1 and self.omega[0] == model.omega and self.slip_hz[0] == model.slip_hz:
             return model.loop_matrix(nu[0])[None]
         return model.kept(("loops", nu.tobytes(), self.omega.tobytes(), self.slip_hz.tobytes()),
@@ -110,11 +110,8 @@ class SteadyStates:
         """(state-space input vectors (S, nodes, 16), reading feedthrough (S, nodes, 4)) at each node."""
         model, theta0 = self.model, self.theta0
         S, N = self.nu.shape
-        inputs = np.zeros((S, N, NS), complex)
+        inputs = self._placed(self._spin_forces())
         readings = np.zeros((S, N, 4), complex)
-        for up, down, b in self._spin_forces():
-            inputs[:, up] += b
-            inputs[:, down] += np.conj(b)
         added = model.declared(ReadingAtOrder)
         for t in added:
             c = np.asarray(t.R) * np.exp(1j * t.order * theta0) / 2
@@ -126,11 +123,16 @@ class SteadyStates:
 
     def _spin_input_rates(self) -> np.ndarray:
         """d/dt of the spin forces' inputs on a ramp (S, nodes, 16)."""
-        rates = np.zeros(self.nu.shape + (NS,), complex)
-        for up, down, b in self._spin_forces(rate=True):
-            rates[:, up] += b
-            rates[:, down] += np.conj(b)
-        return rates
+        return self._placed(self._spin_forces(rate=True))
+
+    def _placed(self, forces) -> np.ndarray:
+        """The state-space inputs (S, nodes, 16) of ``_spin_forces``: each at its +k line and,
+        conjugated, at its -k line (the force is real)."""
+        out = np.zeros(self.nu.shape + (NS,), complex)
+        for up, down, b in forces:
+            out[:, up] += b
+            out[:, down] += np.conj(b)
+        return out
 
     def _sweep_lag(self, X0: np.ndarray, input_rates: np.ndarray) -> np.ndarray:
         """The first-order lag of the direct response behind a ramp (see the class):
@@ -165,9 +167,9 @@ class SteadyStates:
 
     def _pull_response(self):
         """(states per unit force (F_x, F_y) at each pull's station (S, nodes, 16, 2 pulls),
-        the pull stations' output rows (2 pulls, 16), P_up (S, 2 pulls, 2 pulls), and per
-        chain of lines of one order k (the turning part couples (k, m) to (k, m +- 1) only)
-        its nodes and the inverse of its system I - H P), kept with the model's matrices:
+        the pull stations' output rows (2 pulls, 16), P_up (S, 2 pulls, 2 pulls), and for
+        each chain of lines of one order k (``chains``: the turning part couples (k, m) to
+        (k, m +- 1) only) the inverse of its system I - H P), kept with the model's matrices:
         a model that differs only in its inputs (a balance state, a runout) reuses them.
 
         Turning part: F = P_up d e^{2 j Omega t} + P_down d e^{-2 j Omega t} on the
@@ -189,7 +191,7 @@ class SteadyStates:
                     c0 = t.k_c / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
                     P_up[s, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
             H = C_pulls @ X_force                    # (S, nodes, 2 pulls, 2 pulls)
-            out = [X_force, C_pulls, P_up]
+            inverses = []
             for chain in self.chains():
                 n = len(chain)
                 system = np.zeros((S, n, npf, n, npf), complex)
@@ -198,8 +200,8 @@ class SteadyStates:
                 lower, upper = np.arange(n - 1), np.arange(1, n)
                 system[:, upper, :, lower, :] -= np.swapaxes(Hc[:, 1:] @ P_up[:, None], 0, 1)   # d of m - 1
                 system[:, lower, :, upper, :] -= np.swapaxes(Hc[:, :-1] @ np.conj(P_up)[:, None], 0, 1)
-                out += [chain, np.linalg.inv(system.reshape(S, n * npf, n * npf))]
-            return tuple(out)
+                inverses.append(np.linalg.inv(system.reshape(S, n * npf, n * npf)))
+            return (X_force, C_pulls, P_up, *inverses)
 
         return model.kept(("pull response", self.nu.tobytes(), self.slip_hz.tobytes(), self.theta0), compute)
 
@@ -211,12 +213,12 @@ class SteadyStates:
     def _pull_coupling(self, X_direct) -> np.ndarray:
         """The states the turning part of the pulls adds at each point and node (S, nodes, 16)
         (``_pull_response``)."""
-        X_force, C_pulls, P_up, *chains = self._pull_response()
+        X_force, C_pulls, P_up, *inverses = self._pull_response()
         S, N = self.nu.shape
         npf = C_pulls.shape[0]
         d_direct = X_direct @ C_pulls.T                     # (S, nodes, 2 pulls)
         force = np.zeros((S, N, npf), complex)              # the turning pull force at each node
-        for chain, inverse in zip(chains[0::2], chains[1::2]):
+        for chain, inverse in zip(self.chains(), inverses):
             n = len(chain)
             d = (inverse @ d_direct[:, chain].reshape(S, n * npf, 1)).reshape(S, n, npf)
             force[:, chain[1:]] += d[:, :-1] @ np.swapaxes(P_up, 1, 2)       # from m - 1 through P_up

@@ -42,6 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from twin.core import memo
 from twin.effects.base import axes_params
 from twin.effects.linear_terms import (GainFactors, PullFactor, ReadingAtOrder, SpinForce, Stiffness, Suspension,
                                       TurningPull)
@@ -129,7 +130,7 @@ class LinearModel:
         for t in self.pulls:               # the pull's isotropic part, F = k_c d / 2
             self._add_force_gradient(t.z, cplx_matrix(t.k_c / 2))
         self._build()
-        self._loops: dict = {}            # results of the matrices (kept)
+        self._kept: dict = {}             # results of the matrices (kept)
 
     def declared(self, kind: type) -> list:
         """The effects' terms of one type, in the effects' order."""
@@ -231,14 +232,13 @@ class LinearModel:
         """A result of this model's matrices, ``compute()`` the first time, then kept (the
         last LOOPS_KEPT) for this model and the models that share its matrices
         (``with_inputs``): arrays made read-only, for a caller must not change them."""
-        if key not in self._loops:
-            if len(self._loops) >= LOOPS_KEPT:
-                self._loops.pop(next(iter(self._loops)))
+        def read_only():
             value = compute()
             for array in (value if isinstance(value, tuple) else (value,)):
                 array.setflags(write=False)
-            self._loops[key] = value
-        return self._loops[key]
+            return value
+
+        return memo.kept(self._kept, key, read_only, LOOPS_KEPT)
 
     def _loop_matrix(self, nu: np.ndarray) -> np.ndarray:
         return self.loop_matrices(nu[None], np.zeros((1, NS, NS)))[0]
@@ -275,6 +275,12 @@ class LinearModel:
         nu = np.asarray(nu)
         rest = (self._A_rest if self.sampled else self.A)[None] + changes
         out = -np.repeat(rest[:, None], nu.shape[1], axis=1).astype(complex)
+        return self._add_frequency_terms(out, nu)
+
+    def _add_frequency_terms(self, out: np.ndarray, nu) -> np.ndarray:
+        """``out`` (..., 16, 16) plus the loop's terms in the frequency nu (...): j nu on the
+        diagonal for the continuous law; for a digital controller j nu on the rotor's rows,
+        Tustin's s_T on the controller's and the hold on the current's share of A."""
         diagonal = np.arange(NS)
         if not self.sampled:
             out[..., diagonal, diagonal] += 1j * nu[..., None]
@@ -296,12 +302,7 @@ class LinearModel:
         eps = 1e-6 * max(float(np.max(np.abs(nu), initial=0.0)), 1.0)
 
         def moving(v):      # the terms of the loop that depend on nu
-            s_T, hold = self._tustin_and_hold(v)
-            out = -hold[..., None, None] * self._A_current
-            diagonal = np.arange(NS)
-            out[..., diagonal[:8], diagonal[:8]] += 1j * v[..., None]
-            out[..., diagonal[8:], diagonal[8:]] += s_T[..., None]
-            return out
+            return self._add_frequency_terms(np.zeros(v.shape + (NS, NS), complex), v)
 
         return (moving(nu + eps) - moving(nu - eps)) / (2 * eps)
 
