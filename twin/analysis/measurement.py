@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twin.analysis.quantiles import f_isf
 from twin.core.errors import MeasurementError, UsageError
 from twin.core.files import atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
 from twin.core.result import DISPLACEMENTS, Result
@@ -660,14 +661,12 @@ def wanders(r_time: np.ndarray) -> bool:
     at WANDER_P). Jitter independent from pulse to pulse, of any size, scatters the block
     means only by its own scatter over the block; a wander slow against the revolutions
     moves them together. Too few blocks to tell: the variance test alone decides."""
-    from scipy.stats import f as f_dist
-
     nb = len(r_time) // JITTER_BLOCK
     if nb < 3:
         return True
     blocks, within = _scatter_within_blocks(r_time)
     between = JITTER_BLOCK * float(np.var(blocks.mean(axis=1), ddof=1))
-    return between > f_dist.isf(WANDER_P, nb - 1, nb * (JITTER_BLOCK - 1)) * max(within, 1e-300)
+    return between > f_isf(WANDER_P, nb - 1, nb * (JITTER_BLOCK - 1)) * max(within, 1e-300)
 
 
 def _scatter_within_blocks(r_time: np.ndarray) -> tuple[np.ndarray, float]:

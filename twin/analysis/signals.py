@@ -10,8 +10,12 @@
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
+
+from twin.analysis.quantiles import chi2_isf, chi2_ppf
+from twin.analysis.welch import welch
 
 CHANNELS = ("x1", "y1", "x2", "y2")
 
@@ -67,21 +71,33 @@ ABOVE_ORDERS = 0.02           # the noise floor reads the spectrum above this fr
 
 def median_level(signals: np.ndarray, fs: float, nper: int) -> np.ndarray:
     """Median over the bins above the rotor's orders of a median-averaged Welch spectrum."""
-    from scipy.signal import welch
-
-    f, p = welch(signals, fs=fs, nperseg=nper, average="median", axis=-1)
+    f, p = welch(signals, fs, nper, average="median")
     return np.median(p[..., f > ABOVE_ORDERS * fs], axis=-1)
 
 
+BIAS_SAMPLES = 2 ** 20        # white-noise samples median_bias averages over (at least),
+BIAS_REPEATS = 16             # in at most this many records
+
+
 @functools.lru_cache(maxsize=64)
-def median_bias(n_samples: int, nper: int, repeats: int = 16) -> float:
+def median_bias(n_samples: int, nper: int) -> float:
     """Mean of ``median_level`` over unit white noise of n_samples (fs = 2, so a unit
     variance is a unit density): the bias of the median as an estimate of the level.
     Deterministic (a fixed seed); records longer than 64 segments are measured on 64
-    (the bias there is within 0.3% of 1 and changes by less than 0.1%)."""
+    (the bias there is within 0.7% of 1 and changes by less than 0.1%). Averaged over
+    enough records of that length to hold BIAS_SAMPLES (at most BIAS_REPEATS): its
+    scatter is then 0.3% at 20 000 samples and 0.2% at 64 segments of 4096 (over seeds),
+    a tenth of a per cent or less of the noise RMS."""
+    return float(np.mean(median_level(unit_white(n_samples, nper, 20261216), 2.0, nper)))
+
+
+def unit_white(n_samples: int, nper: int, seed: int) -> np.ndarray:
+    """Unit white noise (repeats, n) that a bias is measured on: records of n_samples, or
+    of 64 segments of nper when longer; as many as hold BIAS_SAMPLES (at most BIAS_REPEATS)."""
     n = int(min(n_samples, 64 * nper))
-    white = np.random.default_rng(20261216).normal(size=(repeats, n))
-    return float(np.mean(median_level(white, 2.0, nper)))
+    repeats = int(min(BIAS_REPEATS, max(1, math.ceil(BIAS_SAMPLES / n))))
+    return np.random.default_rng(seed).normal(size=(repeats, n))
+
 
 
 def one_x(x: np.ndarray, theta: np.ndarray) -> complex:
@@ -317,11 +333,9 @@ def local_noise_rms(residual: np.ndarray, fs: float, freqs_hz) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def local_median_bias(n_samples: int, nper: int, repeats: int = 16) -> float:
+def local_median_bias(n_samples: int, nper: int) -> float:
     """The running median's mean level on unit white noise (fs = 2): its bias."""
-    n = int(min(n_samples, 64 * nper))
-    white = np.random.default_rng(20261217).normal(size=(repeats, n))
-    _, smooth = running_median_spectrum(white, 2.0, nper)
+    _, smooth = running_median_spectrum(unit_white(n_samples, nper, 20261217), 2.0, nper)
     return float(np.mean(smooth[:, LOCAL_BINS:-LOCAL_BINS]))
 
 
@@ -329,9 +343,8 @@ def running_median_spectrum(signals: np.ndarray, fs: float, nper: int) -> tuple[
     """(f Hz, density m^2/Hz): a median-averaged Blackman-Harris Welch spectrum, smoothed by a
     running median over 2 LOCAL_BINS + 1 bins."""
     from scipy.ndimage import median_filter
-    from scipy.signal import welch
 
-    f, p = welch(signals, fs=fs, window="blackmanharris", nperseg=nper, average="median", axis=-1)
+    f, p = welch(signals, fs, nper, window_name="blackmanharris", average="median")
     return f, median_filter(p, size=(1, 2 * LOCAL_BINS + 1), mode="nearest")
 
 
@@ -362,17 +375,14 @@ def whiteness(residual: np.ndarray, fs: float) -> tuple[bool, str]:
     left) and no band of WHITE_BANDS whose mean lies outside its own, narrower band
     (colour is left). The level is the noise floor's (median, bias-corrected). Returns
     (white, what is left in words)."""
-    from scipy.signal import welch
-    from scipy.stats import chi2
-
     n = residual.shape[-1]
     nper = int(min(WELCH_SEGMENT, 2 ** int(np.log2(max(n // 8, 64)))))
-    f, p = welch(residual, fs=fs, nperseg=nper, noverlap=0, axis=-1)
+    f, p = welch(residual, fs, nper, noverlap=0)
     k = max(n // nper, 1)
     level = noise_floor(residual, fs)[:, None] ** 2 * 2 / fs
     ratio = p[:, 1:] / np.maximum(level, 1e-300)          # each bin chi2(2K)/(2K) if white
     f = f[1:]
-    top = chi2.isf(WHITE_P / ratio.size, 2 * k) / (2 * k)
+    top = chi2_isf(WHITE_P / ratio.size, 2 * k) / (2 * k)
     if np.any(ratio > top):
         c, i = np.unravel_index(np.argmax(ratio), ratio.shape)
         return False, (f"a line at {line_frequency(residual[c], fs, f[i], fs / nper):.3f} Hz ({CHANNELS[c]}, "
@@ -381,7 +391,7 @@ def whiteness(residual: np.ndarray, fs: float) -> tuple[bool, str]:
     bands = np.column_stack([ratio[:, a:b].mean(axis=1) for a, b in zip(edges[:-1], edges[1:])])
     bands = bands / np.median(bands, axis=1, keepdims=True)
     dof = k * np.diff(edges)        # half of 2K per bin: neighbouring Hann bins are correlated
-    lo, hi = chi2.ppf(WHITE_P / (2 * bands.size), dof) / dof, chi2.isf(WHITE_P / (2 * bands.size), dof) / dof
+    lo, hi = chi2_ppf(WHITE_P / (2 * bands.size), dof) / dof, chi2_isf(WHITE_P / (2 * bands.size), dof) / dof
     outside = (bands > hi) | (bands < lo)
     if np.any(outside):
         c, j = np.unravel_index(np.argmax(np.abs(np.log(bands)) * outside), bands.shape)

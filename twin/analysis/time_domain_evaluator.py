@@ -137,6 +137,11 @@ class TimeDomainEvaluator(Evaluator):
         if len(x):
             self.shift = (float(x[0]), float(x[1]))
 
+    def start_at(self, alignment: dict) -> None:
+        """Align to ``alignment`` (another evaluator's, in physical units) within the bounds."""
+        x = [alignment["angle_shift_rad"], alignment["omega_shift_rad_s"]]
+        self.set_shift([float(np.clip(v / b, -1.0, 1.0)) if b > 0 else 0.0 for v, b in zip(x, self._bounds)])
+
     def shift_values(self) -> tuple[float, float]:
         """The present shifts in physical units: (angle at mid-record rad, omega rad/s)."""
         return self.shift[0] * self._bounds[0], self.shift[1] * self._bounds[1]

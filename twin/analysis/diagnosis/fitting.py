@@ -25,6 +25,12 @@ from twin.effects import ALWAYS_ON, lookup
 RCOND = 1e-10
 SHIFT_STEP = 0.3          # initial simplex step of an alignment shift (units of its bound)
 RESTARTS = 2              # fresh simplices from where a refinement stopped, at most
+#: a refinement stops when its simplex's squared errors agree to this share of the noise
+#: variance: a change of the chi-square statistic (twin.analysis.diagnosis.judging) no
+#: judgement can feel; the parameters are then known to a fraction of their own scatter
+TOLERANCE = 0.01
+DIFFERENCE_STEP = 1e-3    # finite-difference step of a searched value, as a share of its simplex step
+DAMPING = 1e-3            # Levenberg-Marquardt's first damping, relative to the normal equations' diagonal
 
 Variable = tuple[str, str]    # (effect, parameter)
 
@@ -200,13 +206,19 @@ def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> n
     best_x, best_f = np.array(scored[0][1]), scored[0][0]
     steps, lo, hi = space.bounds(n_shift)
     evaluator = objective.evaluator
+    tolerance = TOLERANCE * objective.problem.noise_seen_by(evaluator).noise_var
     for f0, x0 in scored[:evaluator.refine_starts]:
-        x, f = refine(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials)
+        if evaluator.fast and not n_shift:
+            x, f = descend(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance)
+            if f < best_f:
+                best_x, best_f = x, f
+            continue
+        x, f = refine(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance)
         # a simplex can collapse on a face of the box (a shift at its bound) short of the
         # optimum: where it stopped on a face, restarted from there with a fresh simplex,
         # until it stays
         for _ in range(RESTARTS if on_a_face(x, lo, hi) else 0):
-            x_again, f_again = refine(objective, x, f, steps, lo, hi, evaluator.max_trials)
+            x_again, f_again = refine(objective, x, f, steps, lo, hi, evaluator.max_trials, tolerance)
             improved = f_again < f * (1 - 1e-9)
             x, f = (x_again, f_again) if f_again < f else (x, f)
             if not improved:
@@ -222,7 +234,8 @@ def on_a_face(x, lo, hi) -> bool:
     return bool(np.any((x - lo <= 1e-6 * span) | (hi - x <= 1e-6 * span)))
 
 
-def refine(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int) -> tuple[np.ndarray, float]:
+def refine(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int,
+           tolerance: float) -> tuple[np.ndarray, float]:
     """A bounded simplex (Nelder-Mead) from x0, its first steps ``steps`` pointed into the
     box: (the best point, its squared error)."""
     from scipy.optimize import minimize
@@ -230,10 +243,88 @@ def refine(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_t
     step = np.where(x0 + steps <= hi, steps, -steps)
     simplex = np.clip(np.vstack([x0] + [x0 + np.eye(len(x0))[i] * step[i] for i in range(len(x0))]), lo, hi)
     r = minimize(lambda x: objective(x)[0], x0, method="Nelder-Mead", bounds=list(zip(lo, hi)),
-                 options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-9 * max(f0, 1e-30),
+                 options={"initial_simplex": simplex, "xatol": np.inf, "fatol": tolerance,
                           "maxfev": max_trials})
     x = np.clip(r.x, lo, hi)
     return (x, float(r.fun)) if r.fun < f0 else (x0, f0)
+
+
+def descend(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int,
+            tolerance: float) -> tuple[np.ndarray, float]:
+    """Levenberg-Marquardt from x0 over the searched values, for a fast evaluator without
+    searched shifts: (the best point, its squared error).
+
+    The model's lines are nearly linear in its parameters near the optimum, so Gauss-Newton
+    steps on the evaluator's normal equations (those of the linear amplitudes, here with
+    the searched values as further unknowns, by differences of DIFFERENCE_STEP of each
+    one's simplex step) converge in a few: each costs the normal equations' models and one
+    trial, where a simplex needs hundreds. The linear amplitudes are solved at each trial
+    as before, so a step's amplitudes part is only its direction's. Damped (H + lambda
+    diag H) and bounded (a value at a bound that the step pushes out is held); stops when
+    a step gains less than ``tolerance``, or after ``max_trials`` models."""
+    space, evaluator = objective.space, objective.evaluator
+    n_searched = len(x0)
+    differences = DIFFERENCE_STEP * np.asarray(steps, float)
+    x, f = np.clip(x0, lo, hi), f0
+    f, amplitudes = objective(x)
+    damping, used = DAMPING, 1
+    while used < max_trials:
+        H, g = descent_equations(objective, x, amplitudes, differences)
+        used += len(g) + 1
+        moved = False
+        while damping < 1e12 and used < max_trials:
+            u = damped_step(H, g, damping, x, lo, hi, n_searched)
+            x_new = np.clip(x + differences * u[:n_searched], lo, hi)
+            f_new, amplitudes_new = objective(x_new)
+            used += 1
+            if f_new < f:
+                gain, moved = f - f_new, True
+                x, f, amplitudes = x_new, f_new, amplitudes_new
+                damping = max(damping / 3, 1e-9)
+                break
+            damping *= 4
+        if not moved or gain < tolerance:
+            break
+    return x, f
+
+
+def descent_equations(objective: Objective, x: np.ndarray, amplitudes, differences) -> tuple[np.ndarray, np.ndarray]:
+    """The normal equations at x in (the searched values in units of ``differences``, the
+    linear amplitudes' Re and Im in units of their steps)."""
+    space, problem = objective.space, objective.problem
+    n_searched = len(x)
+    scale = np.repeat(space.steps, 2)
+    base = np.zeros(len(space.linear), complex) if amplitudes is None else np.asarray(amplitudes, complex)
+
+    def model(u):
+        params = space.params(objective.searched(x + differences * u[:n_searched]))
+        change = scale * u[n_searched:]
+        return problem.machine_with(space.with_amplitudes(params, base + change[0::2] + 1j * change[1::2]))
+
+    equations = objective.evaluator.normal_equations(model, objective.names, n_searched + 2 * len(space.linear), 1.0)
+    if equations is None:
+        return np.zeros((n_searched, n_searched)), np.zeros(n_searched)
+    return equations
+
+
+def damped_step(H, g, damping: float, x, lo, hi, n_searched: int) -> np.ndarray:
+    """The Levenberg-Marquardt step (H + damping diag H) u = g, equilibrated; a searched
+    value at a bound that the step would push out of the box is held there."""
+    d = np.sqrt(np.abs(np.diag(H)))
+    d = np.where(d > 0, d, 1.0)
+    A = H / np.outer(d, d)
+    A = A + damping * np.diag(np.diag(A))
+    free = np.ones(len(g), bool)
+    for _ in range(n_searched + 1):
+        u = np.zeros(len(g))
+        u[free] = np.linalg.lstsq(A[np.ix_(free, free)], (g / d)[free], rcond=RCOND)[0]
+        u = u / d
+        out = np.zeros(len(g), bool)
+        out[:n_searched] = ((x <= lo) & (u[:n_searched] < 0)) | ((x >= hi) & (u[:n_searched] > 0))
+        if not np.any(out & free):
+            return u
+        free &= ~out
+    return u
 
 
 def linear_solve(problem: Problem, evaluator: Evaluator, names, params, space: FitSpace):

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, replace
 
 from twin.analysis.diagnosis.problem import NoiseStatistics
+from twin.analysis.quantiles import chi2_isf
 
 P_FALSE = 1e-6
 MATERIAL = 0.25
@@ -30,11 +31,10 @@ class Judgement:
 def judge(noise: NoiseStatistics, base_sse: float, sse: float, n_params: int) -> Judgement:
     """Significance and rank of a fit of ``n_params`` parameters that takes the squared
     error from ``base_sse`` to ``sse``, against the noise of the stretch it was fitted on."""
-    from scipy.stats import chi2
     drop = base_sse - sse
     stat = drop / noise.noise_var
     n = 4 * noise.n_samples
-    return Judgement(significant=bool(stat > chi2.isf(P_FALSE, n_params) and drop > MATERIAL * noise.noise_sse),
+    return Judgement(significant=bool(stat > chi2_isf(P_FALSE, n_params) and drop > MATERIAL * noise.noise_sse),
                      score=(-stat + n_params * math.log(n)) / n)
 
 

@@ -104,12 +104,15 @@ def untested(skipped, verdict: list[str]) -> list[str]:
 
 def checked_by_runs(problem, machine, names) -> float | None:
     """The final model's NRMSE by MuJoCo runs over the records fitted on quasi-steady
-    windows (ramps), each aligned by runs; None when none was."""
+    windows (ramps); None when none was. Each is one run from the windows' alignment,
+    whose squared error is already the best over the alignment near it (the run's
+    signals linearised in the shifts, TimeDomainEvaluator.sse): the windows leave the
+    angle within a small share of the keyphasor's bounds."""
     sse, power = 0.0, 0.0
     for part in problem.parts:
         runs = part.evaluators.check_by_runs()
         if runs is not None:
-            runs.align(machine, names)
+            runs.start_at(part.evaluator(names).alignment())
             sse += float(np.sum(runs.sse(machine, names)))
             power += runs.measured_power
     return math.sqrt(max(sse, 0.0) / power) if power else None

@@ -19,6 +19,7 @@ import numpy as np
 from twin.analysis.diagnosis.evidence import speeds_held
 from twin.analysis.diagnosis.fitting import FitSpace, complex_value, fit_variables
 from twin.analysis.diagnosis.judging import P_FALSE, contained
+from twin.analysis.quantiles import chi2_isf
 from twin.effects import lookup
 
 SHARE = 0.15          # a quantity takes part in a weak direction holding this share of it (squared)
@@ -29,8 +30,6 @@ SHIFT_STEP = 0.05       # finite-difference step of an alignment shift, in units
 def inseparable(problem, verdict: list[str], chosen: dict[str, dict], shift, first_round) -> list[str]:
     """Notes naming the parameter combinations the records cannot separate (empty when
     every direction is seen, or when the fit runs by MuJoCo: a Jacobian would cost runs)."""
-    from scipy.stats import chi2
-
     best = next((c for c in first_round if verdict and c.effect == verdict[0]), None)
     if best is None:
         return []
@@ -50,7 +49,7 @@ def inseparable(problem, verdict: list[str], chosen: dict[str, dict], shift, fir
     H = coordinates.curvature(problem, evaluator, names, noise.noise_var)
     if H is None:
         return []
-    groups = weak_groups(H, coordinates.quantities, chi2.isf(P_FALSE, 1) * noise.noise_var)
+    groups = weak_groups(H, coordinates.quantities, chi2_isf(P_FALSE, 1) * noise.noise_var)
     where, _ = speeds_held(problem)
     one_speed = where.startswith("at one speed")
     advice = ("add a record at another speed" if one_speed
@@ -63,13 +62,11 @@ def equal_rivals(problem, verdict: list[str], first_round) -> list:
     its first effect did in that round: a squared error within the significance gate of
     its (the chi-square quantile of its parameter count at P_FALSE, in noise variances),
     leaving out those that nest with the verdict."""
-    from scipy.stats import chi2
-
     best = next((c for c in first_round if verdict and c.effect == verdict[0]), None)
     if best is None:
         return []
     noise = problem.noise_seen_by(problem.evaluator(best.fit.names))
-    equal = chi2.isf(P_FALSE, max(best.fit.n_params, 1)) * noise.noise_var
+    equal = chi2_isf(P_FALSE, max(best.fit.n_params, 1)) * noise.noise_var
     return [c for c in first_round if c.effect not in verdict and c.fit.sse <= best.fit.sse + equal
             and not nests(c.effect, verdict)]
 

@@ -1,0 +1,23 @@
+"""Quantiles of the chi-square and F distributions, from scipy.special (scipy.stats
+costs half a second to import, for three functions); element-wise over arrays."""
+from __future__ import annotations
+
+
+def chi2_isf(p, dof):
+    """x with P(chi-square(dof) > x) = p."""
+    from scipy.special import gammainccinv
+    return 2 * gammainccinv(0.5 * dof, p)
+
+
+def chi2_ppf(p, dof):
+    """x with P(chi-square(dof) < x) = p."""
+    from scipy.special import gammaincinv
+    return 2 * gammaincinv(0.5 * dof, p)
+
+
+def f_isf(p, dfn, dfd):
+    """x with P(F(dfn, dfd) > x) = p: from the regularised incomplete beta function, F =
+    (dfd / dfn) b / (1 - b) with b the Beta(dfn/2, dfd/2) quantile at 1 - p."""
+    from scipy.special import betainccinv
+    b = betainccinv(0.5 * dfn, 0.5 * dfd, p)
+    return dfd / dfn * b / (1 - b)

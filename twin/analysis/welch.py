@@ -1,0 +1,49 @@
+"""Welch's power spectral density, as scipy.signal.welch computes it (one-sided density,
+each segment's mean removed, mean or median average), without importing scipy.signal:
+its import costs half a second that a diagnosis would spend on three spectra.
+
+P(f) = 2 |sum_n w_n x_n e^{-j 2 pi f n / fs}|^2 / (fs sum_n w_n^2) per segment (not
+doubled at 0 Hz and at Nyquist), segments of ``nperseg`` samples ``nperseg - noverlap``
+apart; a median average is divided by the median's bias for chi-square with two degrees
+of freedom (scipy's ``_median_bias``, Welch 1967; Allen et al. 2012 for the median)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def window(name: str, n: int) -> np.ndarray:
+    """The periodic (DFT-even) ``hann`` or ``blackmanharris`` window of n samples."""
+    phase = 2 * np.pi * np.arange(n) / n
+    if name == "hann":
+        return 0.5 - 0.5 * np.cos(phase)
+    if name == "blackmanharris":
+        return 0.35875 - 0.48829 * np.cos(phase) + 0.14128 * np.cos(2 * phase) - 0.01168 * np.cos(3 * phase)
+    raise ValueError(f"unknown window {name!r}: hann or blackmanharris")
+
+
+def median_bias(n_segments: int) -> float:
+    """The median of n chi-square(2) values over their mean (their median-averaged level's bias)."""
+    even = 2 * np.arange(1.0, (n_segments - 1) // 2 + 1)
+    return float(1 + np.sum(1.0 / (even + 1) - 1.0 / even))
+
+
+def welch(x: np.ndarray, fs: float, nperseg: int, window_name: str = "hann", noverlap: int | None = None,
+          average: str = "mean") -> tuple[np.ndarray, np.ndarray]:
+    """(f Hz, density (..., bins) in x's unit^2/Hz) along the last axis of ``x``."""
+    x = np.asarray(x, float)
+    n = x.shape[-1]
+    nperseg = int(min(nperseg, n))
+    noverlap = nperseg // 2 if noverlap is None else int(noverlap)
+    step = nperseg - noverlap
+    count = (n - noverlap) // step
+    starts = step * np.arange(count)
+    segments = x[..., starts[:, None] + np.arange(nperseg)]          # (..., count, nperseg)
+    segments = segments - segments.mean(axis=-1, keepdims=True)
+    w = window(window_name, nperseg)
+    spectra = np.abs(np.fft.rfft(segments * w, axis=-1)) ** 2 / (fs * np.sum(w * w))
+    spectra[..., 1:(nperseg + 1) // 2] *= 2                          # one-sided: all but 0 Hz and Nyquist
+    if average == "median":
+        level = np.median(spectra, axis=-2) / median_bias(count)
+    else:
+        level = spectra.mean(axis=-2)
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), level
