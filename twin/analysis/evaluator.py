@@ -155,11 +155,18 @@ class Evaluator(ABC):
     def alignment(self) -> dict | None:
         """The present alignment in physical units, or None when the model needs none."""
 
+    def turning_shifts(self) -> tuple[int, ...]:
+        """The shifts (indices into ``shift``) that only turn the model's lines, line
+        (k, m) by e^{j (k + 2 m) dtheta} (the rotor angle at mid-record): ``normal_equations``
+        can hold them as unknowns. None by default."""
+        return ()
+
     # linear parameters ---------------------------------------------------------------
     @abstractmethod
     def normal_equations(self, model: Callable[[np.ndarray], object], names, n: int,
-                         step: float) -> tuple[np.ndarray, np.ndarray] | None:
+                         step: float, turning: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
         """Normal equations H x = g of the least squares in ``n`` real parameters x that the
         model is linear in: ``model(x)`` is the machine at x, ``model(0)`` the one without
-        them; the model's derivatives by differences of ``step``. None when the model at
-        x = 0 cannot run."""
+        them; the model's derivatives by differences of ``step``. With ``turning``, the
+        turning shifts (``turning_shifts``, units of their bounds) follow as unknowns, their
+        columns exact. None when the model at x = 0 cannot run."""

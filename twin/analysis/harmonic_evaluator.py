@@ -401,9 +401,14 @@ class HarmonicEvaluator(Evaluator):
     def lines(self, machine, names) -> tuple[np.ndarray, np.ndarray]:
         return self.nu / (2 * np.pi), self.coefficients(self.steady_state(machine, names))
 
-    def normal_equations(self, model, names, n, step):
+    def turning_shifts(self) -> tuple[int, ...]:
+        return (0,) if self.shift_bounds()[0] > 0 else ()
+
+    def normal_equations(self, model, names, n, step, turning: bool = False):
         """From the line coefficients: with Y = Y0 + sum x_i D_i, SSE(x) = |m|^2 - 2 Re(B^H Y)
-        + Y^H G Y, so H_ij = Re(D_i^H G D_j) and g_i = Re(D_i^H (B - G Y0))."""
+        + Y^H G Y, so H_ij = Re(D_i^H G D_j) and g_i = Re(D_i^H (B - G Y0)). The angle shift's
+        column (``turning``): line n of a steady state at theta0 is that at 0 times
+        e^{j o_n theta0}, so d Y / d x = j o Y0 dtheta_max."""
         zero = np.zeros(n)
         Y0 = self.coefficients(self.steady_state(model(zero), names))
         cols = []
@@ -411,6 +416,8 @@ class HarmonicEvaluator(Evaluator):
             x = zero.copy()
             x[k] = step
             cols.append((self.coefficients(self.steady_state(model(x), names)) - Y0) / step)
+        if turning and self.turning_shifts():
+            cols.append(1j * self.order[:, None] * Y0 * self.shift_bounds()[0])
         D = np.array(cols)                                  # (n, nodes, 4)
         H = np.real(np.einsum("inc,jnc->ij", np.conj(D), self.G @ D))
         g = np.real(np.einsum("inc,nc->i", np.conj(D), self.B - self.G @ Y0))

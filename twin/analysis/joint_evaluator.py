@@ -80,12 +80,24 @@ class JointEvaluator(Evaluator):
         return {"records": [m.alignment() for m in self.members]}
 
     # linear parameters: the normal equations add ---------------------------------------
-    def normal_equations(self, model, names, n, step):
-        H, g = np.zeros((n, n)), np.zeros(n)
+    def turning_shifts(self) -> tuple[int, ...]:
+        out, at = [], 0
+        for m in self.members:
+            out += [at + i for i in m.turning_shifts()]
+            at += m.n_shift
+        return tuple(out)
+
+    def normal_equations(self, model, names, n, step, turning: bool = False):
+        """The members' added; each member's own turning shifts after the n shared unknowns."""
+        n_turning = len(self.turning_shifts()) if turning else 0
+        H, g = np.zeros((n + n_turning, n + n_turning)), np.zeros(n + n_turning)
+        at = n
         for w, m in zip(self.weights(), self.members):
-            equations = m.normal_equations(model, names, n, step)
+            equations = m.normal_equations(model, names, n, step, turning)
             if equations is None:
                 return None
-            H += w * equations[0]
-            g += w * equations[1]
+            own = np.r_[np.arange(n), at + np.arange(len(equations[1]) - n)]   # its unknowns in the joint ones
+            H[np.ix_(own, own)] += w * equations[0]
+            g[own] += w * equations[1]
+            at += len(equations[1]) - n
         return H, g

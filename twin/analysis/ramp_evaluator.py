@@ -392,7 +392,7 @@ class RampEvaluator(Evaluator):
         return self.alignment()
 
     # linear parameters -----------------------------------------------------------------
-    def normal_equations(self, model, names, n, step):
+    def normal_equations(self, model, names, n, step, turning: bool = False):
         """As the harmonic evaluator's, on the anchors' coefficients and the gathered terms."""
         zero = np.zeros(n)
         Y0 = self.anchor_coefficients(model(zero), names)

@@ -232,7 +232,7 @@ class TimeDomainEvaluator(Evaluator):
         return (out[0], out[1]), r
 
     # linear parameters ---------------------------------------------------------------
-    def normal_equations(self, model, names, n, step):
+    def normal_equations(self, model, names, n, step, turning: bool = False):
         """From the signals: the columns D_i = d y / d x_i by runs, each channel de-meaned;
         H_ij = sum D_i D_j, g_i = sum D_i (m - y0), over the kept samples."""
         zero = np.zeros(n)

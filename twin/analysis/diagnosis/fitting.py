@@ -5,8 +5,12 @@ The variables split in two. Complex amplitudes that the model is linear in (an e
 ``complex_pairs``: (a, psi) with psi an angle is c = a e^{j psi}, a runout's; (x, y) with
 neither an angle is c = x + j y, the unbalance's) are solved by least squares at every
 trial; the others are searched: every combination of their starting grids is scored, and
-the best few are refined by a bounded simplex (Nelder-Mead), together with the
-evaluator's alignment shifts.
+the best few are refined, together with the evaluator's alignment shifts. On the fast
+paths (harmonic, ramp windows) by Levenberg-Marquardt on the evaluator's normal
+equations, the shifts that only turn the lines among the unknowns and the others (a drift
+of omega) by a simplex in turn (``descend_and_align``); by MuJoCo runs by a bounded
+simplex (Nelder-Mead, ``refine``). Either stops when its squared errors agree to
+TOLERANCE of the noise variance.
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ RESTARTS = 2              # fresh simplices from where a refinement stopped, at 
 TOLERANCE = 0.01
 DIFFERENCE_STEP = 1e-3    # finite-difference step of a searched value, as a share of its simplex step
 DAMPING = 1e-3            # Levenberg-Marquardt's first damping, relative to the normal equations' diagonal
+ALTERNATIONS = 4          # rounds of descent and alignment, at most (a harmonic fit's shifts)
 
 Variable = tuple[str, str]    # (effect, parameter)
 
@@ -208,8 +213,8 @@ def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> n
     evaluator = objective.evaluator
     tolerance = TOLERANCE * objective.problem.noise_seen_by(evaluator).noise_var
     for f0, x0 in scored[:evaluator.refine_starts]:
-        if evaluator.fast and not n_shift:
-            x, f = descend(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance)
+        if evaluator.fast:
+            x, f = descend_and_align(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance)
             if f < best_f:
                 best_x, best_f = x, f
             continue
@@ -234,10 +239,10 @@ def on_a_face(x, lo, hi) -> bool:
     return bool(np.any((x - lo <= 1e-6 * span) | (hi - x <= 1e-6 * span)))
 
 
-def refine(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int,
+def refine(objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int,
            tolerance: float) -> tuple[np.ndarray, float]:
     """A bounded simplex (Nelder-Mead) from x0, its first steps ``steps`` pointed into the
-    box: (the best point, its squared error)."""
+    box, on ``objective(x) -> (sse, ...)``: (the best point, its squared error)."""
     from scipy.optimize import minimize
 
     step = np.where(x0 + steps <= hi, steps, -steps)
@@ -249,78 +254,125 @@ def refine(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_t
     return (x, float(r.fun)) if r.fun < f0 else (x0, f0)
 
 
-def descend(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int,
-            tolerance: float) -> tuple[np.ndarray, float]:
-    """Levenberg-Marquardt from x0 over the searched values, for a fast evaluator without
-    searched shifts: (the best point, its squared error).
-
-    The model's lines are nearly linear in its parameters near the optimum, so Gauss-Newton
-    steps on the evaluator's normal equations (those of the linear amplitudes, here with
-    the searched values as further unknowns, by differences of DIFFERENCE_STEP of each
-    one's simplex step) converge in a few: each costs the normal equations' models and one
-    trial, where a simplex needs hundreds. The linear amplitudes are solved at each trial
-    as before, so a step's amplitudes part is only its direction's. Damped (H + lambda
-    diag H) and bounded (a value at a bound that the step pushes out is held); stops when
-    a step gains less than ``tolerance``, or after ``max_trials`` models."""
-    space, evaluator = objective.space, objective.evaluator
-    n_searched = len(x0)
-    differences = DIFFERENCE_STEP * np.asarray(steps, float)
-    x, f = np.clip(x0, lo, hi), f0
-    f, amplitudes = objective(x)
-    damping, used = DAMPING, 1
-    while used < max_trials:
-        H, g = descent_equations(objective, x, amplitudes, differences)
-        used += len(g) + 1
-        moved = False
-        while damping < 1e12 and used < max_trials:
-            u = damped_step(H, g, damping, x, lo, hi, n_searched)
-            x_new = np.clip(x + differences * u[:n_searched], lo, hi)
-            f_new, amplitudes_new = objective(x_new)
-            used += 1
-            if f_new < f:
-                gain, moved = f - f_new, True
-                x, f, amplitudes = x_new, f_new, amplitudes_new
-                damping = max(damping / 3, 1e-9)
-                break
-            damping *= 4
-        if not moved or gain < tolerance:
+def descend_and_align(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int,
+                      tolerance: float) -> tuple[np.ndarray, float]:
+    """For a fast evaluator: the searched values, with the shifts that only turn the
+    model's lines (the angle at mid-record), by Levenberg-Marquardt (``descend``); the
+    other shifts (a drift of omega, nearly orthogonal to an angle at mid-record) by a
+    simplex at those values, in turn until a round gains less than ``tolerance`` (at most
+    ALTERNATIONS rounds): (the best point, its squared error)."""
+    n = len(x0) - objective.n_shift
+    turning = n + np.array(objective.evaluator.turning_shifts(), int)
+    held = np.setdiff1d(np.arange(n, len(x0)), turning)
+    x, f = x0, f0
+    for _ in range(ALTERNATIONS if len(held) else 1):
+        x_new, f_new = descend(objective, x, f, n, turning, steps, lo, hi, max_trials, tolerance)
+        if len(held):
+            def at_held(values, x_at=x_new):
+                full = x_at.copy()
+                full[held] = values
+                return objective(full)
+            values, f_new = refine(at_held, x_new[held], f_new, steps[held], lo[held], hi[held], max_trials, tolerance)
+            x_new = x_new.copy()
+            x_new[held] = values
+        gain = f - f_new
+        if f_new < f:
+            x, f = x_new, f_new
+        if gain < tolerance:
             break
     return x, f
 
 
-def descent_equations(objective: Objective, x: np.ndarray, amplitudes, differences) -> tuple[np.ndarray, np.ndarray]:
-    """The normal equations at x in (the searched values in units of ``differences``, the
-    linear amplitudes' Re and Im in units of their steps)."""
+def descend(objective: Objective, x0: np.ndarray, f0: float, n_searched: int, turning: np.ndarray, steps, lo, hi,
+            max_trials: int, tolerance: float) -> tuple[np.ndarray, float]:
+    """Levenberg-Marquardt from x0 over its first ``n_searched`` values (the searched
+    ones) and the shifts at ``turning``, the other shifts held: (the best point, its
+    squared error).
+
+    The model's lines are nearly linear in its parameters near the optimum, so Gauss-Newton
+    steps on the evaluator's normal equations (those of the linear amplitudes, here with
+    the searched values as further unknowns, by differences of DIFFERENCE_STEP of each
+    one's simplex step, and the turning shifts, whose columns the evaluator gives exactly)
+    converge in a few: each costs the normal equations' models and one trial, where a
+    simplex needs hundreds. The linear amplitudes are solved at each trial as before, so
+    a step's amplitudes part is only its direction's. Damped (H + lambda diag H) and
+    bounded (a value at a bound that the step pushes out is held); stops when a step
+    gains less than ``tolerance``, or after ``max_trials`` models."""
+    moved = np.concatenate([np.arange(n_searched), turning]).astype(int)
+    if not len(moved):            # nothing searched: the trial's linear solve is the whole fit
+        return x0, f0
+    x = np.clip(x0, lo, hi)
+    f, amplitudes = objective(x)
+    damping, used = DAMPING, 1
+    while used < max_trials:
+        # each searched value's difference pointed into the box; a shift's column is per unit
+        differences = DIFFERENCE_STEP * np.asarray(steps[:n_searched], float)
+        differences = np.where(x[:n_searched] + differences <= hi[:n_searched], differences, -differences)
+        H, g = descent_equations(objective, x[:n_searched], amplitudes, differences, len(turning))
+        used += n_searched + 2 * len(objective.space.linear) + 1
+        unit = np.concatenate([differences, np.ones(len(turning))])
+        moved_step = False
+        while damping < 1e12 and used < max_trials:
+            u = damped_step(H, g, damping, x[moved], lo[moved], hi[moved], unit)
+            x_new = x.copy()
+            x_new[moved] = np.clip(x[moved] + unit * u[:len(moved)], lo[moved], hi[moved])
+            f_new, amplitudes_new = objective(x_new)
+            used += 1
+            if f_new < f:
+                gain, moved_step = f - f_new, True
+                x, f, amplitudes = x_new, f_new, amplitudes_new
+                damping = max(damping / 3, 1e-9)
+                break
+            damping *= 4
+        if not moved_step or gain < tolerance:
+            break
+    return x, f
+
+
+def descent_equations(objective: Objective, x: np.ndarray, amplitudes, differences,
+                      n_turning: int) -> tuple[np.ndarray, np.ndarray]:
+    """The normal equations at the searched values x (the evaluator aligned as the last
+    trial left it) in (the searched values in units of ``differences``, the turning
+    shifts in units of their bounds, the linear amplitudes' Re and Im in units of their
+    steps)."""
     space, problem = objective.space, objective.problem
-    n_searched = len(x)
+    n_searched, n_linear = len(x), 2 * len(objective.space.linear)
     scale = np.repeat(space.steps, 2)
     base = np.zeros(len(space.linear), complex) if amplitudes is None else np.asarray(amplitudes, complex)
 
     def model(u):
-        params = space.params(objective.searched(x + differences * u[:n_searched]))
+        params = space.params(x + differences * u[:n_searched])
         change = scale * u[n_searched:]
         return problem.machine_with(space.with_amplitudes(params, base + change[0::2] + 1j * change[1::2]))
 
-    equations = objective.evaluator.normal_equations(model, objective.names, n_searched + 2 * len(space.linear), 1.0)
+    n = n_searched + n_linear + n_turning
+    equations = objective.evaluator.normal_equations(model, objective.names, n_searched + n_linear, 1.0,
+                                                     turning=bool(n_turning))
     if equations is None:
-        return np.zeros((n_searched, n_searched)), np.zeros(n_searched)
-    return equations
+        return np.zeros((n, n)), np.zeros(n)
+    H, g = equations
+    order = np.r_[np.arange(n_searched), n_searched + n_linear + np.arange(n_turning),
+                  n_searched + np.arange(n_linear)]           # searched, turning shifts, amplitudes
+    return H[np.ix_(order, order)], g[order]
 
 
-def damped_step(H, g, damping: float, x, lo, hi, n_searched: int) -> np.ndarray:
-    """The Levenberg-Marquardt step (H + damping diag H) u = g, equilibrated; a searched
-    value at a bound that the step would push out of the box is held there."""
+def damped_step(H, g, damping: float, x, lo, hi, unit) -> np.ndarray:
+    """The Levenberg-Marquardt step (H + damping diag H) u = g, equilibrated; of its first
+    len(x) unknowns (x + unit u within [lo, hi]) one at a bound that the step would push
+    out of the box is held there."""
     d = np.sqrt(np.abs(np.diag(H)))
     d = np.where(d > 0, d, 1.0)
     A = H / np.outer(d, d)
     A = A + damping * np.diag(np.diag(A))
+    n_bounded = len(x)
     free = np.ones(len(g), bool)
-    for _ in range(n_searched + 1):
+    for _ in range(n_bounded + 1):
         u = np.zeros(len(g))
         u[free] = np.linalg.lstsq(A[np.ix_(free, free)], (g / d)[free], rcond=RCOND)[0]
         u = u / d
+        push = unit * u[:n_bounded]
         out = np.zeros(len(g), bool)
-        out[:n_searched] = ((x <= lo) & (u[:n_searched] < 0)) | ((x >= hi) & (u[:n_searched] > 0))
+        out[:n_bounded] = ((x <= lo) & (push < 0)) | ((x >= hi) & (push > 0))
         if not np.any(out & free):
             return u
         free &= ~out
