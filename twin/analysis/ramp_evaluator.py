@@ -54,8 +54,9 @@ ANCHOR_SPEED_STEP = 0.03     # the most relative speed between the anchors the s
 ANCHOR_SPAN = 4              # anchors a window's lines are interpolated from (a cubic)
 QUASI_STEADY_ETA = 0.05      # the largest sweep rate alpha / (2 zeta^2 omega_n^2) served
 ALIGN_TOL = 0.02             # the alignment's tolerance, in units of the keyphasor's bounds (``align``)
-ALIGN_TRIALS = 60            # and its most trials
+ALIGN_STEPS = 6              # and its most Gauss-Newton steps
 MAX_SHIFT_ORDER = 24         # the most terms of the anchors' expansion in the omega shift (beyond: summed exactly)
+SIGNALS_KEPT = 2             # models whose readings over the whole ramp are kept
 
 
 def window_bounds(meas, max_change: float = math.inf) -> list[tuple[int, int]]:
@@ -67,10 +68,16 @@ def window_bounds(meas, max_change: float = math.inf) -> list[tuple[int, int]]:
     omega = np.maximum(np.abs(np.gradient(theta, t)), 1e-9)
     out, a, n = [], 0, len(t)
     while a < n:
-        revs = np.abs(theta[a:] - theta[a]) / (2 * np.pi)
-        change = np.abs(omega[a:] - omega[a])
-        over = np.nonzero((revs > REVS_PER_WINDOW) | (change > WINDOW_SPEED_CHANGE * omega[a])
-                          | (change > max_change))[0]
+        ahead = 4 * MIN_WINDOW_SAMPLES           # looked at, doubled until a window closes in it
+        while True:
+            stop = min(n, a + ahead)
+            revs = np.abs(theta[a:stop] - theta[a]) / (2 * np.pi)
+            change = np.abs(omega[a:stop] - omega[a])
+            over = np.nonzero((revs > REVS_PER_WINDOW) | (change > WINDOW_SPEED_CHANGE * omega[a])
+                              | (change > max_change))[0]
+            if len(over) or stop == n:
+                break
+            ahead *= 2
         b = a + max(int(over[0]) if len(over) else n - a, MIN_WINDOW_SAMPLES)
         b = n if n - b < MIN_WINDOW_SAMPLES else min(b, n)
         out.append((a, b))
@@ -135,6 +142,7 @@ class RampEvaluator(Evaluator):
         self.weights = self.interpolation()
         self._anchor_cache: dict[tuple, np.ndarray] = {}
         self._model_cache: dict[tuple, LinearModel] = {}
+        self._signals_cache: dict[tuple, np.ndarray] = {}
         self.tau = np.array([w.tc for w in self.windows]) - self.tc     # each window's time from mid-record, s
         self.base_phases = self.phases()
         self.gather()
@@ -346,8 +354,16 @@ class RampEvaluator(Evaluator):
         return self.power_channels - 2 * cross + quad
 
     def signals(self, machine, names) -> np.ndarray:
-        return np.concatenate([w.readings_of(Y) for w, Y in zip(self.windows, self.coefficients(machine, names))],
-                              axis=1)
+        """The windows' readings, the last few models' kept (every candidate's evidence reads
+        the model it is fitted on top of, at the same alignment)."""
+        def compute():
+            Y = self.coefficients(machine, names)
+            out = np.concatenate([w.readings_of(c) for w, c in zip(self.windows, Y)], axis=1)
+            out.flags.writeable = False
+            return out
+
+        key = model_key(machine, build_effects(machine, added_effects(names)))
+        return kept(self._signals_cache, None if key is None else (key, self.position), compute, SIGNALS_KEPT)
 
     def lines(self, machine, names):
         """The lines of the window where the record is largest (the evidence reads them)."""
@@ -379,17 +395,48 @@ class RampEvaluator(Evaluator):
         return {"angle_shift_rad": self.position[0] * dth_max, "omega_shift_rad_s": self.position[1] * dw_max}
 
     def align(self, machine, names) -> dict:
-        from scipy.optimize import minimize
-        def sse(x):
-            self.move_to(x)
-            return float(np.sum(self.sse(machine, names)))
-
-        start = np.array(self.position)
-        r = minimize(sse, start, method="Nelder-Mead", bounds=[(-1, 1), (-1, 1)],
-                     options={"initial_simplex": [start, start + [0.3, 0], start + [0, 0.3]], "xatol": ALIGN_TOL,
-                              "fatol": 0, "maxfev": ALIGN_TRIALS})
-        self.move_to(r.x)
+        """Gauss-Newton in the two shifts (``alignment_equations``), each step kept only if
+        it lowers the squared error, until a step moves less than ALIGN_TOL of the bounds
+        (at most ALIGN_STEPS steps); within the bounds."""
+        sse = float(np.sum(self.sse(machine, names)))
+        for _ in range(ALIGN_STEPS):
+            H, g = self.alignment_equations(machine, names)
+            d = np.sqrt(np.abs(np.diag(H)))
+            d = np.where(d > 0, d, 1.0)
+            step = np.linalg.lstsq(H / np.outer(d, d), g / d, rcond=1e-10)[0] / d
+            before = self.position
+            self.move_to(np.clip(np.array(before) + step, -1.0, 1.0))
+            moved = float(np.max(np.abs(np.array(self.position) - before)))
+            sse_new = float(np.sum(self.sse(machine, names)))
+            if sse_new >= sse:
+                self.move_to(before)
+                break
+            sse = sse_new
+            if moved < ALIGN_TOL:
+                break
         return self.alignment()
+
+    def alignment_equations(self, machine, names) -> tuple[np.ndarray, np.ndarray]:
+        """Normal equations of the squared error in the two shifts (units of the bounds) at
+        the present alignment: window w's line n turns by e^{j o_n (dth + dw tau_w)}, so its
+        coefficients' derivatives are j o Y_w dth_max and j o tau_w Y_w dw_max, held against
+        the windows' own terms (the gathered ones' sources, ``gather``)."""
+        dth_max, dw_max = self._bounds
+        first, weights = self.weights
+        at_anchor = self.anchor_coefficients(machine, names)
+        turn = np.exp(1j * np.outer(self.position[0] * dth_max + self.position[1] * dw_max * self.tau,
+                                    self.angle_order))
+        Y = sum(at_anchor[first + i] * weights[:, i, None, None] for i in range(weights.shape[1])) * turn[:, :, None]
+        held = np.nonzero(np.any(Y != 0, axis=(0, 2)))[0]
+        Y = Y[:, held]
+        G = self._G_w[:, held][:, :, held]
+        jo = 1j * self.angle_order[held][None, :, None]
+        columns = [jo * Y * dth_max, jo * self.tau[:, None, None] * Y * dw_max]
+        residual = self._B_w[:, held] - G @ Y
+        GD = [G @ D for D in columns]
+        H = np.array([[np.real(np.sum(np.conj(a) * b)) for b in GD] for a in columns])
+        g = np.array([np.real(np.sum(np.conj(a) * residual)) for a in columns])
+        return H, g
 
     # linear parameters -----------------------------------------------------------------
     def normal_equations(self, model, names, n, step, turning: bool = False):

@@ -69,8 +69,21 @@ class Result:
         return {k: v for k, v in self.channels.items() if k.startswith("force.")}
 
     def slice(self, t0: float, t1: float) -> "Result":
+        """The samples with t0 <= t < t1 (copies): found by bisection when t rises, as a
+        record's does (a ramp's windows cut hundreds of slices), else by a mask."""
+        if self._rising():
+            a, b = np.searchsorted(self.t, [t0, t1], side="left")
+            pick = slice(int(a), int(b))
+            return Result(self.t[pick].copy(), {k: v[pick].copy() for k, v in self.channels.items()},
+                          dict(self.meta), list(self.events))
         m = (self.t >= t0) & (self.t < t1)
         return Result(self.t[m], {k: v[m] for k, v in self.channels.items()}, dict(self.meta), list(self.events))
+
+    def _rising(self) -> bool:
+        """Whether t rises strictly (checked once per record and time axis)."""
+        if getattr(self, "_rising_t", None) is not self.t:
+            self._rising_t, self._rising_value = self.t, bool(np.all(np.diff(self.t) > 0))
+        return self._rising_value
 
     def with_channels(self, **chans) -> "Result":
         c = dict(self.channels)
