@@ -156,3 +156,32 @@ def test_a_ramp_is_diagnosed_on_quasi_steady_windows(tmp_path):
     assert d.fitted["anisotropy"]["delta2"] == pytest.approx(-0.05, rel=0.02)
     assert d.nrmse_after < 1.25 * d.noise_floor_nrmse
     assert d.nrmse_by_runs < 1.25 * d.noise_floor_nrmse
+
+
+def test_a_plain_pull_on_a_ramp_is_not_called_attenuated(tmp_path):
+    """A spin-down of the plant with a strong plain pull (k_m x 2.5, no rotor-cage
+    attenuation), 3000 -> 2400 rpm in 3 s at 0.7 Hz slip. Fitted at the model-as-given's
+    alignment (pinned at a corner of the keyphasor's bounds), the pull left a misalignment
+    that ump_eddy's extra phase took up, and the verdict was ump_eddy (tau 0.034 s): a
+    confident false claim. Each candidate now fits the ramp's alignment with its
+    parameters: exactly ump, its scale and field angle close to the plant's."""
+    import plant
+    from twin.core.units import RPM
+
+    fs, duration, w0 = 5000.0, 3.0, 3000 * RPM
+    alpha = -600 * RPM / duration
+    theta = lambda t: w0 * t + 0.5 * alpha * t * t
+    machine = Machine.reference()
+    readings = plant.record(fs, duration, theta, lambda t: w0 + alpha * t, lambda t: np.full_like(t, alpha),
+                            k_pull=2.5 * machine.k_m, field_angle=1.9, slip_hz=0.7, settle=1.0)
+    rng = np.random.default_rng(25)
+    readings = readings + 0.3e-6 * rng.standard_normal(readings.shape) + rng.uniform(-5e-6, 5e-6, (4, 1))
+    t = np.arange(readings.shape[1]) / fs
+    path = tmp_path / "spin_down_pull.csv"
+    plant.write_csv(path, t, readings, (w0 + alpha * t) / RPM, np.full_like(t, 0.7), plant.keyphasor(theta(t)))
+    d = diagnose(measurement.read(path, machine), machine, [], ramp_windows=True)
+    assert d.engine == "harmonic windows"
+    assert d.verdict == ["ump"]
+    assert d.fitted["ump"]["scale"] == pytest.approx(2.5, rel=0.03)
+    assert abs(d.fitted["ump"]["field_angle"] - 1.9) < 0.05
+    assert d.nrmse_after < 1.1 * d.noise_floor_nrmse

@@ -27,7 +27,10 @@ reads its anchors' slip and acceleration from the windows at that speed, of eith
 The alignment is that of the whole ramp (the keyphasor's bounds for all of it; an angle
 at mid-record and a drift of omega), which each window reads at its own time; the
 windows' terms are gathered onto the anchors as moments in the omega shift, so an
-alignment costs the anchors' work (``gather``).
+alignment costs the anchors' work (``gather``). Both shifts only turn each window's
+lines, so a fit holds them among its unknowns, their columns exact (``turned_equations``):
+each candidate is fitted at its own alignment, not at the model's as given (a pull fitted
+at another model's alignment left a misalignment that an attenuated pull took up).
 
 Quasi-steady holds while a mode's transient (decaying in 1/(zeta omega_n)) is short
 against the time the 1X line takes to cross its half-power band (2 zeta omega_n / alpha):
@@ -146,7 +149,6 @@ class RampEvaluator(Evaluator):
         self.tau = np.array([w.tc for w in self.windows]) - self.tc     # each window's time from mid-record, s
         self.base_phases = self.phases()
         self.gather()
-        self.shift = ()                   # no searched shifts (see shift_bounds)
         self.move_to((0.0, 0.0))          # the alignment, in units of the keyphasor's bounds
 
     def window(self, a: int, b: int) -> HarmonicEvaluator:
@@ -227,10 +229,14 @@ class RampEvaluator(Evaluator):
 
     def coefficients(self, machine, names) -> np.ndarray:
         """Each window's line coefficients (windows, nodes, 4) at its aligned rotor angle."""
-        at_anchor = self.anchor_coefficients(machine, names)
+        return self.interpolated(self.anchor_coefficients(machine, names)) * self._phases[:, :, None]
+
+    def interpolated(self, at_anchor: np.ndarray) -> np.ndarray:
+        """The windows' coefficients (windows, ...) from the anchors' (anchors, ...), before
+        their phases."""
         first, weights = self.weights
-        Y = sum(at_anchor[first + i] * weights[:, i, None, None] for i in range(weights.shape[1]))
-        return Y * self._phases[:, :, None]
+        extra = (None,) * (at_anchor.ndim - 1)
+        return sum(at_anchor[first + i] * weights[(slice(None), i, *extra)] for i in range(weights.shape[1]))
 
     # the windows' terms gathered onto the anchors ----------------------------------------
     def gather(self) -> None:
@@ -266,7 +272,7 @@ class RampEvaluator(Evaluator):
         spread = float(np.max(np.abs(self.tau[:, None] - self.tau_anchor[rows_b]), initial=0.0))
         x_max = 2 * float(np.max(np.abs(self.angle_order))) * self._bounds[1] * spread
         self.shift_order = taylor_order(x_max)
-        self._moments = None
+        self._moments, self._moments_held, self._window_gram = None, {}, {}
         if self.shift_order <= MAX_SHIFT_ORDER:
             self._moments = {(name, r): self.gathered(name, r) for name in self._entries
                              for r in range(self.shift_order + 1)}
@@ -302,24 +308,40 @@ class RampEvaluator(Evaluator):
     def stack(self, dth: float, dw: float) -> None:
         """The gathered terms at the alignment (dth rad, dw rad/s): from the moments,
         e^{j o (dth + dw tau_a)} sum_r (j o dw)^r T_r (o the lines' order, negated for
-        the projections, their difference for the Gram matrices)."""
-        gathered = {}
-        for name in self._entries:
-            order = self.turn_order(name)
-            turn = np.exp(1j * order[None] * (dth + dw * self.tau_anchor)[:, None, None])
-            if self._moments is None:
-                total = self.gathered(name, 0, d_omega=dw)
-            else:
-                x, power = 1j * order * dw, 1.0
-                total = np.zeros_like(self._moments[(name, 0)])
-                for r in range(self.shift_order + 1):
-                    total += power * self._moments[(name, r)]
-                    power = power * x
-            gathered[name] = turn * total
-        self._B = gathered.pop("B")
-        self._Q = [gathered[j] for j in sorted(gathered)]     # Q_j[a]: anchors a and a + j (the last j rows unused)
+        the projections, their difference for the Gram matrices). The Gram matrices are
+        summed only on the lines a model holds, when one asks (``held_blocks``)."""
+        self._alignment = (dth, dw)
+        self._B = self.stacked("B", None)
         self._phases = self.base_phases * np.exp(1j * np.outer(dth + dw * self.tau, self.angle_order))
         self._held = {}         # the Gram blocks on subsets of the lines (held_blocks)
+
+    def stacked(self, name, held: np.ndarray | None) -> np.ndarray:
+        """Term ``name`` at the present alignment; a Gram matrix's on the lines ``held``."""
+        dth, dw = self._alignment
+        order = self.turn_order(name)
+        if held is not None:
+            order = order[np.ix_(held, held)]
+        turn = np.exp(1j * order[None] * (dth + dw * self.tau_anchor)[:, None, None])
+        if self._moments is None:
+            total = self.gathered(name, 0, d_omega=dw)
+            return turn * (total if held is None else total[:, held][:, :, held])
+        moments = self.held_moments(name, held)
+        x, power = 1j * order * dw, 1.0
+        total = np.zeros_like(moments[0])
+        for moment in moments:
+            total += power * moment
+            power = power * x
+        return turn * total
+
+    def held_moments(self, name, held: np.ndarray | None) -> list[np.ndarray]:
+        """The moments of term ``name`` (on the lines ``held``), kept for each set of lines."""
+        if held is None:
+            return [self._moments[(name, r)] for r in range(self.shift_order + 1)]
+        key = (name, held.tobytes())
+        if key not in self._moments_held:
+            self._moments_held[key] = [self._moments[(name, r)][:, held][:, :, held]
+                                       for r in range(self.shift_order + 1)]
+        return self._moments_held[key]
 
     def apply_Q(self, Y: np.ndarray) -> np.ndarray:
         """Q Y for anchor coefficients Y (..., anchors, nodes, 4): Q block banded,
@@ -341,7 +363,7 @@ class RampEvaluator(Evaluator):
         """The Q_j on the lines ``held`` only, kept until the alignment moves."""
         key = held.tobytes()
         if key not in self._held:
-            self._held[key] = [Q[:, held][:, :, held] for Q in self._Q]
+            self._held[key] = [self.stacked(j, held) for j in range(len(self._entries) - 1)]
         return self._held[key]
 
     def sse(self, machine, names) -> np.ndarray:
@@ -371,18 +393,28 @@ class RampEvaluator(Evaluator):
         return self.windows[i].nu / (2 * np.pi), self.coefficients(machine, names)[i]
 
     # the alignment: the whole ramp's ---------------------------------------------------
-    def shift_bounds(self) -> tuple[()]:
-        """None searched with the parameters: a ramp's thousands of keyphasor pulses leave
-        little of its angle open, and each shift costs every window's Gram matrix. The
-        alignment is fitted by ``align`` (the diagnosis aligns the model as given and each
-        model it adopts), within the keyphasor's bounds (``keyphasor_bounds``)."""
-        return ()
+    def shift_bounds(self) -> tuple[float, float]:
+        """The keyphasor's bounds on the angle at mid-record (rad) and on omega (rad/s),
+        those of the whole ramp. Both shifts only turn each window's lines, by
+        e^{j o (dth + dw tau_w)}, so a fit holds them among its unknowns with exact columns
+        (``turning_shifts``, ``normal_equations``), and a move costs the gathered moments'
+        sum, not the windows'."""
+        return self._bounds
 
     def keyphasor_bounds(self) -> tuple[float, float]:
         return self._bounds
 
+    def turning_shifts(self) -> tuple[int, ...]:
+        return tuple(i for i, b in enumerate(self._bounds) if b > 0)
+
+    @property
+    def shift(self) -> tuple[float, float]:
+        return self.position
+
     def set_shift(self, x) -> None:
-        """Nothing to set (no searched shifts); ``align`` moves the alignment."""
+        """Align by x = (angle shift, omega shift) in units of the bounds; an empty x keeps it."""
+        if len(x):
+            self.move_to(x)
 
     def move_to(self, x) -> None:
         """Align by x = (angle shift, omega shift) in units of the keyphasor's bounds."""
@@ -395,15 +427,17 @@ class RampEvaluator(Evaluator):
         return {"angle_shift_rad": self.position[0] * dth_max, "omega_shift_rad_s": self.position[1] * dw_max}
 
     def align(self, machine, names) -> dict:
-        """Gauss-Newton in the two shifts (``alignment_equations``), each step kept only if
-        it lowers the squared error, until a step moves less than ALIGN_TOL of the bounds
-        (at most ALIGN_STEPS steps); within the bounds."""
+        """Gauss-Newton in the two shifts (``normal_equations`` with no parameters), each step
+        kept only if it lowers the squared error, until a step moves less than ALIGN_TOL of
+        the bounds (at most ALIGN_STEPS steps); within the bounds."""
         sse = float(np.sum(self.sse(machine, names)))
-        for _ in range(ALIGN_STEPS):
-            H, g = self.alignment_equations(machine, names)
+        turning = list(self.turning_shifts())
+        for _ in range(ALIGN_STEPS if turning else 0):
+            H, g = self.normal_equations(lambda x: machine, names, 0, 1.0, turning=True)
             d = np.sqrt(np.abs(np.diag(H)))
             d = np.where(d > 0, d, 1.0)
-            step = np.linalg.lstsq(H / np.outer(d, d), g / d, rcond=1e-10)[0] / d
+            step = np.zeros(2)
+            step[turning] = np.linalg.lstsq(H / np.outer(d, d), g / d, rcond=1e-10)[0] / d
             before = self.position
             self.move_to(np.clip(np.array(before) + step, -1.0, 1.0))
             moved = float(np.max(np.abs(np.array(self.position) - before)))
@@ -416,31 +450,11 @@ class RampEvaluator(Evaluator):
                 break
         return self.alignment()
 
-    def alignment_equations(self, machine, names) -> tuple[np.ndarray, np.ndarray]:
-        """Normal equations of the squared error in the two shifts (units of the bounds) at
-        the present alignment: window w's line n turns by e^{j o_n (dth + dw tau_w)}, so its
-        coefficients' derivatives are j o Y_w dth_max and j o tau_w Y_w dw_max, held against
-        the windows' own terms (the gathered ones' sources, ``gather``)."""
-        dth_max, dw_max = self._bounds
-        first, weights = self.weights
-        at_anchor = self.anchor_coefficients(machine, names)
-        turn = np.exp(1j * np.outer(self.position[0] * dth_max + self.position[1] * dw_max * self.tau,
-                                    self.angle_order))
-        Y = sum(at_anchor[first + i] * weights[:, i, None, None] for i in range(weights.shape[1])) * turn[:, :, None]
-        held = np.nonzero(np.any(Y != 0, axis=(0, 2)))[0]
-        Y = Y[:, held]
-        G = self._G_w[:, held][:, :, held]
-        jo = 1j * self.angle_order[held][None, :, None]
-        columns = [jo * Y * dth_max, jo * self.tau[:, None, None] * Y * dw_max]
-        residual = self._B_w[:, held] - G @ Y
-        GD = [G @ D for D in columns]
-        H = np.array([[np.real(np.sum(np.conj(a) * b)) for b in GD] for a in columns])
-        g = np.array([np.real(np.sum(np.conj(a) * residual)) for a in columns])
-        return H, g
-
     # linear parameters -----------------------------------------------------------------
     def normal_equations(self, model, names, n, step, turning: bool = False):
-        """As the harmonic evaluator's, on the anchors' coefficients and the gathered terms."""
+        """As the harmonic evaluator's, on the anchors' coefficients and the gathered terms.
+        With ``turning`` the turning shifts follow as unknowns (units of their bounds), and
+        the equations are taken on the windows' own terms (``turned_equations``)."""
         zero = np.zeros(n)
         Y0 = self.anchor_coefficients(model(zero), names)
         columns = []
@@ -448,9 +462,42 @@ class RampEvaluator(Evaluator):
             x = zero.copy()
             x[k] = step
             columns.append((self.anchor_coefficients(model(x), names) - Y0) / step)
-        D = np.array(columns)                                # (n, anchors, nodes, 4)
+        if turning:
+            return self.turned_equations(Y0, columns)
+        D = np.array(columns).reshape((n,) + Y0.shape)       # (n, anchors, nodes, 4)
         QD = self.apply_Q(D).reshape(n, -1)
         flat = D.reshape(n, -1).conj()
         H = np.real(flat @ QD.T)
         g = np.real(flat @ (self._B - self.apply_Q(Y0)).reshape(-1))
         return H, g
+
+    def turned_equations(self, Y0: np.ndarray, columns: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Normal equations in the anchors' columns and the turning shifts, at the present
+        alignment, on the windows' own terms (the gathered ones' sources, ``gather``): window
+        w's coefficients are its interpolated anchors turned by e^{j o (dth + dw tau_w)},
+        so the shifts' columns are j o Y_w dth_max and j o tau_w Y_w dw_max (per unit).
+        Only the lines the model or a column holds are summed."""
+        dth_max, dw_max = self._bounds
+        at_anchor = np.array([Y0, *columns])                 # (1 + columns, anchors, nodes, 4)
+        held = np.nonzero(np.any(at_anchor != 0, axis=(0, 1, 3)))[0]
+        order = self.angle_order[held]
+        turn = np.exp(1j * np.outer(self.position[0] * dth_max + self.position[1] * dw_max * self.tau, order))
+        windows = self.interpolated(np.moveaxis(at_anchor[:, :, held], 0, 1)) * turn[:, None, :, None]
+        Y, D = windows[:, 0], list(np.moveaxis(windows[:, 1:], 1, 0))   # (windows, held, 4) each
+        jo = 1j * order[None, :, None]
+        D += [[jo * Y * dth_max, jo * self.tau[:, None, None] * Y * dw_max][i] for i in self.turning_shifts()]
+        if not D:
+            return np.zeros((0, 0)), np.zeros(0)
+        D = np.array(D)                                      # (unknowns, windows, held, 4)
+        G = self.window_gram(held)
+        GD = G[None] @ D
+        residual = self._B_w[:, held] - G @ Y
+        flat = D.reshape(len(D), -1).conj()
+        return np.real(flat @ GD.reshape(len(D), -1).T), np.real(flat @ residual.reshape(-1))
+
+    def window_gram(self, held: np.ndarray) -> np.ndarray:
+        """The windows' Gram matrices (base phases removed) on the lines ``held``, kept per set."""
+        key = held.tobytes()
+        if key not in self._window_gram:
+            self._window_gram = {key: self._G_w[:, held][:, :, held]}
+        return self._window_gram[key]

@@ -22,11 +22,14 @@ LINE_MIN_M = 1e-9    # and above this, m
 SAID_LINES = 3       # lines named in the evidence
 
 
-def evidence(problem, base_extra: dict, fit: Fit) -> str:
-    """The lines the effect changes most (against the model with ``base_extra``), in words:
-    in the one record, or in the first of several whose residual shows them."""
-    said = [record_evidence(part, base_extra, replace(fit, shift=shift))
-            for part, shift in zip(problem.parts, problem.split(fit.names, fit.shift))]
+def evidence(problem, base_extra: dict, fit: Fit, base_shift) -> str:
+    """The lines the effect changes most (against the model with ``base_extra``, aligned by
+    ``base_shift``), in words: in the one record, or in the first of several whose residual
+    shows them."""
+    base_names = problem.names_with(base_extra)
+    said = [record_evidence(part, base_extra, replace(fit, shift=shift), base)
+            for part, shift, base in zip(problem.parts, problem.split(fit.names, fit.shift),
+                                         problem.split(base_names, base_shift))]
     if len(said) == 1:
         return said[0][1]
     shown = [(part, text) for part, (lines, text) in zip(problem.parts, said) if lines]
@@ -34,8 +37,11 @@ def evidence(problem, base_extra: dict, fit: Fit) -> str:
     return f"in {part.meas.meta.get('source')} ({len(shown)} of {len(said)} records show it): {text}"
 
 
-def record_evidence(problem: Problem, base_extra: dict, fit: Fit) -> tuple[list, str]:
-    """(the lines the measured residual shows, the evidence in words) in one record."""
+def record_evidence(problem: Problem, base_extra: dict, fit: Fit, base_shift) -> tuple[list, str]:
+    """(the lines the measured residual shows, the evidence in words) in one record: the
+    lines the fit changes (both models at its alignment), among those the residual of the
+    model with ``base_extra`` at its own alignment ``base_shift`` shows (the same for every
+    candidate of a round)."""
     cls = lookup(fit.effect)
     what = cls.signature or (cls.__doc__ or fit.effect).strip().splitlines()[0]
     evaluator = problem.evaluator(fit.names)
@@ -44,6 +50,8 @@ def record_evidence(problem: Problem, base_extra: dict, fit: Fit) -> tuple[list,
     if before is None:      # a model known only in time
         return [], f"fitted by MuJoCo runs over {evaluator.meas.duration:.1f} s: {what}"
     after = evaluator.lines(problem.machine_with(fit.params), fit.names)
+    if len(base_shift) == evaluator.n_shift:     # the base model on the same evaluator
+        evaluator.set_shift(base_shift)
     residual = analysis.residual(evaluator.meas.displacements(),
                                  evaluator.signals(problem.machine_with(base_extra), problem.names_with(base_extra)),
                                  evaluator.meas.mask)

@@ -36,6 +36,7 @@ TOLERANCE = 0.01
 DIFFERENCE_STEP = 1e-3    # finite-difference step of a searched value, as a share of its simplex step
 DAMPING = 1e-3            # Levenberg-Marquardt's first damping, relative to the normal equations' diagonal
 ALTERNATIONS = 4          # rounds of descent and alignment, at most (a harmonic fit's shifts)
+REJECTIONS = 6            # steps a Levenberg-Marquardt iteration tries (its damping x4 each), at most
 
 Variable = tuple[str, str]    # (effect, parameter)
 
@@ -297,7 +298,8 @@ def descend(objective: Objective, x0: np.ndarray, f0: float, n_searched: int, tu
     simplex needs hundreds. The linear amplitudes are solved at each trial as before, so
     a step's amplitudes part is only its direction's. Damped (H + lambda diag H) and
     bounded (a value at a bound that the step pushes out is held); stops when a step
-    gains less than ``tolerance``, or after ``max_trials`` models."""
+    gains, or the normal equations' quadratic promises, less than ``tolerance``, when
+    REJECTIONS steps in a row fail, or after ``max_trials`` models."""
     moved = np.concatenate([np.arange(n_searched), turning]).astype(int)
     if not len(moved):            # nothing searched: the trial's linear solve is the whole fit
         return x0, f0
@@ -312,8 +314,12 @@ def descend(objective: Objective, x0: np.ndarray, f0: float, n_searched: int, tu
         used += n_searched + 2 * len(objective.space.linear) + 1
         unit = np.concatenate([differences, np.ones(len(turning))])
         moved_step = False
-        while damping < 1e12 and used < max_trials:
+        for _ in range(REJECTIONS):
+            if used >= max_trials:
+                break
             u = damped_step(H, g, damping, x[moved], lo[moved], hi[moved], unit)
+            if 2 * g @ u - u @ H @ u < tolerance:     # the quadratic model gains nothing worth a trial
+                break
             x_new = x.copy()
             x_new[moved] = np.clip(x[moved] + unit * u[:len(moved)], lo[moved], hi[moved])
             f_new, amplitudes_new = objective(x_new)

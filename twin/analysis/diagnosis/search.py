@@ -194,7 +194,7 @@ def search(problem: Problem, baseline: Fit, candidates: list[str], max_effects: 
     base_sse_of_stretch: dict[tuple, float] = {}
     for round_ in range(max_effects):
         todo = [c for c in candidates if c not in verdict and c not in chosen]   # not yet in the model
-        results = fit_round(problem, todo, chosen, verdict, sse, base_sse_of_stretch, say)
+        results = fit_round(problem, todo, chosen, verdict, sse, shift, base_sse_of_stretch, say)
         if round_ == 0:
             first_round = results
             # later rounds try the effects significant in the first, or all of them when the
@@ -265,19 +265,20 @@ def cancels(problem, best: Candidate, chosen: dict, verdict: list[str]) -> str |
             f"{best.effect} was not added to the verdict")
 
 
-def fit_round(problem: Problem, effects: list[str], chosen: dict, verdict: list[str], sse: float,
+def fit_round(problem: Problem, effects: list[str], chosen: dict, verdict: list[str], sse: float, shift,
               base_sse_of_stretch: dict, say) -> list[Candidate]:
-    """Each effect fitted on top of the chosen ones and judged; best first."""
+    """Each effect fitted on top of the chosen ones (their model's squared error ``sse`` at
+    its alignment ``shift``) and judged; best first."""
     out = []
     for effect in effects:
         say(f"fitting {effect}" + (f" on top of {', '.join(verdict)}" if verdict else ""))
         fit = fit_candidate(problem, effect, chosen)
-        out.append(assess(problem, fit, chosen, sse, base_sse_of_stretch))
-    out = refit_contained(problem, out, chosen, sse, base_sse_of_stretch)
+        out.append(assess(problem, fit, chosen, sse, shift, base_sse_of_stretch))
+    out = refit_contained(problem, out, chosen, sse, shift, base_sse_of_stretch)
     return ranked(nested(out, lambda c: problem.noise_seen_by(problem.evaluator(c.fit.names))))
 
 
-def refit_contained(problem: Problem, out: list[Candidate], chosen: dict, sse: float,
+def refit_contained(problem: Problem, out: list[Candidate], chosen: dict, sse: float, shift,
                     base_sse_of_stretch: dict) -> list[Candidate]:
     """An effect of the round that another contains (``ump`` in ``ump_eddy``) and that
     fitted worse than its container is fitted again from the container's values of its
@@ -290,13 +291,14 @@ def refit_contained(problem: Problem, out: list[Candidate], chosen: dict, sse: f
                 continue
             again = fit_candidate(problem, inner, {**chosen, inner: dict(c.fit.fitted[inner])})
             if again.sse < by_effect[inner].fit.sse:
-                by_effect[inner] = assess(problem, again, chosen, sse, base_sse_of_stretch)
+                by_effect[inner] = assess(problem, again, chosen, sse, shift, base_sse_of_stretch)
     return [by_effect[c.effect] for c in out]
 
 
-def assess(problem: Problem, fit: Fit, chosen: dict, sse: float, base_sse_of_stretch: dict) -> Candidate:
-    """Judge a fit against the model with the chosen effects (squared error ``sse``), on
-    the stretch of record it was fitted on; its NRMSE there, and the evidence."""
+def assess(problem: Problem, fit: Fit, chosen: dict, sse: float, shift, base_sse_of_stretch: dict) -> Candidate:
+    """Judge a fit against the model with the chosen effects (squared error ``sse`` at its
+    alignment ``shift``), on the stretch of record it was fitted on; its NRMSE there, and
+    the evidence."""
     evaluator = problem.evaluator(fit.names)
     base_sse = sse
     if not problem.covers_record(evaluator):     # judged on the same stretch as its fit
@@ -308,7 +310,7 @@ def assess(problem: Problem, fit: Fit, chosen: dict, sse: float, base_sse_of_str
     judgement = judge(problem.noise_seen_by(evaluator), base_sse, fit.sse, fit.n_params)
     return Candidate(effect=fit.effect, fit=fit, nrmse=math.sqrt(max(fit.sse, 0) / evaluator.measured_power),
                      significant=judgement.significant, score=judgement.score,
-                     evidence=evidence(problem, chosen, fit))
+                     evidence=evidence(problem, chosen, fit, shift))
 
 
 def adopt(problem: Problem, best: Candidate, chosen: dict) -> tuple[Candidate, dict, tuple, float]:
@@ -329,8 +331,6 @@ def adopt(problem: Problem, best: Candidate, chosen: dict) -> tuple[Candidate, d
         best = replace(best, nrmse=math.sqrt(max(sse, 0) / problem.measured_power))
     if not evaluator.fast:
         return best, chosen, shift, sse
-    if not evaluator.n_shift:     # aligned apart from the fits (ramp windows): for the model with it
-        evaluator.align(problem.machine_with(chosen), best.fit.names)
     polish = fit_candidate(problem, None, chosen)
     if polish.sse >= best.fit.sse:
         return best, chosen, shift, sse
