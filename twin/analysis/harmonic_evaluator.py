@@ -46,9 +46,13 @@ TAYLOR_TOL = 1e-10  # relative truncation of the expansions in the speed shift (
 
 
 def operating_point(meas) -> tuple[float, float, float]:
-    """(omega rad/s, theta0 rad, slip Hz) of a steady record: a line fitted to theta(t)."""
-    w, th0 = np.polyfit(meas.t, meas["theta"], 1)
-    return float(w), float(th0), float(np.mean(meas["slip_hz"]))
+    """(omega rad/s, theta0 rad, slip Hz) of a steady record: a line fitted to theta(t)
+    by least squares (in closed form about the mean time: a ramp's hundreds of windows
+    each fit one)."""
+    t, theta = meas.t, meas["theta"]
+    dt = t - t.mean()
+    w = float(np.dot(dt, theta - theta.mean()) / np.dot(dt, dt)) if len(t) > 1 else 0.0
+    return w, float(theta.mean() - w * t.mean()), float(np.mean(meas["slip_hz"]))
 
 
 def angle_wander(meas, omega, theta0) -> np.ndarray | None:

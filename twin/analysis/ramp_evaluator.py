@@ -120,7 +120,10 @@ def window_speed_change(meas, machine) -> float:
 class RampEvaluator(Evaluator):
     kind = "harmonic windows"
     fast = True
-    refine_starts = 2
+    #: one: a trial costs the anchors' work (milliseconds, several times a steady record's),
+    #: and on the independent plant's spin-downs (anisotropy, pulls x1.4 and x2.5, 3000 ->
+    #: 1500 and 2400 rpm) refining the second-best start never gained 0.002 noise variances
+    refine_starts = 1
     max_trials = 600
 
     def __init__(self, meas, M: int = M_DEFAULT, max_change: float = math.inf):

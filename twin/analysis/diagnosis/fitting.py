@@ -37,6 +37,9 @@ DIFFERENCE_STEP = 1e-3    # finite-difference step of a searched value, as a sha
 DAMPING = 1e-3            # Levenberg-Marquardt's first damping, relative to the normal equations' diagonal
 ALTERNATIONS = 4          # rounds of descent and alignment, at most (a harmonic fit's shifts)
 REJECTIONS = 6            # steps a Levenberg-Marquardt iteration tries (its damping x4 each), at most
+#: the omega drift's simplex also stops only when its points agree to this share of the
+#: bound: on the function values alone two points straddling the optimum stopped it short
+SHIFT_XATOL = 1e-3
 
 Variable = tuple[str, str]    # (effect, parameter)
 
@@ -241,15 +244,16 @@ def on_a_face(x, lo, hi) -> bool:
 
 
 def refine(objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int,
-           tolerance: float) -> tuple[np.ndarray, float]:
+           tolerance: float, xatol: float = np.inf) -> tuple[np.ndarray, float]:
     """A bounded simplex (Nelder-Mead) from x0, its first steps ``steps`` pointed into the
-    box, on ``objective(x) -> (sse, ...)``: (the best point, its squared error)."""
+    box, on ``objective(x) -> (sse, ...)``: (the best point, its squared error). It stops
+    when its squared errors agree to ``tolerance`` and its points to ``xatol``."""
     from scipy.optimize import minimize
 
     step = np.where(x0 + steps <= hi, steps, -steps)
     simplex = np.clip(np.vstack([x0] + [x0 + np.eye(len(x0))[i] * step[i] for i in range(len(x0))]), lo, hi)
     r = minimize(lambda x: objective(x)[0], x0, method="Nelder-Mead", bounds=list(zip(lo, hi)),
-                 options={"initial_simplex": simplex, "xatol": np.inf, "fatol": tolerance,
+                 options={"initial_simplex": simplex, "xatol": xatol, "fatol": tolerance,
                           "maxfev": max_trials})
     x = np.clip(r.x, lo, hi)
     return (x, float(r.fun)) if r.fun < f0 else (x0, f0)
@@ -273,7 +277,8 @@ def descend_and_align(objective: Objective, x0: np.ndarray, f0: float, steps, lo
                 full = x_at.copy()
                 full[held] = values
                 return objective(full)
-            values, f_new = refine(at_held, x_new[held], f_new, steps[held], lo[held], hi[held], max_trials, tolerance)
+            values, f_new = refine(at_held, x_new[held], f_new, steps[held], lo[held], hi[held], max_trials, tolerance,
+                                   xatol=SHIFT_XATOL)
             x_new = x_new.copy()
             x_new[held] = values
         gain = f - f_new
