@@ -159,29 +159,33 @@ class Coordinates:
 
 def weak_groups(H: np.ndarray, quantities: list[str], gate: float) -> list[list[str]]:
     """The sets of quantities that move together along directions whose unit move raises
-    the squared error by less than ``gate``; sets that share a quantity merge.
+    the squared error by less than ``gate``.
 
-    A quantity's part in a direction is its share of the signals that cancel there: its
-    components weighted by what each moves the signals alone (sqrt(H_ii))."""
+    A quantity's part in the weak directions is its share of the signals that cancel
+    there: its components weighted by what each moves the signals alone (sqrt(H_ii)),
+    projected on the subspace the weak directions span (P = Q Q^T, Q an orthonormal basis
+    of it), so that directions equally weak (a degenerate subspace, whose eigenvectors
+    any rotation of the fit turns) give the same sets. Two quantities are in one set when
+    the projector couples them by SHARE (sum of P_ij^2 over their components)."""
     values, vectors = np.linalg.eigh(0.5 * (H + H.T))
+    weak = vectors[:, values < gate]
+    if not weak.shape[1]:
+        return []
     alone = np.sqrt(np.abs(np.diag(H)))
-    groups: list[list[str]] = []
-    for value, v in zip(values, vectors.T):
-        if value >= gate:
-            continue
-        cancelling = v * alone
-        cancelling = cancelling / (np.linalg.norm(cancelling) or 1.0)
-        share: dict[str, float] = {}
-        for q, component in zip(quantities, cancelling):
-            share[q] = share.get(q, 0.0) + component ** 2
-        moved = [q for q, s in share.items() if s >= SHARE]
-        if len(moved) < 2:
-            continue
-        for g in [g for g in groups if set(g) & set(moved)]:
+    Q, _ = np.linalg.qr(weak * alone[:, None])
+    P = Q @ Q.T
+    names = list(dict.fromkeys(quantities))
+    member = np.array([[q == name for q in quantities] for name in names], float)   # (names, components)
+    share = np.einsum("ni,ii->n", member, P)
+    coupling = member @ (P ** 2) @ member.T
+    involved = [i for i in range(len(names)) if share[i] >= SHARE]
+    groups: list[list[int]] = []
+    for i in involved:
+        linked = [g for g in groups if any(coupling[i, j] >= SHARE ** 2 for j in g)]
+        for g in linked:
             groups.remove(g)
-            moved = list(dict.fromkeys([*g, *moved]))
-        groups.append(moved)
-    return groups
+        groups.append([j for g in linked for j in g] + [i])
+    return [[names[i] for i in sorted(g)] for g in groups if len(g) >= 2]
 
 
 def join_words(items: list[str]) -> str:
