@@ -1,4 +1,4 @@
-"""Benchmark: `twin diagnose --ramp-windows` on a 20 s, 5 kHz spin-down, beside the same
+"""Benchmark: `twin diagnose` (ramps on quasi-steady windows, the default) on a 20 s, 5 kHz spin-down, beside the same
 diagnosis of a steady record of the same length, measured in one run, then again with one
 other core busy (a spinning process). Goal (issue "Many speeds at once"): the spin-down
 diagnosed in <= 0.25x its length.

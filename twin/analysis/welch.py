@@ -27,23 +27,32 @@ def median_bias(n_segments: int) -> float:
     return float(1 + np.sum(1.0 / (even + 1) - 1.0 / even))
 
 
+#: segments transformed at once: a 10-minute record's 1464 segments of 4096 at once took
+#: 0.6 GB of copies, a chunk of them takes a few MB
+SEGMENTS_AT_ONCE = 128
+
+
 def welch(x: np.ndarray, fs: float, nperseg: int, window_name: str = "hann", noverlap: int | None = None,
           average: str = "mean") -> tuple[np.ndarray, np.ndarray]:
-    """(f Hz, density (..., bins) in x's unit^2/Hz) along the last axis of ``x``."""
+    """(f Hz, density (..., bins) in x's unit^2/Hz) along the last axis of ``x``: one
+    signal at a time, SEGMENTS_AT_ONCE segments at a time (views until then)."""
     x = np.asarray(x, float)
     n = x.shape[-1]
     nperseg = int(min(nperseg, n))
     noverlap = nperseg // 2 if noverlap is None else int(noverlap)
     step = nperseg - noverlap
     count = (n - noverlap) // step
-    starts = step * np.arange(count)
-    segments = x[..., starts[:, None] + np.arange(nperseg)]          # (..., count, nperseg)
-    segments = segments - segments.mean(axis=-1, keepdims=True)
     w = window(window_name, nperseg)
-    spectra = np.abs(np.fft.rfft(segments * w, axis=-1)) ** 2 / (fs * np.sum(w * w))
-    spectra[..., 1:(nperseg + 1) // 2] *= 2                          # one-sided: all but 0 Hz and Nyquist
-    if average == "median":
-        level = np.median(spectra, axis=-2) / median_bias(count)
-    else:
-        level = spectra.mean(axis=-2)
-    return np.fft.rfftfreq(nperseg, 1.0 / fs), level
+    scale = 1.0 / (fs * np.sum(w * w))
+    rows = x.reshape(-1, n)
+    level = np.empty((len(rows), nperseg // 2 + 1))
+    for r, row in enumerate(rows):
+        segments = np.lib.stride_tricks.sliding_window_view(row, nperseg)[::step][:count]
+        spectra = np.empty((count, nperseg // 2 + 1))
+        for a in range(0, count, SEGMENTS_AT_ONCE):
+            part = segments[a:a + SEGMENTS_AT_ONCE]
+            part = (part - part.mean(axis=-1, keepdims=True)) * w
+            spectra[a:a + len(part)] = np.abs(np.fft.rfft(part, axis=-1)) ** 2 * scale
+        spectra[:, 1:(nperseg + 1) // 2] *= 2                       # one-sided: all but 0 Hz and Nyquist
+        level[r] = np.median(spectra, axis=0) / median_bias(count) if average == "median" else spectra.mean(axis=0)
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), level.reshape(x.shape[:-1] + (nperseg // 2 + 1,))
