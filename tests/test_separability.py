@@ -31,3 +31,19 @@ def test_a_quantity_of_two_components_and_a_seen_one():
     H = H - (1e4 - 1e-3) * np.outer(weak, weak)
     assert weak_groups(H, ["u", "u", "r"], gate=1.0) == [["u", "r"]]
     assert weak_groups(np.eye(3) * 1e4, ["u", "u", "r"], gate=1.0) == []
+
+
+def test_an_unseen_coordinate_changes_nothing_wherever_it_sits():
+    """A parameter the record does not see at all (H_ii = 0) is weak with nothing to
+    cancel: the sets are the same wherever it sits among the quantities."""
+    base = two_pairs()[:3, :3] * 0 + np.diag([1e4, 1e4, 1e4])
+    weak = np.array([1, -1, 0]) / np.sqrt(2)
+    base = base - (1e4 - 1e-3) * np.outer(weak, weak)             # a and b seen only together, c seen
+    for at in range(4):
+        order = [0, 1, 2]
+        order.insert(at, 3)
+        H = np.zeros((4, 4))
+        H[:3, :3] = base
+        H = H[np.ix_(order, order)]
+        names = [["a", "b", "c", "z"][i] for i in order]
+        assert weak_groups(H, names, gate=1.0) == [["a", "b"]], (at, names)

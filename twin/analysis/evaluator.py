@@ -32,6 +32,23 @@ NOT_ADDED = (*ALWAYS_ON, "touchdown")
 
 
 MODELS_KEPT = 64      # linear models (or results of them) an evaluator remembers
+#: directions of the equilibrated normal equations weaker than this (relative) are left
+#: out of a solve: the record cannot tell their unknowns apart
+RCOND = 1e-10
+
+
+def equilibrated_solve(H: np.ndarray, g: np.ndarray, damping: float = 0.0) -> np.ndarray:
+    """The solution u of the normal equations H u = g, each unknown in units of what it
+    moves alone (H equilibrated by its diagonal), with Levenberg-Marquardt's damping
+    (H + damping diag H) if asked; directions weaker than RCOND are left out (the
+    minimum-norm solution), so a direction two unknowns share is split between them
+    rather than by their units. Zero when H or g is not finite (a model that cannot run)."""
+    if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+        return np.zeros(len(g))
+    d = np.sqrt(np.abs(np.diag(H)))
+    d = np.where(d > 0, d, 1.0)
+    A = H / np.outer(d, d)
+    return np.linalg.lstsq(A + damping * np.diag(np.diag(A)), g / d, rcond=RCOND)[0] / d
 
 
 def kept(cache: dict, key, compute, size: int = MODELS_KEPT):
@@ -156,9 +173,10 @@ class Evaluator(ABC):
         """The present alignment in physical units, or None when the model needs none."""
 
     def turning_shifts(self) -> tuple[int, ...]:
-        """The shifts (indices into ``shift``) that only turn the model's lines, line
-        (k, m) by e^{j (k + 2 m) dtheta} (the rotor angle at mid-record): ``normal_equations``
-        can hold them as unknowns. None by default."""
+        """The shifts (indices into ``shift``) that only turn each of the model's lines by a
+        known phase (the rotor angle at mid-record turns line (k, m) by e^{j (k + 2 m) dtheta};
+        on a ramp the omega drift turns window w's by e^{j (k + 2 m) dw tau_w}):
+        ``normal_equations`` can hold them as unknowns. None by default."""
         return ()
 
     # linear parameters ---------------------------------------------------------------

@@ -43,7 +43,8 @@ import math
 
 import numpy as np
 
-from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds, kept, linear_model
+from twin.analysis.evaluator import (Evaluator, added_effects, equilibrated_solve, keyphasor_shift_bounds, kept,
+                                     linear_model)
 from twin.analysis.harmonic_evaluator import HarmonicEvaluator, taylor_order
 from twin.effects import build_effects
 from twin.linear.harmonic import M_DEFAULT, SteadyStates
@@ -404,9 +405,6 @@ class RampEvaluator(Evaluator):
         sum, not the windows'."""
         return self._bounds
 
-    def keyphasor_bounds(self) -> tuple[float, float]:
-        return self._bounds
-
     def turning_shifts(self) -> tuple[int, ...]:
         return tuple(i for i, b in enumerate(self._bounds) if b > 0)
 
@@ -422,6 +420,8 @@ class RampEvaluator(Evaluator):
     def move_to(self, x) -> None:
         """Align by x = (angle shift, omega shift) in units of the keyphasor's bounds."""
         dth_max, dw_max = self._bounds
+        if getattr(self, "position", None) == (float(x[0]), float(x[1])):
+            return
         self.position = (float(x[0]), float(x[1]))
         self.stack(self.position[0] * dth_max, self.position[1] * dw_max)
 
@@ -436,11 +436,8 @@ class RampEvaluator(Evaluator):
         sse = float(np.sum(self.sse(machine, names)))
         turning = list(self.turning_shifts())
         for _ in range(ALIGN_STEPS if turning else 0):
-            H, g = self.normal_equations(lambda x: machine, names, 0, 1.0, turning=True)
-            d = np.sqrt(np.abs(np.diag(H)))
-            d = np.where(d > 0, d, 1.0)
             step = np.zeros(2)
-            step[turning] = np.linalg.lstsq(H / np.outer(d, d), g / d, rcond=1e-10)[0] / d
+            step[turning] = equilibrated_solve(*self.normal_equations(lambda x: machine, names, 0, 1.0, turning=True))
             before = self.position
             self.move_to(np.clip(np.array(before) + step, -1.0, 1.0))
             moved = float(np.max(np.abs(np.array(self.position) - before)))
@@ -499,7 +496,7 @@ class RampEvaluator(Evaluator):
         return np.real(flat @ GD.reshape(len(D), -1).T), np.real(flat @ residual.reshape(-1))
 
     def window_gram(self, held: np.ndarray) -> np.ndarray:
-        """The windows' Gram matrices (base phases removed) on the lines ``held``, kept per set."""
+        """The windows' Gram matrices (base phases removed) on the lines ``held``, the last set's kept."""
         key = held.tobytes()
         if key not in self._window_gram:
             self._window_gram = {key: self._G_w[:, held][:, :, held]}

@@ -21,12 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.analysis.diagnosis.problem import Problem
-from twin.analysis.evaluator import Evaluator
+from twin.analysis.evaluator import Evaluator, equilibrated_solve
 from twin.effects import ALWAYS_ON, lookup
 
-#: directions of the equilibrated normal equations weaker than this (relative) are left
-#: out of a linear solve: the record cannot tell their unknowns apart
-RCOND = 1e-10
 SHIFT_STEP = 0.3          # initial simplex step of an alignment shift (units of its bound)
 RESTARTS = 2              # fresh simplices from where a refinement stopped, at most
 #: a refinement stops when its simplex's squared errors agree to this share of the noise
@@ -40,6 +37,7 @@ REJECTIONS = 6            # steps a Levenberg-Marquardt iteration tries (its dam
 #: the omega drift's simplex also stops only when its points agree to this share of the
 #: bound: on the function values alone two points straddling the optimum stopped it short
 SHIFT_XATOL = 1e-3
+SIMPLEX_XATOL = 1e-4      # and a fit by MuJoCo runs when its points agree to this (in their units)
 
 Variable = tuple[str, str]    # (effect, parameter)
 
@@ -206,7 +204,8 @@ def starting_points(space: FitSpace, refit: set[Variable]) -> list[np.ndarray]:
 
 def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> np.ndarray:
     """The best searched values and shifts: every start scored (shifts at zero), the best
-    ``refine_starts`` of them refined by a bounded simplex."""
+    ``refine_starts`` of them refined (``descend_and_align`` on the fast paths, a bounded
+    simplex by MuJoCo runs)."""
     n_shift = objective.n_shift
     start = [np.concatenate([x, np.zeros(n_shift)]) for x in starts]
     if not space.nonlinear and not n_shift:
@@ -222,12 +221,13 @@ def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> n
             if f < best_f:
                 best_x, best_f = x, f
             continue
-        x, f = refine(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance)
+        x, f = refine(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance, SIMPLEX_XATOL)
         # a simplex can collapse on a face of the box (a shift at its bound) short of the
         # optimum: where it stopped on a face, restarted from there with a fresh simplex,
         # until it stays
         for _ in range(RESTARTS if on_a_face(x, lo, hi) else 0):
-            x_again, f_again = refine(objective, x, f, steps, lo, hi, evaluator.max_trials, tolerance)
+            x_again, f_again = refine(objective, x, f, steps, lo, hi, evaluator.max_trials, tolerance,
+                                      SIMPLEX_XATOL)
             improved = f_again < f * (1 - 1e-9)
             x, f = (x_again, f_again) if f_again < f else (x, f)
             if not improved:
@@ -268,7 +268,8 @@ def descend_and_align(objective: Objective, x0: np.ndarray, f0: float, steps, lo
     ALTERNATIONS rounds): (the best point, its squared error)."""
     n = len(x0) - objective.n_shift
     turning = n + np.array(objective.evaluator.turning_shifts(), int)
-    held = np.setdiff1d(np.arange(n, len(x0)), turning)
+    bounded = [n + i for i, b in enumerate(objective.evaluator.shift_bounds()) if b > 0]   # a zero bound: nothing to move
+    held = np.setdiff1d(bounded, turning)
     x, f = x0, f0
     for _ in range(ALTERNATIONS if len(held) else 1):
         x_new, f_new = descend(objective, x, f, n, turning, steps, lo, hi, max_trials, tolerance)
@@ -371,16 +372,11 @@ def damped_step(H, g, damping: float, x, lo, hi, unit) -> np.ndarray:
     """The Levenberg-Marquardt step (H + damping diag H) u = g, equilibrated; of its first
     len(x) unknowns (x + unit u within [lo, hi]) one at a bound that the step would push
     out of the box is held there."""
-    d = np.sqrt(np.abs(np.diag(H)))
-    d = np.where(d > 0, d, 1.0)
-    A = H / np.outer(d, d)
-    A = A + damping * np.diag(np.diag(A))
     n_bounded = len(x)
     free = np.ones(len(g), bool)
     for _ in range(n_bounded + 1):
         u = np.zeros(len(g))
-        u[free] = np.linalg.lstsq(A[np.ix_(free, free)], (g / d)[free], rcond=RCOND)[0]
-        u = u / d
+        u[free] = equilibrated_solve(H[np.ix_(free, free)], g[free], damping)
         push = unit * u[:n_bounded]
         out = np.zeros(len(g), bool)
         out[:n_bounded] = ((x <= lo) & (push < 0)) | ((x >= hi) & (push > 0))
@@ -412,10 +408,6 @@ def linear_solve(problem: Problem, evaluator: Evaluator, names, params, space: F
     if equations is None:      # the model cannot run without the amplitudes
         zero = np.zeros(n, complex)
         return zero, float(np.sum(evaluator.sse(at(zero), names)))
-    H, g = equations
-    d = np.sqrt(np.abs(np.diag(H)))
-    d = np.where(d > 0, d, 1.0)
-    u = np.linalg.lstsq(H / np.outer(d, d), g / d, rcond=RCOND)[0] / d
-    x = scale * u
+    x = scale * equilibrated_solve(*equations)
     c = x[0::2] + 1j * x[1::2]
     return c, float(np.sum(evaluator.sse(at(c), names)))

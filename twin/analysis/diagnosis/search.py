@@ -83,7 +83,7 @@ def diagnose_records(records, machine, model_names=None, max_effects: int = 3, p
         evaluators=None if joint else problem.evaluators,
         records=(record_fits(problem, given_per_record, record_sse(problem, final.machine, final.names, final.shift))
                  if joint else []),
-        nrmse_by_runs=checked_by_runs(problem, final.machine, final.names),
+        nrmse_by_runs=checked_by_runs(problem, final.machine, final.names, final.shift),
         explained_equally_by=[c.effect for c in equal_rivals(problem, found.verdict, found.first_round)])
 
 
@@ -102,17 +102,20 @@ def untested(skipped, verdict: list[str]) -> list[str]:
             f"effects that were fitted; a record of at least {need:.1f} s would test the others"]
 
 
-def checked_by_runs(problem, machine, names) -> float | None:
+def checked_by_runs(problem, machine, names, shift) -> float | None:
     """The final model's NRMSE by MuJoCo runs over the records fitted on quasi-steady
-    windows (ramps); None when none was. Each is one run from the windows' alignment,
-    whose squared error is already the best over the alignment near it (the run's
-    signals linearised in the shifts, TimeDomainEvaluator.sse): the windows leave the
-    angle within a small share of the keyphasor's bounds."""
+    windows (ramps); None when none was. Each is one run from the windows' alignment
+    (``shift``, the final model's), whose squared error is already the best over the
+    alignment near it (the run's signals linearised in the shifts,
+    TimeDomainEvaluator.sse): the windows leave the angle within a small share of the
+    keyphasor's bounds."""
     sse, power = 0.0, 0.0
-    for part in problem.parts:
+    for part, own in zip(problem.parts, problem.split(names, shift)):
         runs = part.evaluators.check_by_runs()
         if runs is not None:
-            runs.start_at(part.evaluator(names).alignment())
+            windows = part.evaluator(names)
+            windows.set_shift(own)
+            runs.start_at(windows.alignment())
             sse += float(np.sum(runs.sse(machine, names)))
             power += runs.measured_power
     return math.sqrt(max(sse, 0.0) / power) if power else None

@@ -164,7 +164,7 @@ def weak_groups(H: np.ndarray, quantities: list[str], gate: float) -> list[list[
     A quantity's part in the weak directions is its share of the signals that cancel
     there: its components weighted by what each moves the signals alone (sqrt(H_ii)),
     projected on the subspace the weak directions span (P = Q Q^T, Q an orthonormal basis
-    of it), so that directions equally weak (a degenerate subspace, whose eigenvectors
+    of it, from an SVD: a direction only in an unseen coordinate weighs nothing), so that directions equally weak (a degenerate subspace, whose eigenvectors
     any rotation of the fit turns) give the same sets. Two quantities are in one set when
     the projector couples them by SHARE (sum of P_ij^2 over their components)."""
     values, vectors = np.linalg.eigh(0.5 * (H + H.T))
@@ -172,7 +172,10 @@ def weak_groups(H: np.ndarray, quantities: list[str], gate: float) -> list[list[
     if not weak.shape[1]:
         return []
     alone = np.sqrt(np.abs(np.diag(H)))
-    Q, _ = np.linalg.qr(weak * alone[:, None])
+    U, sigma, _ = np.linalg.svd(weak * alone[:, None], full_matrices=False)
+    Q = U[:, sigma > 1e-12 * max(float(sigma.max(initial=0.0)), 1e-300)]    # a coordinate the record never sees adds none
+    if not Q.shape[1]:
+        return []
     P = Q @ Q.T
     names = list(dict.fromkeys(quantities))
     member = np.array([[q == name for q in quantities] for name in names], float)   # (names, components)
