@@ -4,7 +4,8 @@ from __future__ import annotations
 
 
 def chi2_isf(p, dof):
-    """x with P(chi-square(dof) > x) = p."""
+    """x with P(chi-square(dof) > x) = p: P(chi-square(dof) < x) = P(dof/2, x/2), the
+    regularised lower incomplete gamma function (Abramowitz & Stegun 26.4.19)."""
     from scipy.special import gammainccinv
     return 2 * gammainccinv(0.5 * dof, p)
 
@@ -17,7 +18,8 @@ def chi2_ppf(p, dof):
 
 def f_isf(p, dfn, dfd):
     """x with P(F(dfn, dfd) > x) = p: from the regularised incomplete beta function, F =
-    (dfd / dfn) b / (1 - b) with b the Beta(dfn/2, dfd/2) quantile at 1 - p."""
+    (dfd / dfn) b / (1 - b) with b the Beta(dfn/2, dfd/2) quantile at 1 - p
+    (Abramowitz & Stegun 26.6.2)."""
     from scipy.special import betainccinv
     b = betainccinv(0.5 * dfn, 0.5 * dfd, p)
     return dfd / dfn * b / (1 - b)

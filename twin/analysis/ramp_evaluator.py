@@ -153,6 +153,7 @@ class RampEvaluator(Evaluator):
         self.tau = np.array([w.tc for w in self.windows]) - self.tc     # each window's time from mid-record, s
         self.base_phases = self.phases()
         self.gather()
+        self.position = None
         self.move_to((0.0, 0.0))          # the alignment, in units of the keyphasor's bounds
 
     def window(self, a: int, b: int) -> HarmonicEvaluator:
@@ -316,7 +317,8 @@ class RampEvaluator(Evaluator):
         summed only on the lines a model holds, when one asks (``held_blocks``)."""
         self._alignment = (dth, dw)
         self._B = self.stacked("B", None)
-        self._phases = self.base_phases * np.exp(1j * np.outer(dth + dw * self.tau, self.angle_order))
+        self._turn = np.exp(1j * np.outer(dth + dw * self.tau, self.angle_order))   # each window's lines, from the base
+        self._phases = self.base_phases * self._turn
         self._held = {}         # the Gram blocks on subsets of the lines (held_blocks)
 
     def stacked(self, name, held: np.ndarray | None) -> np.ndarray:
@@ -420,7 +422,7 @@ class RampEvaluator(Evaluator):
     def move_to(self, x) -> None:
         """Align by x = (angle shift, omega shift) in units of the keyphasor's bounds."""
         dth_max, dw_max = self._bounds
-        if getattr(self, "position", None) == (float(x[0]), float(x[1])):
+        if self.position == (float(x[0]), float(x[1])):
             return
         self.position = (float(x[0]), float(x[1]))
         self.stack(self.position[0] * dth_max, self.position[1] * dw_max)
@@ -480,12 +482,11 @@ class RampEvaluator(Evaluator):
         dth_max, dw_max = self._bounds
         at_anchor = np.array([Y0, *columns])                 # (1 + columns, anchors, nodes, 4)
         held = np.nonzero(np.any(at_anchor != 0, axis=(0, 1, 3)))[0]
-        order = self.angle_order[held]
-        turn = np.exp(1j * np.outer(self.position[0] * dth_max + self.position[1] * dw_max * self.tau, order))
-        windows = self.interpolated(np.moveaxis(at_anchor[:, :, held], 0, 1)) * turn[:, None, :, None]
+        windows = self.interpolated(np.moveaxis(at_anchor[:, :, held], 0, 1)) * self._turn[:, None, held, None]
         Y, D = windows[:, 0], list(np.moveaxis(windows[:, 1:], 1, 0))   # (windows, held, 4) each
-        jo = 1j * order[None, :, None]
-        D += [[jo * Y * dth_max, jo * self.tau[:, None, None] * Y * dw_max][i] for i in self.turning_shifts()]
+        jo_Y = 1j * self.angle_order[held][None, :, None] * Y
+        shift_columns = (jo_Y * dth_max, jo_Y * self.tau[:, None, None] * dw_max)
+        D += [shift_columns[i] for i in self.turning_shifts()]
         if not D:
             return np.zeros((0, 0)), np.zeros(0)
         D = np.array(D)                                      # (unknowns, windows, held, 4)

@@ -99,7 +99,6 @@ def unit_white(n_samples: int, nper: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).normal(size=(repeats, n))
 
 
-
 def one_x(x: np.ndarray, theta: np.ndarray) -> complex:
     """Keyphasor-referenced 1X phasor X (m): x ~ Re(X e^{j theta}), over whole revolutions."""
     n = _whole_revs(theta)

@@ -72,6 +72,14 @@ def axis_rotation(cos_sin) -> np.ndarray:
     return R
 
 
+def axis_rotations(machine) -> tuple[np.ndarray, np.ndarray]:
+    """(R_sensors, R_actuators): the 4x4 maps (``axis_rotation``) of the machine frame's
+    (X1, Y1, X2, Y2) to the components along each bearing's probe axes and along its coils'
+    axes (geometry.sensor_angle_deg, actuator_angle_deg; identities when none is turned)."""
+    axes = axes_params(machine)
+    return axis_rotation(axes[1:5]), axis_rotation(axes[5:9])
+
+
 def cplx_matrix(a: complex) -> np.ndarray:
     """Real 2x2 matrix of z -> a z in complex coordinates z = x + j y."""
     return np.array([[a.real, -a.imag], [a.imag, a.real]])
@@ -104,11 +112,10 @@ class LinearModel:
         self.omega, self.slip_hz = float(omega), float(slip_hz)
         r, g = machine["rotor"], machine["geometry"]
         self.z_s = (g["sensor1_z"], g["sensor2_z"])
-        axes = axes_params(machine)
-        self.axes_turned = axes[0] != 0.0
+        self.axes_turned = axes_params(machine)[0] != 0.0
         #: 4x4 maps of the machine-frame displacements (X1, Y1, X2, Y2) at the sensor and the
         #: actuator planes to those along each bearing's probe and actuator axes
-        self.R_sensors, self.R_actuators = axis_rotation(axes[1:5]), axis_rotation(axes[5:9])
+        self.R_sensors, self.R_actuators = axis_rotations(machine)
         self.mass = r["mass"]
         self.M = np.diag([r["mass"], r["mass"], r["J_transverse"], r["J_transverse"]])
         self.J_p = r["J_polar"]

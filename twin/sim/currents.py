@@ -31,7 +31,7 @@ from twin.core.state import ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_AN
 from twin.effects import ALWAYS_ON, build_effects
 from twin.effects.base import axes_params
 from twin.effects.linear_terms import GainFactors
-from twin.linear.model import axis_rotation
+from twin.linear.model import axis_rotations
 
 CURRENTS = ("i_b1x", "i_b1y", "i_b2x", "i_b2y")   # A, the axes of x1, y1, x2, y2
 UNIT = "A"
@@ -62,7 +62,7 @@ def reading_additions(res, machine, effects: dict) -> np.ndarray:
         n_x += len(e.state_names)
     z1, z2 = machine["geometry"]["sensor1_z"], machine["geometry"]["sensor2_z"]
     r = res.displacements()
-    R_s = axis_rotations(machine)[0]
+    R_s = turned_axes(machine)[0]
     r = r if R_s is None else R_s.T @ r   # the probes' readings in the machine's frame
     slope = (r[2:4] - r[0:2]) / (z2 - z1)
     centre = r[0:2] - z1 * slope
@@ -84,14 +84,10 @@ def reading_additions(res, machine, effects: dict) -> np.ndarray:
     return out
 
 
-def axis_rotations(machine) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
-    """The 4x4 maps (twin.linear.model.axis_rotation) of the machine frame's (X1, Y1, X2, Y2)
-    to the components along each bearing's probe axes and along its coils' axes; (None,
-    None) when no axis is turned (geometry.sensor_angle_deg, actuator_angle_deg)."""
-    axes = axes_params(machine)
-    if axes[0] == 0.0:
-        return None, None
-    return axis_rotation(axes[1:5]), axis_rotation(axes[5:9])
+def turned_axes(machine) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    """The probes' and the coils' maps from the machine frame (twin.linear.model.axis_rotations),
+    or (None, None) when no axis is turned: the readings are then used as they are."""
+    return axis_rotations(machine) if axes_params(machine)[0] != 0.0 else (None, None)
 
 
 @functools.lru_cache(maxsize=None)
@@ -113,7 +109,7 @@ def control_currents(res, machine, names) -> dict[str, np.ndarray] | None:
     effects = build_effects(machine, [n for n in names if n not in ALWAYS_ON])
     g = machine["geometry"]
     zs, zb = (g["sensor1_z"], g["sensor2_z"]), (g["bearing1_z"], g["bearing2_z"])
-    R_s, R_a = axis_rotations(machine)
+    R_s, R_a = turned_axes(machine)
     true = res.displacements() - reading_additions(res, machine, effects)   # the probes', less runout
     true = true if R_s is None else R_s.T @ true                            # in the machine's frame
     slope = (true[2:4] - true[0:2]) / (zs[1] - zs[0])

@@ -215,26 +215,28 @@ def search(objective: Objective, starts: list[np.ndarray], space: FitSpace) -> n
     steps, lo, hi = space.bounds(n_shift)
     evaluator = objective.evaluator
     tolerance = TOLERANCE * objective.problem.noise_seen_by(evaluator).noise_var
+    refined = descend_and_align if evaluator.fast else refine_with_restarts
     for f0, x0 in scored[:evaluator.refine_starts]:
-        if evaluator.fast:
-            x, f = descend_and_align(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance)
-            if f < best_f:
-                best_x, best_f = x, f
-            continue
-        x, f = refine(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance, SIMPLEX_XATOL)
-        # a simplex can collapse on a face of the box (a shift at its bound) short of the
-        # optimum: where it stopped on a face, restarted from there with a fresh simplex,
-        # until it stays
-        for _ in range(RESTARTS if on_a_face(x, lo, hi) else 0):
-            x_again, f_again = refine(objective, x, f, steps, lo, hi, evaluator.max_trials, tolerance,
-                                      SIMPLEX_XATOL)
-            improved = f_again < f * (1 - 1e-9)
-            x, f = (x_again, f_again) if f_again < f else (x, f)
-            if not improved:
-                break
+        x, f = refined(objective, np.array(x0), f0, steps, lo, hi, evaluator.max_trials, tolerance)
         if f < best_f:
             best_x, best_f = x, f
     return best_x
+
+
+def refine_with_restarts(objective: Objective, x0: np.ndarray, f0: float, steps, lo, hi, max_trials: int,
+                         tolerance: float) -> tuple[np.ndarray, float]:
+    """A bounded simplex (``refine``), for fits by MuJoCo runs. A simplex can collapse on a
+    face of the box (a shift at its bound) short of the optimum: where it stopped on a
+    face, it is restarted from there with a fresh simplex, until it stays (at most
+    RESTARTS times)."""
+    x, f = refine(objective, x0, f0, steps, lo, hi, max_trials, tolerance, SIMPLEX_XATOL)
+    for _ in range(RESTARTS if on_a_face(x, lo, hi) else 0):
+        x_again, f_again = refine(objective, x, f, steps, lo, hi, max_trials, tolerance, SIMPLEX_XATOL)
+        improved = f_again < f * (1 - 1e-9)
+        x, f = (x_again, f_again) if f_again < f else (x, f)
+        if not improved:
+            break
+    return x, f
 
 
 def on_a_face(x, lo, hi) -> bool:

@@ -164,8 +164,9 @@ def weak_groups(H: np.ndarray, quantities: list[str], gate: float) -> list[list[
     A quantity's part in the weak directions is its share of the signals that cancel
     there: its components weighted by what each moves the signals alone (sqrt(H_ii)),
     projected on the subspace the weak directions span (P = Q Q^T, Q an orthonormal basis
-    of it, from an SVD: a direction only in an unseen coordinate weighs nothing), so that directions equally weak (a degenerate subspace, whose eigenvectors
-    any rotation of the fit turns) give the same sets. Two quantities are in one set when
+    of it, from an SVD: a direction only in an unseen coordinate weighs nothing), so that
+    directions equally weak (a degenerate subspace, whose eigenvectors any rotation of the
+    fit turns) give the same sets. Two quantities are in one set when
     the projector couples them by SHARE (sum of P_ij^2 over their components)."""
     values, vectors = np.linalg.eigh(0.5 * (H + H.T))
     weak = vectors[:, values < gate]
