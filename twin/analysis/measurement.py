@@ -31,14 +31,15 @@ import numpy as np
 from twin.analysis.quantiles import f_isf
 from twin.core.errors import MeasurementError, UsageError
 from twin.core.files import atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
-from twin.core.result import CURRENTS, DISPLACEMENTS, Result
+from twin.core.result import CURRENTS, DISPLACEMENTS, INJECTIONS, Result
 
 REQUIRED = ("t", *DISPLACEMENTS, "speed_rpm")
 OPTIONAL = ("slip_hz", "keyphasor")
 COLUMNS = REQUIRED + OPTIONAL
-#: extra columns a result may carry, written after the format's own and read when a file has
-#: all of them (the coil currents, A)
-EXTRA_COLUMNS = CURRENTS
+#: extra columns a result may carry, written after the format's own: the coil currents, A
+#: (read when a file has all four), and an injection record's test signals (each read when
+#: the file has it)
+EXTRA_COLUMNS = CURRENTS + INJECTIONS
 GAP_WITHOUT_MACHINE = 0.75e-3   # m, the bearing gap displacements are checked against when no machine is given
 UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "mil": 25.4e-6}          # displacement units, m each
 UNIT_NAMES = {"m": "m", "mm": "mm", "um": "um", "µm": "um", "μm": "um", "micron": "um", "microns": "um",
@@ -63,9 +64,10 @@ class Layout:
 
     def __post_init__(self):
         for ours, theirs in self.columns.items():
-            if ours not in COLUMNS:
+            if ours not in COLUMNS + EXTRA_COLUMNS:
                 raise UsageError(f"--columns {ours}={theirs}: {ours!r} is not a column of the format; "
-                                 f"map {', '.join(COLUMNS)}")
+                                 f"map {', '.join(COLUMNS)}, the currents {', '.join(CURRENTS)} or an "
+                                 f"injection inj_<axis>_v, inj_<axis>_a")
         taken = list(self.columns.values())
         for theirs in taken:
             if not theirs or taken.count(theirs) > 1:
@@ -315,9 +317,11 @@ class _Table:
         for c in used:
             if header.count(self.name(c)) > 1:
                 raise MeasurementError(f"{where}: duplicate column {self.name(c)!r}")
-        currents = {c: header.index(c) for c in EXTRA_COLUMNS if header.count(c) == 1}
-        if len(currents) == len(EXTRA_COLUMNS) and not set(currents.values()) & set(used.values()):
-            used.update(currents)
+        extras = {c: header.index(self.name(c)) for c in EXTRA_COLUMNS if header.count(self.name(c)) == 1}
+        extras = {c: i for c, i in extras.items() if i not in used.values()}
+        if not all(c in extras for c in CURRENTS):    # the currents all four, or none
+            extras = {c: i for c, i in extras.items() if c not in CURRENTS}
+        used.update(extras)
         return used
 
     def unit(self, ours: str) -> str | None:

@@ -18,7 +18,12 @@ import numpy as np
 
 DISPLACEMENTS = ("x1", "y1", "x2", "y2")          # the four probe channels, every layer's
 CURRENTS = ("i_b1x", "i_b1y", "i_b2x", "i_b2y")   # A, the coil pairs the probes x1, y1, x2, y2 control
-UNITS = {**dict.fromkeys(DISPLACEMENTS, "m"), **dict.fromkeys(CURRENTS, "A"), "speed_rpm": "rpm", "slip_hz": "Hz",
+BEARING_AXES = tuple(c.removeprefix("i_") for c in CURRENTS)   # b1x ... b2y: the axes an injection goes into
+#: an injection record's test signals per axis (docs/measurement-format.md): added to the
+#: sensor signal before the controller, V (``_v``), or to the control current, A (``_a``)
+INJECTIONS = tuple(f"inj_{axis}_{at}" for axis in BEARING_AXES for at in ("v", "a"))
+UNITS = {**dict.fromkeys(DISPLACEMENTS, "m"), **dict.fromkeys(CURRENTS, "A"),
+         **{c: "V" if c.endswith("_v") else "A" for c in INJECTIONS}, "speed_rpm": "rpm", "slip_hz": "Hz",
          "keyphasor": "1", "theta": "rad"}
 
 

@@ -53,6 +53,23 @@ class Effect(ABC):
     #: The kernel reads the probes along the sensor axes and turns ``actuator_frame`` rows
     #: with them. None: the effect sets no axes.
     axes_at: ClassVar[int | None] = None
+    #: the kinds of record that show the effect: "vibration" (a running record: the diagnosis
+    #: tries it), "frequency_response" (an injection record: ``twin identify --fit`` tries it).
+    #: A loop's lags change a running record's 1X only as a balance change would (one
+    #: frequency a speed), so they are sought in injection records
+    seen_in: ClassVar[tuple[str, ...]] = ("vibration", "frequency_response")
+    #: where a reading law acts (READING_STAGES, in the order they run): "probe", on what the
+    #: probe sees (a runout: the record holds it); "electronics", filtering the probe's signal
+    #: (the probe electronics: the record holds its output; the kernel then integrates the
+    #: AMB's derivative filters by RK4); "controller", at the controller's input after the
+    #: probe (a test signal: the record does not hold it)
+    reading_stage: ClassVar[str] = "probe"
+    #: the force rows are k_i times a change of the coils' current (an amplifier, a delay):
+    #: the currents of a record (twin.sim.currents) add them
+    adds_current: ClassVar[bool] = False
+    #: its states follow an input through a stable filter (the loop's lags): a run starts
+    #: them at rest with their input (their rates zero), wherever the other states start
+    follower_states: ClassVar[bool] = False
 
     def __init__(self, machine, values: dict[str, float] | None = None, others: dict | None = None):
         self.machine = machine
@@ -100,6 +117,9 @@ class Effect(ABC):
 
     def __repr__(self):
         return f"{type(self).__name__}({self.p})"
+
+
+READING_STAGES = ("probe", "electronics", "controller")
 
 
 def axes_params(machine) -> list[float]:

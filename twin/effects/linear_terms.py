@@ -7,8 +7,11 @@ the rotor axis at station z (m from the centre of gravity), forces N.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -107,4 +110,44 @@ class PullFactor:
     of_slip: Callable[[float], complex]
 
 
-Term = Suspension | GainFactors | Stiffness | SpinForce | ReadingAtOrder | TurningPull | PullFactor
+#: the two paths of a radial loop a LoopLag can sit on
+LOOP_PATHS = ("current", "reading")
+
+
+@dataclass(frozen=True)
+class LoopLag:
+    """A dynamic element on one path of every radial loop, as a factor of the Laplace
+    variable s: on ``path`` "current", between the controller's command and the coils'
+    current (the current amplifier's bandwidth, the loop's delay); on "reading", between the
+    probe and the controller's input (the probe electronics' bandwidth), which a probe's
+    runout passes through too.
+
+    ``kind`` "first_order": H(s) = 1/(1 + s/rate), ``value`` = rate rad/s (2 pi bandwidth);
+    "dead_time": H(s) = e^{-s tau}, ``value`` = tau s. Several on one path multiply."""
+    path: str
+    kind: str
+    value: float
+
+    def __post_init__(self):
+        if self.path not in LOOP_PATHS or self.kind not in ("first_order", "dead_time"):
+            raise ValueError(f"LoopLag on {self.path!r} of kind {self.kind!r}: the paths are {LOOP_PATHS}, "
+                             "the kinds first_order and dead_time")
+
+    def factor(self, s):
+        """H(s) at the Laplace variable(s) s (complex array): 1 for a zero value."""
+        s = np.asarray(s, complex)
+        if self.value == 0.0:
+            return np.ones_like(s)
+        if self.kind == "dead_time":
+            return np.exp(-s * self.value)
+        return 1.0 / (1.0 + s / self.value)
+
+    @property
+    def fastest_rate(self) -> float:
+        """rad/s: the fastest pole its time-domain law adds (a delay's by its Pade form, 2 sqrt(3)/tau)."""
+        if self.value == 0.0:
+            return 0.0
+        return 2 * math.sqrt(3) / self.value if self.kind == "dead_time" else self.value
+
+
+Term = Suspension | GainFactors | Stiffness | SpinForce | ReadingAtOrder | TurningPull | PullFactor | LoopLag

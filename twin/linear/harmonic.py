@@ -70,6 +70,8 @@ class SteadyStates:
             X_direct = X_direct + self._sweep_lag(X_direct, self._spin_input_rates())
         self.X = X_direct if not model.pulls else X_direct + self._pull_coupling(X_direct)
         self.Y = self.X @ model.C_sensors.T + self.reading_added   # reading coefficients (x1, y1, x2, y2)
+        if model.lags:    # what the probes' electronics put out (sensor_lag), as a record holds it
+            self.Y = self.Y * model.path_factors(self.nu)[1][..., None]
 
     def _place_nodes(self, M: int) -> None:
         """The lines (k, m) at nu = k omega + 2 m Omega: the orders k (1 and every declared

@@ -44,8 +44,8 @@ import numpy as np
 
 from twin.core import memo
 from twin.effects.base import axes_params
-from twin.effects.linear_terms import (GainFactors, PullFactor, ReadingAtOrder, SpinForce, Stiffness, Suspension,
-                                      TurningPull)
+from twin.effects.linear_terms import (GainFactors, LoopLag, PullFactor, ReadingAtOrder, SpinForce, Stiffness,
+                                      Suspension, TurningPull)
 
 LOOPS_KEPT = 16     # results of its matrices a model keeps (loop matrices by their frequencies, ..),
 LOOP_KEPT_SIZE = 256  # each at most this many frequencies (a harmonic steady state's lines)
@@ -54,6 +54,8 @@ LOOP_KEPT_SIZE = 256  # each at most this many frequencies (a harmonic steady st
 INPUT_TERMS = (SpinForce, ReadingAtOrder)
 
 NQ, NS = 4, 16
+POLE_ITERATIONS = 60   # Newton steps, at most, that carry a pole of the model without its loop lags onto the lags'
+POLE_TOL = 1e-12       # a pole has converged when its Newton step is below this times its size
 
 
 def station_rows(zeta: float) -> np.ndarray:
@@ -127,6 +129,7 @@ class LinearModel:
         self.suspension = suspensions[0]
         rate = self.suspension.sample_rate_hz
         self.T = 1.0 / rate if rate > 0 else 0.0   # the digital controller's sample period s; 0: continuous
+        self.lags = self.declared(LoopLag)   # the loop's dynamic elements (amplifier, delay, probe electronics)
         self.gains = np.ones(4)           # controller gain factors of x1, y1, x2, y2
         for t in self.declared(GainFactors):
             self.gains = self.gains * np.asarray(t.factors, float)
@@ -206,8 +209,16 @@ class LinearModel:
         Ac[4:8, 0:4] = Minv @ Tb.T @ (a.k_i * Ki_q)
         Ac[4:8, 8:16] = A[4:8, 8:16]
         self._A_current, self._A_rest = Ac, A - Ac
+        # the same split by path, for the loop's lags: the current from the reading (through both
+        # paths), the current from the controller's states, and the controller's states from the reading
+        self._A_current_reading, self._A_current_states = np.zeros((NS, NS)), np.zeros((NS, NS))
+        self._A_current_reading[4:8, 0:4], self._A_current_states[4:8, 8:16] = Ac[4:8, 0:4], Ac[4:8, 8:16]
+        self._A_reading = np.zeros((NS, NS))
+        self._A_reading[8:16, 0:4] = A[8:16, 0:4]
+        self._A_fixed = A - Ac - self._A_reading
         self._B_current = Minv @ Tb.T * a.k_i            # 4x4: q'' per ampere of the axes' currents
         self._Ki = (Ki_q, Ki_I, Ki_w)
+        self._Ki_reading = -np.diag(Kg * cP)               # 4x4: current per metre of reading
 
     @property
     def sampled(self) -> bool:
@@ -280,7 +291,8 @@ class LinearModel:
         """``loop_matrix`` of the models whose A is this one's plus ``changes`` (S, 16, 16)
         (``speed_changes``), at the frequencies nu (S, N) rad/s: (S, N, 16, 16)."""
         nu = np.asarray(nu)
-        rest = (self._A_rest if self.sampled else self.A)[None] + changes
+        base = self._A_fixed if self.lags else (self._A_rest if self.sampled else self.A)
+        rest = base[None] + changes
         out = -np.repeat(rest[:, None], nu.shape[1], axis=1).astype(complex)
         return self._add_frequency_terms(out, nu)
 
@@ -289,23 +301,38 @@ class LinearModel:
         diagonal for the continuous law; for a digital controller j nu on the rotor's rows,
         Tustin's s_T on the controller's and the hold on the current's share of A."""
         diagonal = np.arange(NS)
-        if not self.sampled:
+        if not self.sampled and not self.lags:
             out[..., diagonal, diagonal] += 1j * nu[..., None]
             return out
-        s_T, hold = self._tustin_and_hold(nu)
-        out -= hold[..., None, None] * self._A_current
+        s_T, hold = self._tustin_and_hold(nu) if self.sampled else (1j * nu, np.ones_like(nu, complex))
+        if self.lags:
+            on_current, on_reading = self.path_factors(nu)
+            out -= ((hold * on_current * on_reading)[..., None, None] * self._A_current_reading
+                    + (hold * on_current)[..., None, None] * self._A_current_states
+                    + on_reading[..., None, None] * self._A_reading)
+        else:
+            out -= hold[..., None, None] * self._A_current
         out[..., diagonal[:8], diagonal[:8]] += 1j * nu[..., None]
         out[..., diagonal[8:], diagonal[8:]] += s_T[..., None]
         return out
+
+    def path_factors(self, nu) -> tuple[np.ndarray, np.ndarray]:
+        """(H_current, H_reading) at the frequencies nu rad/s (any shape, complex nu = -j s for
+        the Laplace variable s): the products of the LoopLags on the two paths, 1 without."""
+        s = 1j * np.asarray(nu, complex)
+        on = {"current": np.ones_like(s), "reading": np.ones_like(s)}
+        for lag in self.lags:
+            on[lag.path] = on[lag.path] * lag.factor(s)
+        return on["current"], on["reading"]
 
     def loop_derivative(self, nu):
         """d loop_matrix / d nu at the frequencies nu (any shape): j (times the identity)
         for the continuous law, the same at any speed; for a digital controller the
         Tustin and hold terms' (..., 16, 16), by a central difference (they do not move
         with the speed either)."""
-        if not self.sampled:
+        if not self.sampled and not self.lags:
             return 1j
-        nu = np.asarray(nu, float)
+        nu = np.asarray(nu, float if not np.iscomplexobj(nu) else complex)
         eps = 1e-6 * max(float(np.max(np.abs(nu), initial=0.0)), 1.0)
 
         def moving(v):      # the terms of the loop that depend on nu
@@ -316,12 +343,52 @@ class LinearModel:
     def reading_inputs(self, nu, readings: np.ndarray) -> np.ndarray:
         """The inputs (len(nu), 16) of additions to the probe readings (len(nu), 4) at the
         frequencies nu: the controller acts on them (through the hold when digital)."""
-        if not self.sampled:
-            return readings @ self.B_reading.T
-        _, hold = self._tustin_and_hold(np.asarray(nu))
-        B = np.broadcast_to(self.B_reading, (len(hold), NS, 4)).astype(complex)
-        B[:, 4:8] *= hold[:, None, None]
-        return np.einsum("nsr,nr->ns", B, readings)
+        return self._controlled_inputs(nu, readings, through_probe=True)
+
+    def controller_inputs(self, nu, signals: np.ndarray) -> np.ndarray:
+        """The inputs (len(nu), 16) of signals (len(nu), 4) added at the controller's input,
+        in metres of reading (a voltage v there is v/K_t): as ``reading_inputs``, but after the
+        probe electronics (an ISO 14839-3 injection)."""
+        return self._controlled_inputs(nu, signals, through_probe=False)
+
+    def _controlled_inputs(self, nu, signals, through_probe: bool) -> np.ndarray:
+        if not self.sampled and not self.lags:
+            return signals @ self.B_reading.T
+        nu = np.atleast_1d(np.asarray(nu))
+        hold = self._tustin_and_hold(nu)[1] if self.sampled else np.ones(len(nu), complex)
+        on_current, on_reading = self.path_factors(nu)
+        if not through_probe:
+            on_reading = np.ones_like(on_reading)
+        B = np.broadcast_to(self.B_reading, (len(nu), NS, 4)).astype(complex)
+        B[:, 4:8] *= (hold * on_current * on_reading)[:, None, None]
+        B[:, 8:16] *= on_reading[:, None, None]
+        return np.einsum("nsr,nr->ns", B, signals)
+
+    def current_inputs(self, currents: np.ndarray) -> np.ndarray:
+        """The inputs (n, 16) of currents (n, 4) A added to the axes' coil currents (x1, y1,
+        x2, y2), after the amplifier (an injection at the coils)."""
+        B = np.zeros((NS, 4))
+        B[4:8] = self._B_current
+        return currents @ B.T
+
+    def controller_view(self, nu) -> np.ndarray:
+        """(len(nu), 4, 16): the probe signals the controller receives (x1, y1, x2, y2, m of
+        reading) from the state, through the probe electronics."""
+        _, on_reading = self.path_factors(np.atleast_1d(nu))
+        return on_reading[:, None, None] * self.C_sensors[None]
+
+    def coil_currents(self, nu, X: np.ndarray, readings: np.ndarray | None = None) -> np.ndarray:
+        """The axes' control currents (len(nu), 4) A, in the coils (through the amplifier),
+        of the states X (len(nu), 16) and (optionally) signals added at the controller's
+        input (len(nu), 4, m of reading); a digital controller's as the rotor feels it (hold)."""
+        nu = np.atleast_1d(np.asarray(nu))
+        hold = self._tustin_and_hold(nu)[1] if self.sampled else np.ones(len(nu), complex)
+        on_current, on_reading = self.path_factors(nu)
+        Ki_q, Ki_I, Ki_w = self._Ki
+        command = on_reading[:, None] * (X[:, 0:4] @ Ki_q.T) + X[:, 8:12] @ Ki_I.T + X[:, 12:16] @ Ki_w.T
+        if readings is not None:
+            command = command + readings @ self._Ki_reading.T
+        return (hold * on_current)[:, None] * command
 
     def sampled_map(self) -> np.ndarray:
         """The digital loop from one sample to the next, 16x16: (q, q', I, w) just after
@@ -384,12 +451,45 @@ class LinearModel:
     def poles(self) -> tuple[np.ndarray, np.ndarray]:
         """(poles 1/s, eigenvectors as columns over (q, q', I, w)) of the loop: A's, or for a
         digital controller the sampled map's, lambda = ln(mu)/T (exact at the samples;
-        |Im lambda| < pi/T; a pole the map sends to 0 comes out at -inf)."""
+        |Im lambda| < pi/T; a pole the map sends to 0 comes out at -inf).
+
+        With loop lags (``LoopLag``: an amplifier, a delay, the probe electronics) the poles
+        are the roots of det loop_matrix(-j s) = 0 that the model's poles without them move
+        to: each carried by Newton's method on log det (its derivative is the trace of
+        loop_matrix^-1 d loop_matrix / d nu), its eigenvector the loop's null vector there. The
+        lags' own poles (fast and stable, or a delay's infinitely many) are not among them."""
         if not self.sampled:
-            return np.linalg.eig(self.A)
-        mu, vec = np.linalg.eig(self.sampled_map())
-        with np.errstate(divide="ignore"):
-            return np.log(mu) / self.T, vec
+            lam, vec = np.linalg.eig(self.A)
+        else:
+            mu, vec = np.linalg.eig(self.sampled_map())
+            with np.errstate(divide="ignore"):
+                lam = np.log(mu) / self.T
+        if not self.lags:
+            return lam, vec
+        return self._carried_onto_lags(lam, vec)
+
+    def _carried_onto_lags(self, lam: np.ndarray, vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The poles lam of the loop without its lags carried onto the loop with them (``poles``);
+        one that does not converge comes out at -inf."""
+        keep = np.isfinite(lam)
+        nu = -1j * lam[keep]
+        done = np.zeros(len(nu), bool)
+        for _ in range(POLE_ITERATIONS):
+            L = self.loop_matrices(nu[None], np.zeros((1, NS, NS)))[0]
+            dL = np.broadcast_to(self.loop_derivative(nu), L.shape)
+            step = 1.0 / np.trace(np.linalg.solve(L, dL), axis1=1, axis2=2)
+            step[done] = 0.0
+            nu = nu - step
+            done |= np.abs(step) <= POLE_TOL * np.maximum(np.abs(nu), 1.0)
+            if done.all():
+                break
+        L = self.loop_matrices(nu[None], np.zeros((1, NS, NS)))[0]
+        null = np.linalg.svd(L)[2][:, -1, :].conj().T      # the right singular vectors of the smallest values
+        out_lam = np.full(len(lam), -np.inf, complex)
+        out_vec = vec.astype(complex).copy()
+        out_lam[np.flatnonzero(keep)[done]] = 1j * nu[done]
+        out_vec[:, np.flatnonzero(keep)[done]] = null[:, done]
+        return out_lam, out_vec
 
     def rotor_modes(self, f_max_hz: float = 300.0, zeta_max: float = 0.7):
         """Rotor modes: [Mode(freq_hz, zeta, whirl)] sorted by frequency.

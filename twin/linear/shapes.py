@@ -44,7 +44,8 @@ from twin.linear.model import NQ, Mode, station_rows
 def controller_response(model, nu, hold: bool = True) -> np.ndarray:
     """G_a(j nu) of the four axes (x1, y1, x2, y2), (len(nu), 4) complex, A per m of reading:
     the control current is i_a = -G_a r_a. A digital controller's with its hold, as the
-    rotor feels the current (``hold`` False: the current at the samples)."""
+    rotor feels the current (``hold`` False: the current at the samples); the loop's lags
+    (``LinearModel.path_factors``) in it."""
     a = model.suspension
     nu = np.atleast_1d(np.asarray(nu, float))
     if model.sampled:
@@ -56,7 +57,8 @@ def controller_response(model, nu, hold: bool = True) -> np.ndarray:
         zoh = np.ones_like(s)
     with np.errstate(divide="ignore", invalid="ignore"):
         bracket = 1.0 + a.inv_ti / s + a.t_d * s / (1.0 + a.tau_d * s)
-    return (zoh * bracket * a.K_t)[:, None] * (a.K_ac * model.gains)[None, :]
+    on_current, on_reading = model.path_factors(nu)     # the loop's lags (amplifier, delay, probe)
+    return (zoh * on_current * on_reading * bracket * a.K_t)[:, None] * (a.K_ac * model.gains)[None, :]
 
 
 def plane_displacements(model, v: np.ndarray, planes) -> np.ndarray:

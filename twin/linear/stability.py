@@ -6,7 +6,9 @@ signal, e the signal the controller then sees, every other loop closed:
     S_a(j nu) = e / v = 1 + C_a X,   loop_matrix(nu) X = reading input of a unit v on axis a
 (twin.linear.model: ``loop_matrix``, ``reading_inputs``, ``C_sensors``). A digital
 controller is its frequency response there (Tustin's rule and the hold; the hold's
-aliases left out), up to 0.45 of its sampling rate. The loop gain with axis a opened and
+aliases left out), up to 0.45 of its sampling rate. The signal is added after the probe
+electronics (``controller_inputs``, ``controller_view``), so a probe's lag (sensor_lag) is in
+the loop and not on v. The loop gain with axis a opened and
 the others closed is L_a = 1/S_a - 1, so that S_a = 1/(1 + L_a).
 
 Margins of L_a: at each phase crossover (L_a real and negative) the loop becomes
@@ -74,12 +76,13 @@ def sensitivity_matrix(model, f_hz) -> np.ndarray:
     controller sees (x1, y1, x2, y2) per unit signal added to sensor b."""
     nu = 2 * np.pi * np.atleast_1d(np.asarray(f_hz, float))
     loop = model.loop_matrix(nu)
+    view = model.controller_view(nu)     # what the controller receives of the probes
     out = np.empty((len(nu), 4, 4), complex)
     for b in range(4):
         unit = np.zeros((len(nu), 4))
         unit[:, b] = 1.0
-        X = np.linalg.solve(loop, model.reading_inputs(nu, unit)[..., None])[..., 0]
-        out[:, :, b] = X @ model.C_sensors.T
+        X = np.linalg.solve(loop, model.controller_inputs(nu, unit)[..., None])[..., 0]
+        out[:, :, b] = np.einsum("nrs,ns->nr", view, X)
         out[:, b, b] += 1.0
     return out
 

@@ -9,7 +9,9 @@ rotor does not move by it), which are evaluated again on the record (its time, a
 speed and slip, and the readings as the rotor's position). The current is then
     i = g (F - k_s X_b) / k_i,
 g the controller gain factors the effects declare (``GainFactors``: an effect that
-scales an axis' gain scales its current). A digital controller's current is the held
+scales an axis' gain scales its current), plus the rows of the effects that change the
+coils' current (``adds_current``: an amplifier's lag, a delay) over k_i. A probe lag
+(sensor_lag) is left in the readings the rotor's position is taken from. A digital controller's current is the held
 one (the record samples at its ticks). With gravity the y currents carry the weight
 (m g z_b2 / (k_i (z_b2 - z_b1)) at bearing 1 when the rotor sits centred).
 
@@ -48,10 +50,11 @@ def gain_factors(effects: dict) -> np.ndarray:
 
 
 def reading_additions(res, machine, effects: dict) -> np.ndarray:
-    """What the reading laws of ``effects`` add to the four readings at each sample, (4, N) m,
+    """What the reading laws of ``effects`` add to what the probes see (``reading_stage``
+    "probe": a runout) at each sample, (4, N) m,
     each law evaluated on the record (time, angle, speed, acceleration, slip; the rotor's
     position from the readings)."""
-    readers = [e for e in effects.values() if e.kind == "reading"]
+    readers = [e for e in effects.values() if e.kind == "reading" and e.reading_stage == "probe"]
     out = np.zeros((4, len(res)))
     if not readers:
         return out
@@ -127,6 +130,13 @@ def control_currents(res, machine, names) -> dict[str, np.ndarray] | None:
             F = u * res[_FORCES[b]] + v * res[_FORCES[b + 1]]
             X_b = u * at_actuator(b) + v * at_actuator(b + 1)
         out[name] = gains[a] * (F - machine.k_s * X_b) / machine.k_i
+    adding = res.meta.get("adds_current", [n for n, e in effects.items() if e.adds_current])
+    for effect in adding:     # an amplifier's lag, a delay, an injected current: k_i times a change of current
+        if f"force.{effect}.bearing1.x" in res:
+            for a, name in enumerate(CURRENTS):
+                rows = [res[f"force.{effect}.bearing{a // 2 + 1}.{axis}"] for axis in "xy"]
+                along = rows[a % 2] if R_a is None else R_a[a, 2 * (a // 2)] * rows[0] + R_a[a, 2 * (a // 2) + 1] * rows[1]
+                out[name] = out[name] + along / machine.k_i
     return out
 
 

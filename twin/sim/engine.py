@@ -23,13 +23,14 @@ import numpy as np
 from twin.sim import mjcf
 from twin.sim.kernel import REC_FIXED, STAGES_PER_STEP, Kernel
 from twin.sim.events import TouchdownEvent
+from twin.sim.injection import injection_laws
 from twin.effects import ALWAYS_ON, build_effects
-from twin.effects.base import N_COMMON
+from twin.effects.base import N_COMMON, READING_STAGES
 from twin.core.catalogue import TOUCHDOWN
 from twin.core.errors import MachineError, UsageError
 from twin.core.profile import SpeedProfile
 from twin.core.progress import StageProgress, quiet
-from twin.core.result import Result, keyphasor_from_angle
+from twin.core.result import DISPLACEMENTS, Result, keyphasor_from_angle
 
 SPIN_BANDWIDTH = 200.0   # rad/s, of the reference angle follower (drive="follow")
 SPEED_BANDWIDTH = 10.0   # rad/s, of the speed-controlled drive (drive="speed")
@@ -60,8 +61,10 @@ class Options:
                                      # "speed": a speed-controlled drive applies torque
     drive_torque_max: float = 0.5    # N m, torque limit of the speed-controlled drive
     compiled: bool = True            # False: the laws run as Python (slow; to debug a law)
+    injection: object = None         # a twin.sim.injection.InjectionPlan: test signals into the loop
 
 
+STEPS_PER_SIGNAL_PERIOD = 16     # RK4 steps a period of a test signal's fastest line, at least
 DEFAULT_CONTROLLER_HZ = 20000.0   # Hz, a digital run's rate when neither the options nor the machine say
 
 
@@ -96,6 +99,8 @@ class Simulation:
         if TOUCHDOWN not in names:
             names.append(TOUCHDOWN)   # geometry is always there; see studies_touchdown
         self.effects = build_effects(machine, names, always_on=())
+        self.injections = injection_laws(machine, self.opt.injection, self.effects.get("amb"))
+        self.effects.update(self.injections)
         self.state_layout = []          # (effect name, number of states)
         state_names = []
         for n, e in self.effects.items():
@@ -107,7 +112,7 @@ class Simulation:
         m = self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(m)
         self._lookup(state_names)
-        dt_max = min(self.opt.dt, self.stable_step())
+        dt_max = min(self.opt.dt, self.stable_step(), self.signal_step())
         if self.opt.controller == "digital":
             n_ctrl = max(1, math.ceil((1.0 / self.opt.controller_hz) / dt_max * (1 - 1e-9)))
             dt = 1.0 / (self.opt.controller_hz * n_ctrl)
@@ -127,7 +132,9 @@ class Simulation:
         if not self.opt.gravity:
             m.opt.gravity[:] = 0.0
         self.force_effects = [e for e in self.effects.values() if e.kind == "force"]
-        self.reading_effects = [e for e in self.effects.values() if e.kind == "reading"]
+        # in the order of their stages: what the probes see, their electronics, the controller's input
+        self.reading_effects = sorted((e for e in self.effects.values() if e.kind == "reading"),
+                                      key=lambda e: READING_STAGES.index(e.reading_stage))
         self.digital = self.opt.controller == "digital"
         if self.opt.drive not in ("follow", "speed"):
             raise UsageError(f"drive must be 'follow' or 'speed', not {self.opt.drive!r}")
@@ -142,8 +149,8 @@ class Simulation:
 
     @property
     def model_effects(self) -> dict:
-        """The effects the linear model has: all but the backup bearings' contact."""
-        return {k: v for k, v in self.effects.items() if k != TOUCHDOWN}
+        """The effects the linear model has: all but the backup bearings' contact and the test signals."""
+        return {k: v for k, v in self.effects.items() if k != TOUCHDOWN and k not in self.injections}
 
     def stable_step(self) -> float:
         """Largest RK4 step, s, that keeps |lambda| dt <= 2.5 for the fastest pole of the
@@ -156,8 +163,27 @@ class Simulation:
         lin = self.model_effects
         if "amb" not in lin:
             return math.inf
-        lam = np.sort(np.abs(LinearModel(self.machine, lin, 0.0).eigenvalues()))
-        return 2.5 / lam[-5]
+        model = LinearModel(self.machine, lin, 0.0)
+        lam = np.sort(np.abs(model.eigenvalues()))
+        by_rk4 = not self.exact_filters and self.opt.controller != "digital"   # the derivative filters' poles
+        fastest = lam[-1] if by_rk4 else lam[-5]
+        lags = [lag.fastest_rate for lag in model.lags]   # the loop's lags' own states (amplifier, delay, probe)
+        return 2.5 / max([fastest, *lags])
+
+    def signal_step(self) -> float:
+        """Largest RK4 step, s, that follows the fastest line of the run's test signals with
+        STEPS_PER_SIGNAL_PERIOD steps a period (RK4's error there ~ (nu dt)^4 / 120, 2e-4)."""
+        top = max((f for law in self.injections.values() for i in law.injections for f in i.lines_hz), default=0.0)
+        return 1.0 / (STEPS_PER_SIGNAL_PERIOD * top) if top > 0 else math.inf
+
+    @property
+    def exact_filters(self) -> bool:
+        """Whether the kernel integrates the AMB's derivative filters exactly: a continuous
+        controller, and no reading law that filters the readings (its state's rate is not
+        in the readings' rate the exact filters take: RK4 then integrates them, at a step
+        the filters' poles allow)."""
+        return self.opt.controller != "digital" and not any(e.kind == "reading" and e.reading_stage == "electronics"
+                                                          for e in self.effects.values())
 
     # set-up ------------------------------------------------------------------------
     def _lookup(self, state_names):
@@ -192,7 +218,7 @@ class Simulation:
             if amb is not None and self.digital:
                 kern.set_digital(at["amb"], self.steps_per_tick, self.steps_per_tick * self.model.opt.timestep,
                                  amb.K_t, amb.tau_d)
-            elif amb is not None:
+            elif amb is not None and self.exact_filters:
                 kern.set_filters(at["amb"], amb.K_t, amb.tau_d)
             self._kernel = kern
         return self._kernel
@@ -258,7 +284,37 @@ class Simulation:
             amb_states = np.column_stack([linear[8:12], linear[12:16]]).ravel()  # int, filt per radial axis
             act[0:8] = amb_states
         act[:self.n_states - 1] += self._preload(profile)
-        return qpos, qvel, act
+        return qpos, qvel, self._at_rest_with_input(qpos, qvel, act, t0)
+
+    def _followers(self) -> list[int]:
+        """Indices of the states of effects whose states follow an input (``follower_states``)."""
+        return [i for i in range(self.n_states - 1)
+                if self.effects[self._state_name(i).split(".")[0]].follower_states]
+
+    def _at_rest_with_input(self, qpos, qvel, act, t: float) -> np.ndarray:
+        """``act`` with the follower states (the loop's lags) set so that their rates are zero at
+        this state (they are linear in them: one least-squares step on their Jacobian)."""
+        followers = self._followers()
+        if not followers:
+            return act
+        m, d, kern = self.model, self.data, self.kernel
+        d.time = t
+        d.qpos[self.qadr:self.qadr + 7], d.qvel[self.vadr:self.vadr + 6] = qpos, qvel
+
+        def rates(states):
+            d.act[self.act0:self.act0 + self.n_states] = states
+            kern.evaluate(m, d)
+            return d.ctrl[[self.ctrl0 + i for i in followers]].copy()
+
+        r0 = rates(act)
+        J = np.empty((len(followers), len(followers)))
+        for k, i in enumerate(followers):
+            moved = act.copy()
+            moved[i] += 1.0
+            J[:, k] = rates(moved) - r0
+        out = act.copy()
+        out[followers] -= np.linalg.lstsq(J, r0, rcond=None)[0]
+        return out
 
     def _preload(self, profile) -> np.ndarray:
         """Controller states that carry gravity at the centred rotor (integrators preloaded)."""
@@ -272,11 +328,13 @@ class Simulation:
         d = self.data
 
         def wrench(states):
-            d.time = 0.0
-            d.qpos[:], d.qvel[:], d.act[:] = 0.0, 0.0, 0.0
-            d.qpos[self.qadr + 3] = 1.0
-            d.act[self.act0:self.act0 + n_ctrl] = states
             with kern.without_reading_laws():   # gravity only: no runout or other reading law at the rest angle
+                centred = np.array([0, 0, 0, 1.0, 0, 0, 0])
+                states = self._at_rest_with_input(centred, np.zeros(6), np.append(states, 0.0), 0.0)
+                d.time = 0.0
+                d.qpos[:], d.qvel[:], d.act[:] = 0.0, 0.0, 0.0
+                d.qpos[self.qadr + 3] = 1.0
+                d.act[self.act0:self.act0 + self.n_states] = states
                 kern.evaluate(m, d)
             return d.xfrc_applied[self.body, :5].copy()
 
@@ -287,7 +345,8 @@ class Simulation:
             a = base.copy()
             a[i] = 1.0
             J[:, k] = wrench(a) - wrench0
-        target = -np.array([weight[0], weight[1], weight[2], 0.0, 0.0]) - wrench0
+        signals = sum((law.wrench_at(0.0) for law in self.injections.values()), np.zeros(5))
+        target = -np.array([weight[0], weight[1], weight[2], 0.0, 0.0]) - (wrench0 - signals)   # the weight only
         base[integrators] = np.linalg.lstsq(J, target, rcond=None)[0]
         return base
 
@@ -481,6 +540,13 @@ class _Recorder:
         else:
             channels["keyphasor"] = keyphasor_from_angle(theta)
         sim = self.sim
+        t = self.t_record + np.arange(i0, i1) / self.fs
+        for law in sim.injections.values():     # the test signals, and the probes without them
+            channels.update(law.columns(t))
+            offsets = law.reading_offsets(t)
+            if offsets is not None:
+                for r, name in enumerate(DISPLACEMENTS):
+                    channels[name] = channels[name] - offsets[r]
         meta = {"machine": sim.machine.source,
                 "effects": {k: dict(v.p) for k, v in sim.effects.items()
                             if k != TOUCHDOWN or sim.studies_touchdown},
@@ -488,7 +554,10 @@ class _Recorder:
                 "start": sim.start_note, "compiled": sim.kernel.compiled,
                 "interpreted_because": sim.kernel.why_interpreted,
                 "complete": self.filled == self.n_samples, "samples": self.n_samples}   # samples: the run's whole record
-        return Result(self.t_record + np.arange(i0, i1) / self.fs, channels, meta, list(self.events))
+        if sim.injections:
+            meta["injection"] = sim.opt.injection.to_dict()
+        meta["adds_current"] = [n for n, e in sim.effects.items() if e.adds_current]
+        return Result(t, channels, meta, list(self.events))
 
 
 class _Blocks:

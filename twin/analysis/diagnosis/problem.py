@@ -376,15 +376,16 @@ class SkippedEffect:
         return f"not fitted    {self.effect}: {self.why}"
 
 
-def candidates_for(model_names) -> list[str]:
+def candidates_for(model_names, record: str = "vibration") -> list[str]:
     """The catalogue effects with fitted parameters that the model lacks, and the always-on
     ones that have fitted parameters (the unbalance: the model has it, but only at the
-    machine file's balance state, the least-known number of any machine). Installed
-    packages' effects (the ``twin.effects`` entry points) are candidates too."""
+    machine file's balance state, the least-known number of any machine), of those a
+    ``record`` of this kind shows (``Effect.seen_in``). Installed packages' effects (the
+    ``twin.effects`` entry points) are candidates too."""
     load_entry_points()
     have = set(model_names) - set(ALWAYS_ON)
     return [n for n, cls in REGISTRY.items() if n not in have and cls.kind != "contact"
-            and any(p.fit for p in cls.params.values())]
+            and record in cls.seen_in and any(p.fit for p in cls.params.values())]
 
 
 def long_enough(meas, candidates) -> tuple[list[str], list[SkippedEffect]]:
