@@ -232,3 +232,153 @@ def write_csv(path, t, readings, speed_rpm, slip_hz, kp) -> None:
     lines += [f"{r[0]:.6f},{r[1]:.6e},{r[2]:.6e},{r[3]:.6e},{r[4]:.6e},{r[5]:.3f},{r[6]:.4f},{int(k)}"
               for r, k in zip(table.tolist(), kp)]
     Path(path).write_text("\n".join(lines) + "\n")
+
+
+# --- injection records: the loop with an amplifier, a delay and a test signal ---------------
+@numba.njit(cache=True)
+def _loop_rates(s, v, a_inj, command_delayed, p, ds):
+    """ds/dt of (q, q', I, w, i_coil) and the commands (4) of this state. p: z_b1 z_b2 z_s1
+    z_s2, k_s k_i, K_x1 K_y1 K_x2 K_y2 (K_a K_c per axis), K_t 1/T_i T_d tau_d, m J_t J_p,
+    omega_a (0: ideal amplifier), omega (spin, rad/s). v: the signals at the controller's
+    input, V; a_inj: the currents added at the coils, A; command_delayed: the commands the
+    coils follow now (the delay's output; NaN: the commands of this state)."""
+    zb, zs = (p[0], p[1]), (p[2], p[3])
+    k_s, k_i, K_t, inv_ti, t_d, tau_d = p[4], p[5], p[10], p[11], p[12], p[13]
+    m, J_t, J_p, w_a, spin = p[14], p[15], p[16], p[17], p[18]
+    commands = np.zeros(4)
+    Q = np.zeros(4)
+    for a in range(4):
+        j, along = a // 2, a % 2
+        e = K_t * (s[along] + zs[j] * s[2 + along]) + v[a]
+        commands[a] = -p[6 + a] * (e + s[8 + a] * inv_ti + t_d * (e - s[12 + a]) / tau_d)
+        ds[8 + a] = e
+        ds[12 + a] = (e - s[12 + a]) / tau_d
+    for a in range(4):
+        j, along = a // 2, a % 2
+        wanted = commands[a] if math.isnan(command_delayed[a]) else command_delayed[a]
+        if w_a > 0.0:
+            ds[16 + a] = w_a * (wanted - s[16 + a])
+            coil = s[16 + a]
+        else:
+            ds[16 + a] = 0.0
+            coil = wanted
+        F = k_s * (s[along] + zb[j] * s[2 + along]) + k_i * (coil + a_inj[a])
+        Q[along] += F
+        Q[2 + along] += zb[j] * F
+    ds[0:4] = s[4:8]
+    ds[4] = Q[0] / m
+    ds[5] = Q[1] / m
+    ds[6] = (Q[2] - J_p * spin * s[7]) / J_t
+    ds[7] = (Q[3] + J_p * spin * s[6]) / J_t
+    return commands
+
+
+@numba.njit(cache=True)
+def _loop_integrate(n_steps, v_grid, a_grid, p, delay_steps, every, settle_steps):
+    """RK4 of the loop on a grid of half steps (v_grid, a_grid: (4, 2 n_steps + 1)); the
+    coils follow the commands delay_steps full steps late (0: none; >= 3), the command at
+    a half step taken by cubic interpolation of the full steps'. Returns (probes m, coil
+    currents A) at every ``every``-th step after ``settle_steps``."""
+    s = np.zeros(20)
+    ds = np.zeros(20)
+    k = np.zeros((4, 20))
+    history = np.zeros((4, n_steps + 1))     # the commands at the full steps
+    n_out = (n_steps - settle_steps) // every + 1
+    probes, currents = np.zeros((4, n_out)), np.zeros((4, n_out))
+    late = np.full(4, np.nan)
+    zs = (p[2], p[3])
+    for i in range(n_steps + 1):
+        for stage in range(4):
+            g = 2 * i + (0 if stage == 0 else (1 if stage < 3 else 2))
+            x = s.copy()
+            if stage > 0:
+                x += (0.5 if stage < 3 else 1.0) * k[stage - 1]
+            if delay_steps > 0:
+                half = g - 2 * delay_steps        # the half-step index the coils see now
+                for a in range(4):
+                    if half < 0:
+                        late[a] = 0.0
+                    elif half % 2 == 0:
+                        late[a] = history[a, half // 2]
+                    else:
+                        c = half // 2
+                        lo, hi = max(c - 1, 0), c + 2
+                        late[a] = (-history[a, lo] + 9 * history[a, c] + 9 * history[a, c + 1] - history[a, hi]) / 16
+            commands = _loop_rates(x, v_grid[:, g], a_grid[:, g], late, p, ds)
+            if stage == 0:
+                for a in range(4):
+                    history[a, i] = commands[a]
+                if i >= settle_steps and (i - settle_steps) % every == 0:
+                    col = (i - settle_steps) // every
+                    for a in range(4):
+                        probes[a, col] = s[a % 2] + zs[a // 2] * s[2 + a % 2]
+                        wanted = commands[a] if delay_steps == 0 else late[a]
+                        currents[a, col] = (s[16 + a] if p[17] > 0.0 else wanted) + a_grid[a, g]
+                if i == n_steps:
+                    break
+            k[stage] = ds * p[19]      # p[19]: the step h
+        if i == n_steps:
+            break
+        s = s + (k[0] + 2 * k[1] + 2 * k[2] + k[3]) / 6
+    return probes, currents
+
+
+def multisine(lines_hz, rms, rng):
+    """A multisine's lines: (frequencies Hz, 0-pk amplitudes, random phases), equal amplitudes
+    of total RMS ``rms``."""
+    lines = np.asarray(lines_hz, float)
+    return lines, np.full(len(lines), rms * math.sqrt(2.0 / len(lines))), rng.uniform(0, 2 * math.pi, len(lines))
+
+
+def injection_record(fs, duration, signals, *, m=None, rpm=0.0, k_s_scale=1.0, amplifier_hz=0.0, delay_s=0.0,
+                     substeps=8, settle=3.0, noise_v=0.0, noise_a=0.0, rng=None):
+    """An injection record of the loop, written from docs/physics.md and the machine file
+    alone. ``signals``: {(axis 0-3, "v" or "a"): (lines Hz, amplitudes, phases)}, each a sum
+    of cosines added to that axis' sensor signal at the controller's input (V) or to its
+    coils' current (A). The plant: the rigid rotor at ``rpm`` (its gyroscopic coupling; no
+    unbalance), k_s times ``k_s_scale``, a first-order current amplifier of ``amplifier_hz``
+    (0: ideal), the coils following the commands ``delay_s`` late (a whole number of RK4
+    steps, at least 3; 0: none). Returns (t, probes m (4, N), coil currents A (4, N),
+    {column: signal (N)}), with white noise of RMS noise_v / K_t on the probes and noise_a
+    on the currents."""
+    m = m or machine_values()
+    r, g, amb, c = m["rotor"], m["geometry"], m["amb"], m["controller"]
+    k_s = k_s_scale * 4 * amb["magnet_gain"] * amb["bias_current"] ** 2 / amb["gap"] ** 3
+    k_i = 4 * amb["magnet_gain"] * amb["bias_current"] / amb["gap"] ** 2
+    h = 1.0 / (fs * substeps)
+    delay_steps = int(round(delay_s / h))
+    if delay_s and (delay_steps < 3 or abs(delay_steps * h - delay_s) > 1e-9 * delay_s):
+        raise ValueError(f"the delay {delay_s:g} s must be a whole number (>= 3) of steps of {h:g} s")
+    p = np.array([g["bearing1_z"], g["bearing2_z"], g["sensor1_z"], g["sensor2_z"], k_s, k_i,
+                  *([c["amplifier_gain"] * c["gain"]] * 4), c["sensor_gain"], 1 / c["reset_time"],
+                  c["prediction_time"], c["derivative_time_constant"], r["mass"], r["J_transverse"], r["J_polar"],
+                  2 * math.pi * amplifier_hz, rpm * math.pi / 30, h])
+    settle_steps = int(round(settle / h))
+    n = int(round(duration * fs))
+    n_steps = settle_steps + (n - 1) * substeps
+    grid_t = -settle_steps * h + h / 2 * np.arange(2 * n_steps + 1)
+    v_grid, a_grid = np.zeros((4, len(grid_t))), np.zeros((4, len(grid_t)))
+    columns = {}
+    t = np.arange(n) / fs
+    names = ("b1x", "b1y", "b2x", "b2y")
+    for (axis, at), (f, amp, phase) in signals.items():
+        def value(tt):
+            return np.sum(amp[:, None] * np.cos(2 * math.pi * np.outer(f, tt) + phase[:, None]), axis=0)
+        (v_grid if at == "v" else a_grid)[axis] = value(grid_t)
+        columns[f"inj_{names[axis]}_{at}"] = value(t)
+    probes, currents = _loop_integrate(n_steps, v_grid, a_grid, p, delay_steps, substeps, settle_steps)
+    rng = rng or np.random.default_rng(0)
+    if noise_v:
+        probes = probes + rng.normal(0, noise_v / c["sensor_gain"], probes.shape)
+    if noise_a:
+        currents = currents + rng.normal(0, noise_a, currents.shape)
+    return t, probes, currents, columns
+
+
+def write_injection_csv(path, t, probes, currents, columns, rpm=0.0) -> None:
+    """An injection record as a measurement file (docs/measurement-format.md): the format's
+    columns (no keyphasor; the speed constant), the coil currents and the injections."""
+    names = ["t", "x1", "y1", "x2", "y2", "speed_rpm", "i_b1x", "i_b1y", "i_b2x", "i_b2y", *columns]
+    table = np.column_stack([t, probes.T, np.full(len(t), rpm), currents.T, *[columns[k] for k in columns]])
+    lines = [",".join(names)] + [",".join(f"{v:.9e}" for v in row) for row in table.tolist()]
+    Path(path).write_text("\n".join(lines) + "\n")

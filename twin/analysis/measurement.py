@@ -191,7 +191,7 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     _check_displacements(path, table, channels, machine["amb"]["gap"] if machine is not None else GAP_WITHOUT_MACHINE)
     keyphasor = _keyphasor(path, table, channels, meta) if "keyphasor" in channels else None
     if "speed_rpm" in channels:
-        _check_speed(path, table, channels["speed_rpm"])
+        _check_speed(path, table, channels["speed_rpm"], at_rest=keyphasor is None and any(c in channels for c in INJECTIONS))
         speed = channels["speed_rpm"]
         meta["speed_from"] = "speed column"
     else:
@@ -483,13 +483,16 @@ def _check_displacements(path, table, channels, gap):
                                    f"the bearing gap {gap:g} m{why}")
 
 
-def _check_speed(path, table, speed):
+def _check_speed(path, table, speed, at_rest: bool = False):
+    """The speed is above zero; ``at_rest``: zero or above (an injection record of the rotor
+    levitated at rest)."""
     scale = OTHER_UNITS["speed_rpm"].get(table.unit("speed_rpm") or "rpm", 1.0)
     speed *= scale
-    if np.any(speed <= 0):
-        r = int(np.nonzero(speed <= 0)[0][0])
+    bad = speed < 0 if at_rest else speed <= 0
+    if np.any(bad):
+        r = int(np.nonzero(bad)[0][0])
         raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label('speed_rpm')}: speed "
-                               f"{float(speed[r]):g} rpm must be above zero")
+                               f"{float(speed[r]):g} rpm must be {'zero or ' if at_rest else ''}above zero")
 
 
 def _keyphasor(path, table, channels, meta) -> np.ndarray:
