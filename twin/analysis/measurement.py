@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.analysis.quantiles import f_isf
+from twin.core import number_text
 from twin.core.errors import MeasurementError, UsageError
 from twin.core.files import atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
 from twin.core.result import CURRENTS, DISPLACEMENTS, Result
@@ -768,24 +769,35 @@ def smooth_count(tk, k, t0, sc, coef, h, t):
 # writing ----------------------------------------------------------------------------
 
 
+#: the gzip level of a .csv.gz: its speed is the writer's (level 6 took twice as long as the
+#: numbers' formatting for a file a fifth smaller)
+GZIP_LEVEL = 2
+#: each column of the format as printf writes it: (decimals, fixed or scientific)
+_TEXT = {"t": (6, "f"), **dict.fromkeys(DISPLACEMENTS, (6, "e")), "speed_rpm": (3, "f"), "slip_hz": (4, "f"),
+         "keyphasor": (0, "d"), **dict.fromkeys(EXTRA_COLUMNS, (6, "e"))}
+
+
 def csv_chunks(res: Result, rows: int = 20000, t0: float | None = None, header: bool = True):
     """The measurement-format CSV of a result (t from ``t0``, default its first sample), in
     chunks of ``rows`` lines, after its header row (``header``); the EXTRA_COLUMNS the
     result has follow the format's own. A file written block by block gives each block
-    the record's t0 and the first the header."""
-    extra = [c for c in EXTRA_COLUMNS if c in res]
+    the record's t0 and the first the header. The numbers are printf's (%.6f for t, %.6e
+    for displacements and currents, %.3f rpm, %.4f Hz, %d), formatted a column at a time."""
+    names = [*COLUMNS, *(c for c in EXTRA_COLUMNS if c in res)]
     if header:
-        yield ",".join([*COLUMNS, *extra]).encode() + b"\n"
+        yield ",".join(names).encode() + b"\n"
     if t0 is None:
         t0 = res.t[0] if len(res.t) else 0.0
-    fmt = "%.6f,%.6e,%.6e,%.6e,%.6e,%.3f,%.4f,%d" + ",%.6e" * len(extra)
     for i in range(0, len(res.t), rows):
         sl = slice(i, i + rows)
-        arr = np.column_stack([res.t[sl] - t0] + [res[c][sl] for c in DISPLACEMENTS]
-                              + [res["speed_rpm"][sl], res["slip_hz"][sl]])
-        kp = res["keyphasor"][sl].astype(int).tolist()
-        more = np.column_stack([res[c][sl] for c in extra]).tolist() if extra else [()] * len(kp)
-        yield "".join(fmt % (*row, k, *e) + "\n" for row, k, e in zip(arr.tolist(), kp, more)).encode()
+        yield number_text.rows([_column_text(c, res.t[sl] - t0 if c == "t" else res[c][sl]) for c in names])
+
+
+def _column_text(name: str, values) -> np.ndarray:
+    decimals, kind = _TEXT[name]
+    if kind == "d":
+        return number_text.integer(values)
+    return (number_text.fixed if kind == "f" else number_text.scientific)(values, decimals)
 
 
 def to_csv_bytes(res: Result) -> bytes:
@@ -797,7 +809,7 @@ def write(res: Result, path, sidecar: dict | None = None) -> None:
     """Write ``res`` as a measurement file (gzip when the name ends in .gz), atomically.
     ``sidecar``: a description written as JSON beside it (name.json), like the examples'."""
     path = Path(path)
-    atomic_write(path, csv_chunks(res), gzip_level=6 if path.suffix == ".gz" else None)
+    atomic_write(path, csv_chunks(res), gzip_level=GZIP_LEVEL if path.suffix == ".gz" else None)
     if sidecar is not None:
         write_sidecar(path, sidecar)
 

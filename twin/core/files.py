@@ -51,3 +51,54 @@ def atomic_write(path, chunks, gzip_level: int | None = None) -> None:
         except OSError:
             pass
         raise
+
+
+class BackgroundWriter:
+    """Writes to the binary file ``out`` in a thread of its own, so that a run's next block
+    simulates while the last is formatted and compressed (numpy, zlib and MuJoCo let go of
+    the interpreter while they work). ``put(make)`` queues ``make``, a callable that gives
+    the byte chunks to write, in order; at most ``depth`` wait, so memory stays a few blocks.
+    A fault in the thread is raised by the next ``put`` or by ``finish``; ``finish`` waits for
+    everything written, ``stop`` drops what waits and ends the thread."""
+
+    def __init__(self, out, depth: int = 2):
+        import queue
+        import threading
+
+        self.out, self._fault = out, None
+        self._queue = queue.Queue(maxsize=depth)
+        self._thread = threading.Thread(target=self._work, name="twin-writer", daemon=True)
+        self._thread.start()
+
+    def _work(self):
+        while (make := self._queue.get()) is not None:
+            if self._fault is None:
+                try:
+                    for chunk in make():
+                        self.out.write(chunk)
+                except BaseException as e:      # raised in the caller's thread
+                    self._fault = e
+
+    def _raise_fault(self):
+        if self._fault is not None:
+            fault, self._fault = self._fault, None
+            raise fault
+
+    def put(self, make) -> None:
+        self._raise_fault()
+        self._queue.put(make)
+
+    def finish(self) -> None:
+        """Everything queued written (the thread ended); its fault, if any, raised."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self._raise_fault()
+
+    def stop(self) -> None:
+        """The thread ended without writing what still waits."""
+        self._fault = self._fault or RuntimeError("stopped")
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self._fault = None

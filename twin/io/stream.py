@@ -6,6 +6,7 @@ currents, and the probe errors drawn in the order ``twin.sim.sensors.add_sensor_
 draws them (``ProbeErrors``)."""
 from __future__ import annotations
 
+import functools
 import gzip
 import os
 from pathlib import Path
@@ -14,7 +15,7 @@ import numpy as np
 
 from twin.analysis import measurement
 from twin.core.errors import UsageError
-from twin.core.files import temporary_beside
+from twin.core.files import BackgroundWriter, temporary_beside
 from twin.core.result import DISPLACEMENTS
 from twin.core.units import UM
 from twin.sim.currents import with_currents
@@ -77,16 +78,16 @@ class MeasurementStream:
         self.samples, self.fs = 0, None
         self._fd, self._tmp = temporary_beside(self.path)
         self._file = os.fdopen(self._fd, "wb")
-        self._out = gzip.GzipFile(filename="", mode="wb", fileobj=self._file, compresslevel=6, mtime=0) \
+        self._out = gzip.GzipFile(filename="", mode="wb", fileobj=self._file, compresslevel=measurement.GZIP_LEVEL, mtime=0) \
             if self.path.suffix == ".gz" else self._file
+        self._writer = BackgroundWriter(self._out)
 
     def __call__(self, block, i0: int, i1: int):
         if self.errors is None:
             self.errors = ProbeErrors(*self._errors_of, n=int(block.meta["samples"]))
             self.fs = float(block.meta["fs"])
         block = self.errors(with_currents(block, self.machine, self.names))
-        for chunk in measurement.csv_chunks(block, t0=0.0, header=i0 == 0):
-            self._out.write(chunk)
+        self._writer.put(functools.partial(measurement.csv_chunks, block, t0=0.0, header=i0 == 0))
         self.samples = i1
 
     @property
@@ -96,6 +97,7 @@ class MeasurementStream:
     def close(self, sidecar: dict | None = None) -> None:
         """The file into place (atomically), then its sidecar."""
         try:
+            self._writer.finish()
             if self._out is not self._file:
                 self._out.close()
             self._file.flush()
@@ -110,6 +112,7 @@ class MeasurementStream:
 
     def abort(self) -> None:
         """No file: the temporary one removed."""
+        self._writer.stop()
         try:
             self._file.close()
         except OSError:
