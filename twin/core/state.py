@@ -12,14 +12,33 @@ READ = 12
 N_COMMON = READ + 5
 
 
-def helper(fn):
-    """Mark a function that laws call: compiled with numba where numba is installed (the
-    engine compiles the laws themselves, see twin.sim.kernel)."""
+_HELPERS: dict = {}        # each helper -> the options numba compiles it with
+_REGISTERED: set = set()   # the helpers numba has been told of
+
+
+def helper(fn=None, **options):
+    """Mark a function that laws call (``@helper``, or ``@helper(inline="always")``). It
+    stays the plain function, so importing the effects does not import numba; the engine,
+    before it compiles laws, lets numba compile every helper where compiled code calls it
+    (``compile_helpers``)."""
+    if fn is None:
+        return lambda f: helper(f, **options)
+    _HELPERS[fn] = options
+    return fn
+
+
+def compile_helpers() -> bool:
+    """Tell numba of every helper (numba's ``register_jitable``: compiled where compiled code
+    calls it, plain Python elsewhere); False when numba is not installed."""
     try:
-        import numba
+        from numba.extending import register_jitable
     except ImportError:
-        return fn
-    return numba.njit(error_model="numpy")(fn)
+        return False
+    for fn, options in _HELPERS.items():
+        if fn not in _REGISTERED:
+            register_jitable(error_model="numpy", **options)(fn)
+            _REGISTERED.add(fn)
+    return True
 
 
 @helper

@@ -18,7 +18,7 @@ from twin.core.catalogue import (ALWAYS_ON, REGISTRY, Param, check_effect_params
                                  register, unregister)
 from twin.core.errors import UsageError
 from twin.core.state import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE,  # noqa: F401
-                             SLIP_HZ, THETA, X, Y, Z, T, helper, station)
+                             SLIP_HZ, THETA, X, Y, Z, T, compile_helpers, helper, station)
 from twin.effects.linear_terms import Term
 
 

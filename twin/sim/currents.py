@@ -28,7 +28,8 @@ import math
 import numpy as np
 
 from twin.core.result import CURRENTS
-from twin.core.state import ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, THETA, T, X, Y
+from twin.core.state import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, THETA, T, X, Y,
+                             compile_helpers)
 from twin.effects import ALWAYS_ON, build_effects
 from twin.effects.base import axes_params
 from twin.effects.linear_terms import GainFactors
@@ -95,6 +96,7 @@ def _callable(law):
     is; compiled once a law (the laws are module functions), not once a streamed block."""
     try:
         import numba
+        compile_helpers()
         return numba.njit(error_model="numpy")(law)
     except Exception:   # noqa: BLE001 - numba missing, or a law it cannot compile: run it as Python
         return law

@@ -65,15 +65,32 @@ from twin.core.result import DISPLACEMENTS
 from twin.sim import native
 from twin.sim.mjcf import N_USERDATA
 from twin.effects.base import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE, SLIP_HZ, T, THETA, X, Y, Z,
-                               helper, station)
+                               compile_helpers, helper, station)
 
-try:
-    import numba
-    from numba import carray, types
-    from numba.core import cgutils
-    from numba.extending import intrinsic
-except ImportError:   # the interpreted path still works
-    numba = None
+numba = None   # imported when laws are compiled (_numba): a run that links a kept composition does without
+
+
+def _numba():
+    """numba, imported the first time laws are compiled (~0.3 s, which a run that links a kept
+    composition does without), the helpers registered with it; None when it is not installed
+    (the interpreted path still works)."""
+    global numba
+    if numba is None:
+        try:
+            import numba as imported
+        except ImportError:
+            return None
+        numba = imported
+        compile_helpers()
+        for name in _INLINED:
+            globals()[name] = numba.njit(error_model="numpy", inline="always")(globals()[name])
+    return numba
+
+
+def _numba_installed() -> bool:
+    import importlib.util
+
+    return numba is not None or importlib.util.find_spec("numba") is not None
 
 # The blocks the compiled step works on. Their one-letter names are the ABI the generated
 # module and the laws share (a law's signature is law(x, p, f, dx)):
@@ -116,10 +133,13 @@ def _inlined(fn):
     """A step of ``stage`` compiled into it (numba's inline="always"). LLVM inlines the small
     steps (plain ``helper``s) by itself but left these out of line, and a call in every
     stage cost ~3% of a step. Compiled, stage calls only the laws,
-    _tick and _record (tests/test_kernel.py checks it)."""
-    if numba is None:
-        return fn
-    return numba.njit(error_model="numpy", inline="always")(fn)
+    _tick and _record (tests/test_kernel.py checks it). Plain functions until numba is
+    imported (_numba), which compiles them so in this module."""
+    _INLINED.add(fn.__name__)
+    return fn
+
+
+_INLINED: set[str] = set()   # the steps of stage numba inlines
 
 
 def stage(t, qpos, qvel, act, ctrl, xfrc, x, F, DX, P, I, profile, held, record, touchdown, lag, lag_w, XS,
@@ -471,15 +491,28 @@ def compose(calls):
 
 
 def _jit(fn):
-    return numba.njit(error_model="numpy")(fn)
+    return _numba().njit(error_model="numpy")(fn)
 
 
-if numba is not None:
+def _pointer_intrinsic():
+    """numba's intrinsic that makes an address a pointer (the callback's ``_as_pointer``)."""
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
     @intrinsic
     def _as_pointer(typingctx, address):
         def codegen(context, builder, signature, args):
             return builder.inttoptr(args[0], cgutils.voidptr_t)
         return types.voidptr(types.int64), codegen
+    return _as_pointer
+
+
+def __getattr__(name):
+    if name == "_as_pointer":     # what a compiled composition imports: made when numba is
+        globals()[name] = _pointer_intrinsic()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # The C callback of a composition: ``d`` is the mjData*; its array pointers sit at the
@@ -561,7 +594,9 @@ def _source_fingerprint(laws) -> str:
     helper is a new composition, an edit elsewhere in twin is not."""
     import hashlib
 
-    h = hashlib.sha1(f"{numba.__version__} {mujoco.__version__}".encode())
+    import importlib.metadata
+
+    h = hashlib.sha1(f"{importlib.metadata.version('numba')} {mujoco.__version__}".encode())
     package = Path(__file__).resolve().parents[1]
     for f in sorted(_reached_files([fn for _, fn in laws] + [stage])):
         # twin's own files by their place in the package: another checkout of the same sources shares the cache
@@ -887,7 +922,7 @@ class _Composition:
         self._calls, self._laws = calls, laws
         self.stage = self.callback = self.c_callback = None
         self.why_interpreted = "" if compiled else "asked for (Options.compiled = False)"
-        if numba is None:
+        if not self.why_interpreted and not _numba_installed():
             self.why_interpreted = "numba is not installed"
         offsets = None
         if not self.why_interpreted:
@@ -922,6 +957,7 @@ class _Composition:
         cacheable = where is not None and all(_importable(fn) for _, fn in laws)
         src = composition_source(calls, laws, True, offsets, cacheable)
         if not cacheable:
+            _numba()
             notice("compiling the model's laws (a few seconds; "
                    + ("no cache folder can be written" if where is None else "a law that is not a module's function "
                       "is compiled again in every process") + ")")
@@ -941,6 +977,7 @@ class _Composition:
             if not path.exists():
                 from twin.core.files import atomic_write_bytes
                 atomic_write_bytes(path, src.encode())
+            _numba()
             if not any((where / "__pycache__").glob(f"laws_{key}.*.nbi")):    # numba's own cache has it not
                 notice(f"compiling the model's laws for these effects (once, a few seconds; kept in {where})")
             name = f"twin_laws_{key}"

@@ -84,9 +84,7 @@ def _register_runtime_symbols(ll):
     global _REGISTERED
     if _REGISTERED:
         return
-    from numba import _dynfunc, _helperlib
-    from numba.core.runtime import _nrt_python
-
+    _helperlib, _dynfunc, _nrt_python = _runtime_modules()
     symbols = {"_Py_NoneStruct": id(None)}
     for helpers in (_helperlib.c_helpers, _dynfunc.c_helpers):
         symbols.update({f"numba_{name}": address for name, address in helpers.items()})
@@ -97,6 +95,32 @@ def _register_runtime_symbols(ll):
     for name, address in symbols.items():
         ll.add_symbol(name, address)
     _REGISTERED = True
+
+
+_RUNTIME = (("_helperlib", ""), ("_dynfunc", ""), ("_nrt_python", "core/runtime"))   # numba's C modules
+
+
+def _runtime_modules() -> list:
+    """numba's C helper modules (_helperlib, _dynfunc, _nrt_python): numba's own when it is
+    imported, else loaded from its folder on their own, without numba's package (whose
+    import costs ~0.3 s). A library loaded twice is one library: the addresses are the same."""
+    import importlib.machinery
+    import importlib.util
+    import sys
+
+    if "numba" in sys.modules:
+        from numba import _dynfunc, _helperlib
+        from numba.core.runtime import _nrt_python
+        return [_helperlib, _dynfunc, _nrt_python]
+    root = Path(importlib.util.find_spec("numba").origin).parent
+    modules = []
+    for name, folder in _RUNTIME:
+        path = next((root / folder).glob(f"{name}.*.so"), None) or next((root / folder).glob(f"{name}.*.pyd"))
+        loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+        module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(name, path, loader=loader))
+        loader.exec_module(module)
+        modules.append(module)
+    return modules
 
 
 def _process_symbol(name: str) -> int:
