@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
+from twin.analysis import parquet
 from twin.analysis.quantiles import f_isf
 from twin.core import number_text
 from twin.core.errors import MeasurementError, UsageError
-from twin.core.files import atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
+from twin.core.files import atomic_file, atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
 from twin.core.result import CURRENTS, DISPLACEMENTS, Result
 
 REQUIRED = ("t", *DISPLACEMENTS, "speed_rpm")
@@ -173,15 +174,7 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     ``layout``: how a DAQ file differs from the format (its names, units, rate)."""
     path = Path(path)
     layout = layout or Layout()
-    lines = _Lines(path)
-    try:
-        table = _Table(path, lines, layout)
-        channels = _parse(path, table, lines)
-    except MeasurementError:
-        lines.check_rest()      # a bad stream is the file's fault, whatever its text says before it
-        raise
-    finally:
-        lines.close()
+    table, channels = (_read_parquet if parquet.is_parquet(path) else _read_text)(path, layout)
     columns = list(table.used)
     _check_finite(path, table, channels, columns, allow_gaps)
     meta = {"source": str(path), "masked_samples": 0,
@@ -213,10 +206,80 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     res.meta["t0"] = t0
     if allow_gaps:
         res.meta["mask"] = kept
+    if getattr(table, "facts", None) is not None:
+        res.meta["sidecar"] = table.facts
     return res
 
 
-class _Table:
+def _read_text(path: Path, layout: Layout):
+    """(the file's _Table, its used columns' numbers) of a text file."""
+    lines = _Lines(path)
+    try:
+        table = _Table(path, lines, layout)
+        return table, _parse(path, table, lines)
+    except MeasurementError:
+        lines.check_rest()      # a bad stream is the file's fault, whatever its text says before it
+        raise
+    finally:
+        lines.close()
+
+
+def _read_parquet(path: Path, layout: Layout):
+    """(the file's _ParquetTable, its used columns' numbers) of a Parquet file."""
+    f, found = parquet.open_file(path)
+    table = _ParquetTable(path, found, layout)
+    lenient = {"t"} if layout.fs else set()
+    numbers = parquet.read_columns(path, f, [table.name(c) for c in table.used], table.label_of_file,
+                                   {table.name(c) for c in lenient if c in table.used})
+    return table, {c: numbers[table.name(c)] for c in table.used}
+
+
+class _Rows:
+    """What a file's table tells the checks: its columns by the format's names and the file's
+    (``name``, ``label``), and the file's number of each sample row (``row``)."""
+    layout: Layout
+    line_numbers: np.ndarray
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.line_numbers)
+
+    def name(self, ours: str) -> str:
+        return self.layout.file_name(ours)
+
+    def label(self, ours: str) -> str:
+        """The column as a message names it: the file's name, and ours when they differ."""
+        theirs = self.name(ours)
+        return repr(theirs) if theirs == ours else f"{theirs!r} ({ours})"
+
+    def row(self, i: int) -> int:
+        """The file's number of sample row i."""
+        return int(self.line_numbers[i])
+
+
+class _ParquetTable(_Rows):
+    """A Parquet file's columns (its schema's names), their units (field metadata), its rows
+    numbered from 1 (the first sample), and the sidecar's facts of its metadata (``facts``)."""
+
+    def __init__(self, path, found, layout: Layout):
+        self.layout, self.header, self.facts = layout, found.header, found.facts
+        self.units_place = "field metadata"
+        self.used = _used_columns(f"{path}: columns", self.header, layout)
+        if not found.rows:
+            raise MeasurementError(f"{path}: no samples")
+        self.line_numbers = np.arange(1, found.rows + 1)
+        self._units = found.units
+
+    def unit(self, ours: str) -> str | None:
+        """The unit a column's field metadata gives (lower case), or None."""
+        return self._units.get(self.name(ours))
+
+    def label_of_file(self, theirs: str) -> str:
+        ours = next((c for c in self.used if self.name(c) == theirs), theirs)
+        return self.label(ours)
+
+
+class _Table(_Rows):
     """The file's header (names), an optional row of units under it, and where its sample
     rows begin, read from the head of its lines; the delimiter and decimal mark found from
     the header and the first row; ``used``: the format's columns present, by their index,
@@ -240,10 +303,11 @@ class _Table:
         self.units_row = None
         if first is not None and not any(_is_number(f.replace(",", ".")) for f in self._split(first[1])):
             self.units_line, row = first
+            self.units_place = f"row {self.units_line}"
             self.units_row = [u.strip().strip('"').strip("[]()").strip() for u in self._split(row)]
             first = lines.line()
         self.decimal_comma = self.delimiter != "," and first is not None and "," in first[1]
-        self.used = self._columns(path)
+        self.used = _used_columns(f"{path}: row {self.header_line}", self.header, layout)
         if first is None:
             raise MeasurementError(f"{path}: header only, no samples")
         self._check_named(path, *first)
@@ -274,58 +338,45 @@ class _Table:
                                    f"{self.header_line}) names {len(self.header)} columns; name every column in the "
                                    f"header (a name missing from it would shift the columns after it)")
 
-    @property
-    def n_rows(self) -> int:
-        return len(self.line_numbers)
-
     def _split(self, line: str) -> list[str]:
         return line.split() if self.delimiter is None else line.split(self.delimiter)
 
     def _decimal(self, line: str) -> str:
         return line.replace(",", ".") if self.decimal_comma else line
 
-    def name(self, ours: str) -> str:
-        return self.layout.file_name(ours)
-
-    def label(self, ours: str) -> str:
-        """The column as a message names it: the file's name, and ours when they differ."""
-        theirs = self.name(ours)
-        return repr(theirs) if theirs == ours else f"{theirs!r} ({ours})"
-
-    def row(self, i: int) -> int:
-        """The file's line number of sample row i."""
-        return int(self.line_numbers[i])
-
-    def _columns(self, path) -> dict[str, int]:
-        lay, header = self.layout, self.header
-        where = f"{path}: row {self.header_line}"
-        need = [c for c in REQUIRED if not (c == "t" and lay.fs) and not (c == "speed_rpm" and "keyphasor" in
-                                                                           [o for o in COLUMNS if self.name(o) in header])]
-        hints = {"t": " (or give --fs for a file without a time column)",
-                 "speed_rpm": " (or a keyphasor column: the speed then follows from its pulses)"}
-        for c in need:
-            if self.name(c) not in header:
-                given = f"column {self.name(c)!r}, given for {c} by --columns" if c in lay.columns \
-                    else f"required column {c!r}"
-                raise MeasurementError(f"{where}: missing {given}{hints.get(c, '')} (header: {','.join(header)})")
-        for c in lay.columns:
-            if self.name(c) not in header:
-                raise MeasurementError(f"{where}: missing column {self.name(c)!r}, given for {c} by --columns "
-                                       f"(header: {','.join(header)})")
-        used = {c: header.index(self.name(c)) for c in COLUMNS if self.name(c) in header}
-        for c in used:
-            if header.count(self.name(c)) > 1:
-                raise MeasurementError(f"{where}: duplicate column {self.name(c)!r}")
-        currents = {c: header.index(c) for c in EXTRA_COLUMNS if header.count(c) == 1}
-        if len(currents) == len(EXTRA_COLUMNS) and not set(currents.values()) & set(used.values()):
-            used.update(currents)
-        return used
-
     def unit(self, ours: str) -> str | None:
         """What the units row says for one of our columns (lower case), or None."""
         if self.units_row is None or self.used[ours] >= len(self.units_row):
             return None
         return self.units_row[self.used[ours]].lower() or None
+
+
+def _used_columns(where: str, header: list[str], layout: Layout) -> dict[str, int]:
+    """The format's columns a file's ``header`` has, by their index (the coil currents too when
+    it has all of them); a required one missing, or a name twice, is refused ``where``."""
+    lay = layout
+    need = [c for c in REQUIRED if not (c == "t" and lay.fs) and not (c == "speed_rpm" and "keyphasor" in
+                                                                       [o for o in COLUMNS if lay.file_name(o) in header])]
+    hints = {"t": " (or give --fs for a file without a time column)",
+             "speed_rpm": " (or a keyphasor column: the speed then follows from its pulses)"}
+    for c in need:
+        if lay.file_name(c) not in header:
+            given = f"column {lay.file_name(c)!r}, given for {c} by --columns" if c in lay.columns \
+                else f"required column {c!r}"
+            raise MeasurementError(f"{where}: missing {given}{hints.get(c, '')} (header: {','.join(header)})")
+    for c in lay.columns:
+        if lay.file_name(c) not in header:
+            raise MeasurementError(f"{where}: missing column {lay.file_name(c)!r}, given for {c} by --columns "
+                                   f"(header: {','.join(header)})")
+    used = {c: header.index(lay.file_name(c)) for c in COLUMNS if lay.file_name(c) in header}
+    for c in used:
+        if header.count(lay.file_name(c)) > 1:
+            raise MeasurementError(f"{where}: duplicate column {lay.file_name(c)!r}")
+    currents = {c: header.index(c) for c in EXTRA_COLUMNS if header.count(c) == 1}
+    if len(currents) == len(EXTRA_COLUMNS) and not set(currents.values()) & set(used.values()):
+        used.update(currents)
+    return used
+
 
 
 def _delimiter(header: str) -> str | None:
@@ -465,7 +516,7 @@ def _check_displacements(path, table, channels, gap):
     for c in DISPLACEMENTS:
         said = UNIT_NAMES.get(table.unit(c) or "")
         if given and said and said != given:
-            raise MeasurementError(f"{path}: row {table.units_line}, column {table.label(c)}: the units row says "
+            raise MeasurementError(f"{path}: {table.units_place}, column {table.label(c)}: the units row says "
                                    f"{said}, --units says {given}")
         unit = given or said or "m"
         channels[c] = channels[c] * UNITS[unit]
@@ -805,11 +856,54 @@ def to_csv_bytes(res: Result) -> bytes:
     return b"".join(csv_chunks(res))
 
 
+def record_names(res: Result) -> list[str]:
+    """The columns a result's file has: the format's, then the EXTRA_COLUMNS it has."""
+    return [*COLUMNS, *(c for c in EXTRA_COLUMNS if c in res)]
+
+
+class RecordWriter:
+    """A measurement file's body written to the binary file ``out``, block by block, as its
+    name ``path`` says: Parquet (.parquet), gzip CSV (.gz) or CSV. ``write(res, t0)`` adds a
+    block (t from ``t0``), ``close(sidecar)`` ends the file (a Parquet file's metadata takes
+    the sidecar's facts)."""
+
+    def __init__(self, out, path):
+        self.out, self.is_parquet = out, parquet.SUFFIX == Path(path).suffix
+        self._gz = gzip.GzipFile(filename="", mode="wb", fileobj=out, compresslevel=GZIP_LEVEL, mtime=0) \
+            if Path(path).suffix == ".gz" else None
+        self._blocks, self._started = None, False
+
+    def write(self, res: Result, t0: float) -> None:
+        if self.is_parquet:
+            self._parquet_block(res, t0)
+        else:
+            text = self._gz or self.out
+            for chunk in csv_chunks(res, t0=t0, header=not self._started):
+                text.write(chunk)
+        self._started = True
+
+    def _parquet_block(self, res: Result, t0: float) -> None:
+        names = record_names(res)
+        if self._blocks is None:
+            self._blocks = parquet.ParquetBlocks(self.out, names)
+        self._blocks.write({c: res.t - t0 if c == "t" else res[c] for c in names})
+
+    def close(self, sidecar: dict | None = None) -> None:
+        if self._blocks is not None:
+            self._blocks.close(sidecar)
+        if self._gz is not None:
+            self._gz.close()
+
+
 def write(res: Result, path, sidecar: dict | None = None) -> None:
-    """Write ``res`` as a measurement file (gzip when the name ends in .gz), atomically.
-    ``sidecar``: a description written as JSON beside it (name.json), like the examples'."""
+    """Write ``res`` as a measurement file (Parquet when the name ends in .parquet, gzip when
+    it ends in .gz, else CSV), atomically. ``sidecar``: a description written as JSON beside
+    it (name.json), like the examples' (and, in a Parquet file, as its metadata)."""
     path = Path(path)
-    atomic_write(path, csv_chunks(res), gzip_level=GZIP_LEVEL if path.suffix == ".gz" else None)
+    with atomic_file(path) as f:
+        writer = RecordWriter(f, path)
+        writer.write(res, res.t[0] if len(res.t) else 0.0)
+        writer.close(sidecar)
     if sidecar is not None:
         write_sidecar(path, sidecar)
 
@@ -822,7 +916,7 @@ def write_sidecar(path, sidecar: dict) -> None:
 def sidecar_path(path) -> Path:
     path = Path(path)
     name = path.name
-    for suf in (".csv.gz", ".csv", ".gz"):
+    for suf in (".csv.gz", ".csv", ".gz", ".parquet"):
         if name.endswith(suf):
             name = name[: -len(suf)]
             break

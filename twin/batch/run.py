@@ -27,6 +27,7 @@ DIAGNOSE_COLUMNS = ("file", "verdict", "nrmse_before", "nrmse_after", "noise_flo
 SIMULATE_COLUMNS = ("file", "rpm", "params", "error")
 DIGITS = 7
 SWEEP_INDEX = "index.csv"
+MEASUREMENT_SUFFIXES = (".csv.gz", ".csv", ".parquet")   # a folder's measurement files, by their names
 
 
 # the tasks (module level, so processes and Dask workers can import them) ----------------
@@ -243,16 +244,16 @@ def batch(fn, tasks: list[tuple], table: Table, jobs=None, scheduler=None, on_ro
 
 # inputs ---------------------------------------------------------------------------------
 def measurement_files(spec: str) -> list[str]:
-    """The measurement files of a folder (*.csv, *.csv.gz) or a glob pattern, sorted; a
+    """The measurement files of a folder (*.csv, *.csv.gz, *.parquet) or a glob pattern, sorted; a
     batch's own tables (a sweep's index.csv, a diagnosis' results) are not among them."""
     p = Path(spec)
     if p.is_dir():
-        found = [str(f) for f in sorted(p.iterdir()) if f.name.endswith((".csv", ".csv.gz"))]
+        found = [str(f) for f in sorted(p.iterdir()) if f.name.endswith(MEASUREMENT_SUFFIXES)]
     else:
         found = sorted(str(Path(f)) for f in glob.glob(spec))   # one spelling per file, for --resume
     found = [f for f in found if not is_batch_table(f)]
     if not found:
-        raise BatchError(f"{spec}: no measurement files (*.csv, *.csv.gz)")
+        raise BatchError(f"{spec}: no measurement files (*.csv, *.csv.gz, *.parquet)")
     return found
 
 
@@ -325,7 +326,7 @@ def _one_line(e: Exception, path: str | None = None) -> str:
 
 def _stem(path: str) -> str:
     name = Path(path).name
-    for suf in (".csv.gz", ".csv"):
+    for suf in MEASUREMENT_SUFFIXES:
         if name.endswith(suf):
             return name[: -len(suf)]
     return name

@@ -44,7 +44,7 @@ def run_simulate(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     table = batch.Table(out / batch.SWEEP_INDEX, batch.SIMULATE_COLUMNS, args.resume)
     plugins = [canonical(p) for p in args.plugin or []]
-    tasks = [(str(out / f"run_{k:04d}.csv.gz"), args.machine, effects, r["set"], r, plugins)
+    tasks = [(str(out / f"run_{k:04d}.{args.format}"), args.machine, effects, r["set"], r, plugins)
              for k, r in enumerate(runs)]
     print(f"{len(tasks)} runs; {where(args)}", file=sys.stderr)
     rows, failed = run_each(args, batch.simulate_task, tasks, table, "simulating")
@@ -114,7 +114,7 @@ def add_parser(sub) -> None:
         parser.add_argument("--resume", action="store_true", help="skip the rows already in the output")
 
     s = bs.add_parser("diagnose", help="diagnose every measurement file; one CSV row per file")
-    s.add_argument("files", metavar="DIR_OR_GLOB", help="a folder of *.csv / *.csv.gz, or a glob pattern")
+    s.add_argument("files", metavar="DIR_OR_GLOB", help="a folder of *.csv / *.csv.gz / *.parquet, or a glob pattern")
     s.add_argument("--out", required=True, metavar="CSV",
                    help="results: file, verdict, nrmse_before, nrmse_after, noise_floor_nrmse, params, error")
     s.add_argument("--rrd-dir", metavar="DIR", help="also keep each file's Rerun recording here")
@@ -127,6 +127,8 @@ def add_parser(sub) -> None:
     s.add_argument("sweep", metavar="SWEEP.toml",
                    help='rpm = [...], duration, settle, fs, effects = [...], noise_um, seed, [set] "ump.scale" = [...]')
     s.add_argument("--out", required=True, metavar="DIR", help="folder for run_NNNN.csv.gz and index.csv")
+    s.add_argument("--format", choices=("csv.gz", "parquet"), default="csv.gz",
+                   help="the measurement files' format (default csv.gz; parquet: typed, compressed, fast to read)")
     s.add_argument("--machine", metavar="FILE", help="machine file (TOML); default: the reference machine")
     plugin_opt(s)
     exec_opts(s)

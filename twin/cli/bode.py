@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
     s = sub.add_parser(NAME, help="keyphasor-referenced 1X against speed, and the critical speeds",
                        description="1X amplitude and phase lag against speed from a ramp or a spin-down "
                                    "(twin spin), and each channel's critical speeds.")
-    s.add_argument("measurement", metavar="MEAS", help="measurement file of a ramp (.csv or .csv.gz)")
+    s.add_argument("measurement", metavar="MEAS", help="measurement file of a ramp (.csv, .csv.gz or .parquet)")
     daq_opts(s)
     s.add_argument("--machine", metavar="FILE",
                    help="machine file (TOML) for the bearing gap and slip table; default: the reference machine")

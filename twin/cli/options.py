@@ -31,7 +31,7 @@ def run_output_opts(parser, settle: float) -> None:
     parser.add_argument("--noise-um", type=float, default=0.0, help="probe noise, um RMS")
     parser.add_argument("--offset-um", type=float, default=0.0, help="probe offsets, up to +- this many um")
     parser.add_argument("--seed", type=int, default=0, help="seed of the noise and offsets")
-    parser.add_argument("--out", metavar="FILE", help="measurement file to write (.csv or .csv.gz)")
+    parser.add_argument("--out", metavar="FILE", help="measurement file to write (.csv, .csv.gz or .parquet)")
     add_options(parser, None, recording="the run")
     parser.add_argument("--connect", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
                         help="stream to a running Rerun viewer while running (default: the local viewer)")
@@ -41,7 +41,7 @@ def run_output_opts(parser, settle: float) -> None:
 
 def measurement_opts(parser) -> None:
     """The measurement file (positional) and how a DAQ file differs from the format."""
-    parser.add_argument("measurement", metavar="MEAS", help="measurement file (.csv or .csv.gz)")
+    parser.add_argument("measurement", metavar="MEAS", help="measurement file (.csv, .csv.gz or .parquet)")
     daq_opts(parser)
 
 

@@ -2,6 +2,7 @@
 into place, so a reader sees the old file or the whole new one, never a truncated one."""
 from __future__ import annotations
 
+import contextlib
 import gzip
 import os
 import tempfile
@@ -30,18 +31,26 @@ def atomic_write_bytes(path, data: bytes) -> None:
 def atomic_write(path, chunks, gzip_level: int | None = None) -> None:
     """Write the byte chunks (gzip-compressed if ``gzip_level``) to a temporary name beside
     ``path`` and rename into place: readers see the old file or the whole new one."""
+    with atomic_file(path) as f:
+        out = gzip.GzipFile(filename="", mode="wb", fileobj=f, compresslevel=gzip_level, mtime=0) \
+            if gzip_level else f
+        for chunk in chunks:
+            out.write(chunk)
+        if out is not f:
+            out.close()
+
+
+@contextlib.contextmanager
+def atomic_file(path):
+    """A binary file to write, under a temporary name beside ``path``, renamed into place
+    when the block ends (removed when it raises)."""
     path = Path(path)
     if path.exists() and not path.is_file():
         raise UsageError(f"{path}: not a regular file; refusing to replace it")
     fd, tmp = temporary_beside(path)
     try:
         with os.fdopen(fd, "wb") as f:
-            out = gzip.GzipFile(filename="", mode="wb", fileobj=f, compresslevel=gzip_level, mtime=0) \
-                if gzip_level else f
-            for chunk in chunks:
-                out.write(chunk)
-            if out is not f:
-                out.close()
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -54,28 +63,27 @@ def atomic_write(path, chunks, gzip_level: int | None = None) -> None:
 
 
 class BackgroundWriter:
-    """Writes to the binary file ``out`` in a thread of its own, so that a run's next block
-    simulates while the last is formatted and compressed (numpy, zlib and MuJoCo let go of
-    the interpreter while they work). ``put(make)`` queues ``make``, a callable that gives
-    the byte chunks to write, in order; at most ``depth`` wait, so memory stays a few blocks.
-    A fault in the thread is raised by the next ``put`` or by ``finish``; ``finish`` waits for
-    everything written, ``stop`` drops what waits and ends the thread."""
+    """Writes in a thread of its own, so that a run's next block simulates while the last is
+    formatted, compressed and written (numpy, zlib, pyarrow and MuJoCo let go of the
+    interpreter while they work). ``put(work)`` queues ``work``, a callable that writes, in
+    order; at most ``depth`` wait, so memory stays a few blocks. A fault in the thread is
+    raised by the next ``put`` or by ``finish``; ``finish`` waits for everything written,
+    ``stop`` drops what waits and ends the thread."""
 
-    def __init__(self, out, depth: int = 2):
+    def __init__(self, depth: int = 2):
         import queue
         import threading
 
-        self.out, self._fault = out, None
+        self._fault = None
         self._queue = queue.Queue(maxsize=depth)
         self._thread = threading.Thread(target=self._work, name="twin-writer", daemon=True)
         self._thread.start()
 
     def _work(self):
-        while (make := self._queue.get()) is not None:
+        while (work := self._queue.get()) is not None:
             if self._fault is None:
                 try:
-                    for chunk in make():
-                        self.out.write(chunk)
+                    work()
                 except BaseException as e:      # raised in the caller's thread
                     self._fault = e
 
@@ -84,21 +92,22 @@ class BackgroundWriter:
             fault, self._fault = self._fault, None
             raise fault
 
-    def put(self, make) -> None:
+    def put(self, work) -> None:
         self._raise_fault()
-        self._queue.put(make)
+        self._queue.put(work)
 
-    def finish(self) -> None:
-        """Everything queued written (the thread ended); its fault, if any, raised."""
+    def _end(self) -> None:
         if self._thread.is_alive():
             self._queue.put(None)
             self._thread.join()
+
+    def finish(self) -> None:
+        """Everything queued written (the thread ended); its fault, if any, raised."""
+        self._end()
         self._raise_fault()
 
     def stop(self) -> None:
         """The thread ended without writing what still waits."""
         self._fault = self._fault or RuntimeError("stopped")
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join()
+        self._end()
         self._fault = None

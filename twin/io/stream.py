@@ -7,7 +7,6 @@ draws them (``ProbeErrors``)."""
 from __future__ import annotations
 
 import functools
-import gzip
 import os
 from pathlib import Path
 
@@ -64,8 +63,8 @@ class ProbeErrors:
 
 class MeasurementStream:
     """The engine's ``on_block(block, i0, i1)`` of a streamed run (keep=False) that writes
-    the measurement file ``path`` (gzip when it ends in .gz) under a temporary name beside
-    it: each block with its coil currents (``with_currents``) and its probe errors
+    the measurement file ``path`` (Parquet when it ends in .parquet, gzip when in .gz) under a
+    temporary name beside it, in a thread beside the run (``BackgroundWriter``): each block with its coil currents (``with_currents``) and its probe errors
     (``ProbeErrors``). ``close(sidecar)`` renames the file into place and writes the sidecar
     beside it; ``abort()`` leaves no file. ``samples``, ``duration``: what was written."""
 
@@ -78,16 +77,15 @@ class MeasurementStream:
         self.samples, self.fs = 0, None
         self._fd, self._tmp = temporary_beside(self.path)
         self._file = os.fdopen(self._fd, "wb")
-        self._out = gzip.GzipFile(filename="", mode="wb", fileobj=self._file, compresslevel=measurement.GZIP_LEVEL, mtime=0) \
-            if self.path.suffix == ".gz" else self._file
-        self._writer = BackgroundWriter(self._out)
+        self._out = measurement.RecordWriter(self._file, self.path)
+        self._writer = BackgroundWriter()
 
     def __call__(self, block, i0: int, i1: int):
         if self.errors is None:
             self.errors = ProbeErrors(*self._errors_of, n=int(block.meta["samples"]))
             self.fs = float(block.meta["fs"])
         block = self.errors(with_currents(block, self.machine, self.names))
-        self._writer.put(functools.partial(measurement.csv_chunks, block, t0=0.0, header=i0 == 0))
+        self._writer.put(functools.partial(self._out.write, block, 0.0))
         self.samples = i1
 
     @property
@@ -98,8 +96,7 @@ class MeasurementStream:
         """The file into place (atomically), then its sidecar."""
         try:
             self._writer.finish()
-            if self._out is not self._file:
-                self._out.close()
+            self._out.close(sidecar)
             self._file.flush()
             os.fsync(self._file.fileno())
             self._file.close()
