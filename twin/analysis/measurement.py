@@ -202,7 +202,7 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
         channels["keyphasor"] = keyphasor.astype(np.int8)
     channels["t"] = t
     t0 = float(t[0])
-    res = Result(t - t0, channels, meta)
+    res = Result(t - t0 if t0 else t, channels, meta)     # a record from 0 shares its times
     res.meta["t0"] = t0
     if allow_gaps:
         res.meta["mask"] = kept
@@ -468,7 +468,7 @@ def _time(path, table, channels, meta) -> np.ndarray:
     fs = table.layout.fs
     scale = OTHER_UNITS["t"].get(table.unit("t") or "s", 1.0) if "t" in channels else 1.0
     if not fs:
-        t = channels["t"] * scale
+        t = channels["t"] * scale if scale != 1.0 else channels["t"]
         _check_time(path, table, t)
         meta["time_from"] = "time column"
         return t
@@ -476,7 +476,7 @@ def _time(path, table, channels, meta) -> np.ndarray:
     t = np.arange(n) / fs
     meta["time_from"] = f"--fs {fs:g} Hz"
     if "t" in channels:
-        col = channels["t"] * scale
+        col = channels["t"] * scale if scale != 1.0 else channels["t"]
         if np.all(np.isfinite(col)) and n > 1:
             _check_time(path, table, col)
             step = (col[-1] - col[0]) / (n - 1)
@@ -519,7 +519,8 @@ def _check_displacements(path, table, channels, gap):
             raise MeasurementError(f"{path}: {table.units_place}, column {table.label(c)}: the units row says "
                                    f"{said}, --units says {given}")
         unit = given or said or "m"
-        channels[c] = channels[c] * UNITS[unit]
+        if UNITS[unit] != 1.0:
+            channels[c] = channels[c] * UNITS[unit]
         v = channels[c]
         big = np.abs(v) > gap
         if big.any():
@@ -598,7 +599,7 @@ def _remove_offsets(channels, allow_gaps):
     for c in DISPLACEMENTS:
         v = channels[c]
         offsets[c] = float(np.nanmean(v))
-        channels[c] = v - offsets[c]
+        v -= offsets[c]              # in place: the arrays are the reader's own
         if allow_gaps:
             channels[c] = np.where(np.isfinite(channels[c]), channels[c], 0.0)
     return offsets

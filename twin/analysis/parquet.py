@@ -1,6 +1,7 @@
 """Measurement files in Apache Parquet (docs/measurement-format.md): the format's columns,
 typed (float64, the keyphasor int8), each with its unit as field metadata (``unit``), the
-sidecar's facts as the file's key-value metadata (``twin.sidecar``, JSON), zstd-compressed.
+sidecar's facts as the file's key-value metadata (``twin.sidecar``, JSON); the floats in the
+BYTE_STREAM_SPLIT encoding (a third smaller, and faster to read, than plain) and zstd.
 pyarrow is imported here only, when a Parquet file is read or written.
 
 ``ParquetBlocks`` writes a record block by block (row groups of ROW_GROUP rows);
@@ -22,7 +23,7 @@ SUFFIX = ".parquet"
 SIDECAR_KEY = "twin.sidecar"      # the file's key-value metadata: the sidecar, as JSON
 UNIT_KEY = "unit"                 # a field's metadata: its unit
 ROW_GROUP = 1 << 17               # rows a row group (about 26 s at 5 kHz)
-COMPRESSION = "zstd"
+COMPRESSION, COMPRESSION_LEVEL = "zstd", 1   # level 1: a file as small as at 3, read as fast, written sooner
 TYPES = {"keyphasor": "int8"}     # every other column float64
 UNIT_OF = {**UNITS, "t": "s"}
 
@@ -56,7 +57,10 @@ class ParquetBlocks:
         import pyarrow.parquet as pq
 
         self.names, self._held, self._rows = list(names), [], 0
-        self._writer = pq.ParquetWriter(out, _schema(self.names), compression=COMPRESSION)
+        floats = [n for n in self.names if n not in TYPES]
+        self._writer = pq.ParquetWriter(out, _schema(self.names), compression=COMPRESSION,
+                                        compression_level=COMPRESSION_LEVEL, use_dictionary=list(TYPES),
+                                        use_byte_stream_split=floats)
 
     def write(self, columns: dict[str, np.ndarray]) -> None:
         self._held.append({n: np.asarray(columns[n], dtype=TYPES.get(n, "float64")) for n in self.names})
@@ -118,23 +122,25 @@ def open_file(path: Path):
 
 
 def read_columns(path: Path, f, names: list[str], label, lenient=frozenset()) -> dict[str, np.ndarray]:
-    """The columns ``names`` of the open file ``f`` as float64 arrays (a missing value NaN);
-    a column that is not numbers is a MeasurementError naming it (``label(name)``), or NaN
-    when it is ``lenient``."""
+    """The columns ``names`` of the open file ``f`` as writable float64 arrays (a missing value
+    NaN); a column that is not numbers is a MeasurementError naming it (``label(name)``), or
+    NaN when it is ``lenient``."""
     import pyarrow as pa
 
     out = {}
-    for name in names:
+    for name in names:          # a column at a time: the file's memory is one column's at most
         try:
             column = f.read(columns=[name]).column(0)
         except (OSError, pa.ArrowException) as e:
             raise MeasurementError(f"{path}: cannot read column {label(name)} ({e})") from None
         if not (pa.types.is_floating(column.type) or pa.types.is_integer(column.type)
                 or pa.types.is_boolean(column.type)):
-            if name in lenient:
-                out[name] = np.full(len(column), np.nan)
-                continue
-            raise MeasurementError(f"{path}: column {label(name)}: {column.type} values are not numbers")
-        out[name] = np.array(column.to_numpy(zero_copy_only=False), dtype=float)   # a copy: the checks scale in place
-        del column
+            if name not in lenient:
+                raise MeasurementError(f"{path}: column {label(name)}: {column.type} values are not numbers")
+            out[name] = np.full(len(column), np.nan)
+            continue
+        values = column.to_numpy(zero_copy_only=False)
+        writable = values.dtype == np.float64 and values.flags.writeable and values.base is None
+        out[name] = values if writable else np.array(values, dtype=float)    # the checks scale in place
+        del column, values
     return out

@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.analysis.bode import bode
-from twin.analysis.evaluate import is_steady
 from twin.cli.options import allow_gaps_opt, daq_opts, plugin_opt, read_measurement, read_slow_roll, slow_roll_opt
 from twin.cli.output import Output, add_options, emit, recording, refuse_overwrites
 from twin.core.errors import UsageError
@@ -30,6 +28,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from twin.analysis.bode import bode
+    from twin.analysis.evaluate import is_steady
+
     refuse_overwrites(args, args.measurement, args.slow_roll)
     if args.revs < 1:
         raise UsageError(f"--revs {args.revs}: must be at least 1")

@@ -1,11 +1,9 @@
 """twin campbell: the rotor modes' frequencies and damping against speed, with the 1X line."""
 from __future__ import annotations
 
-from twin.analysis.campbell import campbell
 from twin.cli.options import machine_from_args, machine_opts
 from twin.cli.output import Output, add_options, emit, refuse_overwrites
 from twin.core.errors import UnstableMachine, UsageError
-from twin.io import plots_amb
 
 NAME = "campbell"
 
@@ -25,6 +23,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from twin.analysis.campbell import campbell
+    from twin.io import plots_amb
+
     refuse_overwrites(args, args.machine)
     if not 0 <= args.from_rpm < args.to_rpm:
         raise UsageError(f"--from {args.from_rpm:g} --to {args.to_rpm:g}: need 0 <= --from < --to")

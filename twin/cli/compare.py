@@ -1,7 +1,6 @@
 """twin compare: hold the model against a measurement."""
 from __future__ import annotations
 
-from twin.analysis.compare import compare
 from twin.cli.options import (allow_gaps_opt, machine_from_args, machine_opts, measurement_opts, read_measurement,
                               read_slow_roll, slow_roll_opt)
 from twin.cli.output import Output, add_options, emit, recording, refuse_overwrites
@@ -23,6 +22,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from twin.analysis.compare import compare
+
     refuse_overwrites(args, args.measurement, args.machine, args.slow_roll)
     machine, names = machine_from_args(args)
     with StageProgress.for_command() as progress:

@@ -4,9 +4,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from twin.analysis import measurement
-from twin.analysis.compare import compare
-from twin.analysis.diagnosis import applied_machine, diagnose
 from twin.cli.options import plugin_opt
 from twin.cli.output import recording
 from twin.cli.running import check_speeds
@@ -14,8 +11,6 @@ from twin.core.errors import UsageError
 from twin.core.machine import Machine
 from twin.core.progress import StageProgress
 from twin.core.slip import slip_hz
-from twin.io.runs import RunPlan, controller_keys, run_to_file, sidecar
-from twin.sim.engine import Options
 
 NAME = "demo"
 HIDDEN_PULL = {"scale": 1.3, "field_angle": 1.0}
@@ -34,6 +29,8 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Simulate the reference machine with a hidden pull, diagnose it, and show the error fall."""
+    from twin.analysis import measurement
+
     ref = Machine.reference()
     check_speeds(ref, [], rpm=args.rpm)
     beat_s = 1.0 / slip_hz(ref, args.rpm)
@@ -65,6 +62,10 @@ def demo_folder(name) -> Path:
 
 def simulate_hidden_pull(ref, rpm: float, duration: float, path: Path) -> Path:
     """Step 1: the reference machine with the motor's pull hidden in it, as a measurement file."""
+    from twin.analysis import measurement
+    from twin.io.runs import RunPlan, controller_keys, run_to_file, sidecar
+    from twin.sim.engine import Options
+
     hidden = ref.with_effects({"ump": HIDDEN_PULL})
     print(f"1/4 simulating the reference spindle at {rpm:g} rpm for {duration:g} s, "
           "with the motor's pull hidden in it (scale 1.3)")
@@ -80,6 +81,8 @@ def simulate_hidden_pull(ref, rpm: float, duration: float, path: Path) -> Path:
 
 def compare_with_the_plain_model(meas, ref):
     """Step 2: the record against the machine file's model, which lacks the pull."""
+    from twin.analysis.compare import compare
+
     print("2/4 comparing with the plain model (amb + unbalance)")
     with StageProgress.for_command(prefix="    ") as progress:
         before = compare(meas, ref, [], progress=progress)
@@ -89,6 +92,8 @@ def compare_with_the_plain_model(meas, ref):
 
 def diagnose_the_record(meas, ref):
     """Step 3: the diagnosis, with its progress and its time."""
+    from twin.analysis.diagnosis import diagnose
+
     print("3/4 diagnosing")
     t0 = time.monotonic()
     with StageProgress(prefix="    ") as progress:
@@ -100,6 +105,9 @@ def diagnose_the_record(meas, ref):
 
 def show_the_fitted_machine(meas, ref, diagnosis, before, out: Path) -> None:
     """Step 4: the machine with the verdict's effects fitted, written, and the error it leaves."""
+    from twin.analysis.compare import compare
+    from twin.analysis.diagnosis import applied_machine
+
     fitted = applied_machine(diagnosis, ref)
     if fitted is None:
         print("4/4 nothing significant found")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 
-from twin.analysis.diagnosis import applied_machine, diagnose, diagnose_records
 from twin.cli.options import allow_gaps_opt, machine_from_args, machine_opts, measurement_opts, read_measurement
 from twin.cli.output import Output, add_options, emit, recording, refuse_overwrites
 from twin.core.errors import UsageError
@@ -33,6 +32,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from twin.analysis.diagnosis import diagnose, diagnose_records
+
     paths = [args.measurement, *args.more]
     refuse_overwrites(args, *paths, args.machine, more=[args.apply])
     if args.rrd and args.more:
@@ -54,6 +55,8 @@ def write_applied(path, diagnosis, machine) -> int:
     """--apply: the machine file with the verdict's effects fitted, written to ``path``;
     the exit status. Not written (status 2) when the coil currents put the machine file's
     axes in doubt: its fit holds a balance state turned by the axes' error."""
+    from twin.analysis.diagnosis import applied_machine
+
     if diagnosis.axes_doubt:
         print(f"--apply: {path} not written: the coil currents put the machine file's axes in doubt (the first "
               "note); set geometry.actuator_angle_deg and diagnose again")

@@ -1,7 +1,6 @@
 """twin modes: the linear model's rotor modes (shapes, equivalent bearings) and damped critical speeds."""
 from __future__ import annotations
 
-from twin.analysis.modes import rotor_modes
 from twin.cli.options import machine_from_args, machine_opts
 from twin.cli.output import Output, add_options, emit, refuse_overwrites
 
@@ -22,6 +21,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from twin.analysis.modes import rotor_modes
+
     refuse_overwrites(args, args.machine)
     machine, names = machine_from_args(args)
     emit(args, Output(rotor_modes(machine, names, args.rpm)))

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from twin.analysis import measurement
-from twin.analysis.slow_roll import slow_roll
 from twin.cli.output import add_options
 from twin.core.settings import configure, effect_list
 
@@ -92,6 +91,8 @@ def read_measurement(args, machine, path=None):
 
 def read_slow_roll(args, machine, names):
     """The SlowRoll of --slow-roll, read as the measurement is, or None."""
+    from twin.analysis.slow_roll import slow_roll
+
     if not args.slow_roll:
         return None
     return slow_roll(read_measurement(args, machine, args.slow_roll), machine, names)

@@ -8,7 +8,7 @@ from dataclasses import replace
 from twin.cli.output import Output, emit, recording
 from twin.core.errors import UsageError
 from twin.core.progress import StageProgress
-from twin.io.runs import RunPlan, run_to_file
+
 
 def run_command(args, machine, names, command: str, plan: RunPlan, sidecar: dict, before_writing=None,
                 after=None) -> int:
@@ -18,6 +18,8 @@ def run_command(args, machine, names, command: str, plan: RunPlan, sidecar: dict
     machine whose closed loop is unstable is not run (UnstableMachine, status 3).
     ``before_writing(record)``: a look at the whole record before it is written (it may add
     to the sidecar); ``after(outcome)``: a line to say on stderr once all is written, or None."""
+    from twin.io.runs import run_to_file
+
     viewer = open_viewer(args)
     try:
         with StageProgress.for_command() as progress:

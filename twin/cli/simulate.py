@@ -6,8 +6,7 @@ from twin.cli.output import refuse_overwrites
 from twin.cli.running import check_run_opts, check_something_written, check_speeds, run_command
 from twin.core.errors import UsageError
 from twin.io.output import refuse_overwrite
-from twin.io.runs import RunPlan, controller_keys, effect_values, law_text, sidecar
-from twin.sim.engine import DEFAULT_CONTROLLER_HZ, Options, controller_options
+from twin.core.settings import DEFAULT_CONTROLLER_HZ, DEFAULT_DT
 
 NAME = "simulate"
 
@@ -25,12 +24,15 @@ def add_parser(sub) -> None:
     s.add_argument("--controller-hz", type=float,
                    help="digital controller rate, Hz (>= 10000; default: the machine's "
                         f"controller.sample_rate_hz, else {DEFAULT_CONTROLLER_HZ:g})")
-    s.add_argument("--dt", type=float, default=Options.dt, help=f"largest integration step, s (default {Options.dt:g}, the engine's)")
+    s.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"largest integration step, s (default {DEFAULT_DT:g}, the engine's)")
     run_output_opts(s, settle=3.0)
     s.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from twin.io.runs import RunPlan
+    from twin.sim.engine import Options, controller_options
+
     refuse_overwrites(args, args.machine, more=[args.out])
     refuse_overwrite(args.rrd, args.out)
     machine, names = machine_from_args(args)
@@ -56,8 +58,10 @@ def check_controller_hz(args, machine) -> None:
                          f"controller is continuous; add --controller digital")
 
 
-def describe_run(args, machine, names, plan: RunPlan) -> dict:
-    """The sidecar of a simulated measurement: how it was made."""
+def describe_run(args, machine, names, plan) -> dict:
+    """The sidecar of a simulated measurement (``plan``: its RunPlan): how it was made."""
+    from twin.io.runs import controller_keys, effect_values, law_text, sidecar
+
     speed = f"{args.rpm:g} rpm" if args.rpm_end is None else f"a ramp {args.rpm:g} -> {args.rpm_end:g} rpm"
     effects = ", ".join(effect_values(machine, names))
     return sidecar(f"twin simulate: {speed}, {args.duration:g} s at {args.fs:g} Hz, effects {effects}, "

@@ -7,8 +7,6 @@ from twin.cli.options import machine_from_args, machine_opts, run_output_opts
 from twin.cli.output import refuse_overwrites
 from twin.cli.running import check_run_opts, check_something_written, check_speeds, run_command
 from twin.core.errors import UsageError
-from twin.io.runs import RunPlan, sidecar
-from twin.sim.engine import Options
 
 NAME = "spin"
 RATE_TOLERANCE = 0.03   # a rate this much below the asked one is said
@@ -27,6 +25,9 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """A spin-up or spin-down through a speed-controlled drive (torque, speed from the dynamics)."""
+    from twin.io.runs import RunPlan, sidecar
+    from twin.sim.engine import Options
+
     refuse_overwrites(args, args.machine, more=[args.out])
     if not args.rate > 0 or args.from_rpm == args.to_rpm:
         raise UsageError("--from and --to must be different speeds, and --rate above zero")

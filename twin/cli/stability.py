@@ -5,8 +5,6 @@ from twin.cli.options import machine_from_args, machine_opts
 from twin.cli.output import Output, add_options, emit, refuse_overwrites
 from twin.core.errors import UnstableMachine, UsageError
 from twin.effects import ALWAYS_ON
-from twin.io import plots_amb
-from twin.linear.stability import analyse, loop_model
 
 NAME = "stability"
 
@@ -26,6 +24,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from twin.io import plots_amb
+    from twin.linear.stability import analyse, loop_model
+
     refuse_overwrites(args, args.machine)
     if args.rpm < 0:
         raise UsageError(f"--rpm {args.rpm:g}: must be zero or above")

@@ -12,6 +12,10 @@ from twin.core.catalogue import ALWAYS_ON, REGISTRY, known
 from twin.core.errors import UsageError
 from twin.core.machine import SCHEMA, Machine
 
+#: the engine's defaults the command line shows (twin.sim.engine.Options)
+DEFAULT_DT = 2e-4                 # s, the RK4 step at most
+DEFAULT_CONTROLLER_HZ = 20000.0   # Hz, a digital run's rate when neither the options nor the machine say
+
 
 def effect_list(text: str | None) -> list[str]:
     """Effect names of a comma-separated list, each checked against the catalogue."""

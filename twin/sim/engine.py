@@ -30,6 +30,7 @@ from twin.core.errors import MachineError, UsageError
 from twin.core.profile import SpeedProfile
 from twin.core.progress import StageProgress, quiet
 from twin.core.result import Result, keyphasor_from_angle
+from twin.core.settings import DEFAULT_CONTROLLER_HZ, DEFAULT_DT  # noqa: F401  (DEFAULT_CONTROLLER_HZ: the engine's to its callers)
 
 SPIN_BANDWIDTH = 200.0   # rad/s, of the reference angle follower (drive="follow")
 SPEED_BANDWIDTH = 10.0   # rad/s, of the speed-controlled drive (drive="speed")
@@ -48,7 +49,7 @@ class SimulationError(RuntimeError):
 
 @dataclass
 class Options:
-    dt: float = 2e-4                 # s, RK4 step at most; reduced for stability, adjusted to divide 1/fs
+    dt: float = DEFAULT_DT           # s, RK4 step at most; reduced for stability, adjusted to divide 1/fs
     fs: float = 5000.0               # Hz, sampling rate of the record
     controller: str | None = None    # "continuous" or "digital"; None: the machine's (controller_options)
     controller_hz: float | None = None   # Hz, the digital controller's rate (>= 10 kHz); None: the machine's
@@ -62,7 +63,6 @@ class Options:
     compiled: bool = True            # False: the laws run as Python (slow; to debug a law)
 
 
-DEFAULT_CONTROLLER_HZ = 20000.0   # Hz, a digital run's rate when neither the options nor the machine say
 
 
 def controller_options(machine, options: Options) -> Options:
