@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from twin.analysis import measurement
-from twin.analysis.slow_roll import slow_roll
 from twin.cli.output import add_options
 from twin.core.settings import configure, effect_list
 
@@ -31,7 +30,7 @@ def run_output_opts(parser, settle: float) -> None:
     parser.add_argument("--noise-um", type=float, default=0.0, help="probe noise, um RMS")
     parser.add_argument("--offset-um", type=float, default=0.0, help="probe offsets, up to +- this many um")
     parser.add_argument("--seed", type=int, default=0, help="seed of the noise and offsets")
-    parser.add_argument("--out", metavar="FILE", help="measurement file to write (.csv or .csv.gz)")
+    parser.add_argument("--out", metavar="FILE", help="measurement file to write (.csv, .csv.gz or .parquet)")
     add_options(parser, None, recording="the run")
     parser.add_argument("--connect", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", metavar="URL",
                         help="stream to a running Rerun viewer while running (default: the local viewer)")
@@ -41,7 +40,7 @@ def run_output_opts(parser, settle: float) -> None:
 
 def measurement_opts(parser) -> None:
     """The measurement file (positional) and how a DAQ file differs from the format."""
-    parser.add_argument("measurement", metavar="MEAS", help="measurement file (.csv or .csv.gz)")
+    parser.add_argument("measurement", metavar="MEAS", help="measurement file (.csv, .csv.gz or .parquet)")
     daq_opts(parser)
 
 
@@ -92,6 +91,8 @@ def read_measurement(args, machine, path=None):
 
 def read_slow_roll(args, machine, names):
     """The SlowRoll of --slow-roll, read as the measurement is, or None."""
+    from twin.analysis.slow_roll import slow_roll
+
     if not args.slow_roll:
         return None
     return slow_roll(read_measurement(args, machine, args.slow_roll), machine, names)

@@ -31,6 +31,7 @@ from twin.core.errors import MachineError, UsageError
 from twin.core.profile import SpeedProfile
 from twin.core.progress import StageProgress, quiet
 from twin.core.result import DISPLACEMENTS, Result, keyphasor_from_angle
+from twin.core.settings import DEFAULT_CONTROLLER_HZ, DEFAULT_DT  # noqa: F401  (DEFAULT_CONTROLLER_HZ: the engine's to its callers)
 
 SPIN_BANDWIDTH = 200.0   # rad/s, of the reference angle follower (drive="follow")
 SPEED_BANDWIDTH = 10.0   # rad/s, of the speed-controlled drive (drive="speed")
@@ -49,7 +50,7 @@ class SimulationError(RuntimeError):
 
 @dataclass
 class Options:
-    dt: float = 2e-4                 # s, RK4 step at most; reduced for stability, adjusted to divide 1/fs
+    dt: float = DEFAULT_DT           # s, RK4 step at most; reduced for stability, adjusted to divide 1/fs
     fs: float = 5000.0               # Hz, sampling rate of the record
     controller: str | None = None    # "continuous" or "digital"; None: the machine's (controller_options)
     controller_hz: float | None = None   # Hz, the digital controller's rate (>= 10 kHz); None: the machine's
@@ -65,7 +66,6 @@ class Options:
 
 
 STEPS_PER_SIGNAL_PERIOD = 16     # RK4 steps a period of a test signal's fastest line, at least
-DEFAULT_CONTROLLER_HZ = 20000.0   # Hz, a digital run's rate when neither the options nor the machine say
 
 
 def controller_options(machine, options: Options) -> Options:
