@@ -237,9 +237,10 @@ def write_csv(path, t, readings, speed_rpm, slip_hz, kp) -> None:
 # --- injection records: the loop with an amplifier, a delay and a test signal ---------------
 @numba.njit(cache=True)
 def _loop_rates(s, v, a_inj, command_delayed, p, ds):
-    """ds/dt of (q, q', I, w, i_coil) and the commands (4) of this state. p: z_b1 z_b2 z_s1
-    z_s2, k_s k_i, K_x1 K_y1 K_x2 K_y2 (K_a K_c per axis), K_t 1/T_i T_d tau_d, m J_t J_p,
-    omega_a (0: ideal amplifier), omega (spin, rad/s). v: the signals at the controller's
+    """ds/dt of (q, q', I, w, i_coil, the amplifier's first stage) and the commands (4) of
+    this state. p: z_b1 z_b2 z_s1 z_s2, k_s k_i, K_x1 K_y1 K_x2 K_y2 (K_a K_c per axis), K_t
+    1/T_i T_d tau_d, m J_t J_p, omega_a (0: ideal amplifier), omega (spin, rad/s), h, the
+    amplifier's stages (1 or 2, each omega_a). v: the signals at the controller's
     input, V; a_inj: the currents added at the coils, A; command_delayed: the commands the
     coils follow now (the delay's output; NaN: the commands of this state)."""
     zb, zs = (p[0], p[1]), (p[2], p[3])
@@ -256,7 +257,11 @@ def _loop_rates(s, v, a_inj, command_delayed, p, ds):
     for a in range(4):
         j, along = a // 2, a % 2
         wanted = commands[a] if math.isnan(command_delayed[a]) else command_delayed[a]
-        if w_a > 0.0:
+        if w_a > 0.0 and p[20] > 1.0:       # two equal first-order stages
+            ds[20 + a] = w_a * (wanted - s[20 + a])
+            ds[16 + a] = w_a * (s[20 + a] - s[16 + a])
+            coil = s[16 + a]
+        elif w_a > 0.0:
             ds[16 + a] = w_a * (wanted - s[16 + a])
             coil = s[16 + a]
         else:
@@ -279,9 +284,9 @@ def _loop_integrate(n_steps, v_grid, a_grid, p, delay_steps, every, settle_steps
     coils follow the commands delay_steps full steps late (0: none; >= 3), the command at
     a half step taken by cubic interpolation of the full steps'. Returns (probes m, coil
     currents A) at every ``every``-th step after ``settle_steps``."""
-    s = np.zeros(20)
-    ds = np.zeros(20)
-    k = np.zeros((4, 20))
+    s = np.zeros(24)
+    ds = np.zeros(24)
+    k = np.zeros((4, 24))
     history = np.zeros((4, n_steps + 1))     # the commands at the full steps
     n_out = (n_steps - settle_steps) // every + 1
     probes, currents = np.zeros((4, n_out)), np.zeros((4, n_out))
@@ -331,13 +336,14 @@ def multisine(lines_hz, rms, rng):
 
 
 def injection_record(fs, duration, signals, *, m=None, rpm=0.0, k_s_scale=1.0, amplifier_hz=0.0, delay_s=0.0,
-                     substeps=8, settle=3.0, noise_v=0.0, noise_a=0.0, rng=None):
+                     amplifier_stages=1, substeps=8, settle=3.0, noise_v=0.0, noise_a=0.0, rng=None):
     """An injection record of the loop, written from docs/physics.md and the machine file
     alone. ``signals``: {(axis 0-3, "v" or "a"): (lines Hz, amplitudes, phases)}, each a sum
     of cosines added to that axis' sensor signal at the controller's input (V) or to its
     coils' current (A). The plant: the rigid rotor at ``rpm`` (its gyroscopic coupling; no
     unbalance), k_s times ``k_s_scale``, a first-order current amplifier of ``amplifier_hz``
-    (0: ideal), the coils following the commands ``delay_s`` late (a whole number of RK4
+    (0: ideal; ``amplifier_stages`` 2: two such stages in series, an amplifier no effect of
+    the catalogue describes), the coils following the commands ``delay_s`` late (a whole number of RK4
     steps, at least 3; 0: none). Returns (t, probes m (4, N), coil currents A (4, N),
     {column: signal (N)}), with white noise of RMS noise_v / K_t on the probes and noise_a
     on the currents."""
@@ -352,7 +358,7 @@ def injection_record(fs, duration, signals, *, m=None, rpm=0.0, k_s_scale=1.0, a
     p = np.array([g["bearing1_z"], g["bearing2_z"], g["sensor1_z"], g["sensor2_z"], k_s, k_i,
                   *([c["amplifier_gain"] * c["gain"]] * 4), c["sensor_gain"], 1 / c["reset_time"],
                   c["prediction_time"], c["derivative_time_constant"], r["mass"], r["J_transverse"], r["J_polar"],
-                  2 * math.pi * amplifier_hz, rpm * math.pi / 30, h])
+                  2 * math.pi * amplifier_hz, rpm * math.pi / 30, h, float(amplifier_stages)])
     settle_steps = int(round(settle / h))
     n = int(round(duration * fs))
     n_steps = settle_steps + (n - 1) * substeps

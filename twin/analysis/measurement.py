@@ -185,7 +185,7 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     _check_displacements(path, table, channels, machine["amb"]["gap"] if machine is not None else GAP_WITHOUT_MACHINE)
     keyphasor = _keyphasor(path, table, channels, meta) if "keyphasor" in channels else None
     if "speed_rpm" in channels:
-        _check_speed(path, table, channels["speed_rpm"], at_rest=keyphasor is None and any(c in channels for c in INJECTIONS))
+        _check_speed(path, table, channels["speed_rpm"], at_rest=any(c in channels for c in INJECTIONS))
         speed = channels["speed_rpm"]
         meta["speed_from"] = "speed column"
     else:
@@ -919,6 +919,23 @@ def write(res: Result, path, sidecar: dict | None = None) -> None:
 def write_sidecar(path, sidecar: dict) -> None:
     """The description of the measurement file ``path``, as JSON beside it (name.json)."""
     atomic_write_bytes(sidecar_path(path), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
+
+
+def read_sidecar(path, record: Result | None = None) -> dict | None:
+    """The sidecar's facts of the measurement file ``path``: a Parquet file's own metadata
+    (``record.meta["sidecar"]``, as read), else the JSON beside it (name.json), else None."""
+    if record is not None and record.meta.get("sidecar") is not None:
+        return record.meta["sidecar"]
+    beside = sidecar_path(path)
+    if not beside.exists():
+        return None
+    try:
+        facts = json.loads(beside.read_text())
+    except (OSError, ValueError) as e:
+        raise MeasurementError(f"{beside}: the sidecar of {path} is not JSON ({e})") from None
+    if not isinstance(facts, dict):
+        raise MeasurementError(f"{beside}: the sidecar of {path} is not a JSON object")
+    return facts
 
 
 def sidecar_path(path) -> Path:

@@ -48,7 +48,8 @@ def daq_opts(parser) -> None:
     """--columns, --units, --fs, --keyphasor-level: a DAQ file read as it comes."""
     g = parser.add_argument_group("DAQ files as they come")
     g.add_argument("--columns", metavar="x1=CH1,y1=CH2,...",
-                   help="the file's own column names for ours (t, x1, y1, x2, y2, speed_rpm, slip_hz, keyphasor)")
+                   help="the file's own column names for ours (t, x1, y1, x2, y2, speed_rpm, slip_hz, keyphasor, "
+                        "the currents i_b1x..., an injection's inj_b1x_v...)")
     g.add_argument("--units", choices=tuple(measurement.UNITS),
                    help="the displacements' unit (default m, or what a units row under the header says)")
     g.add_argument("--fs", dest="daq_fs", type=float, metavar="HZ",

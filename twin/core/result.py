@@ -99,12 +99,21 @@ class Result:
         return Result(self.t, c, dict(self.meta), list(self.events))
 
 
-def keyphasor_from_angle(theta: np.ndarray) -> np.ndarray:
-    """1 on the first sample at or after each pass of theta through a multiple of 2 pi."""
-    rev = np.floor(np.asarray(theta) / (2 * np.pi))
+def keyphasor_from_angle(theta: np.ndarray, before: np.ndarray | None = None) -> np.ndarray:
+    """1 on the first sample at or after each pass of theta through a multiple of 2 pi into a
+    revolution not reached before (a rotor at rest that jitters about the mark by 1e-12 rad
+    gives one pulse, not one each time it turns back); ``before``: the angles of the samples
+    before these (a streamed block's predecessors), which count as reached."""
+    theta = np.asarray(theta)
+    rev = np.floor(theta / (2 * np.pi))
     kp = np.zeros(len(rev), dtype=np.int8)
-    kp[1:] = (rev[1:] > rev[:-1]).astype(np.int8)
-    if len(rev):
-        frac = np.asarray(theta)[0] / (2 * np.pi)
+    if not len(rev):
+        return kp
+    reached = np.maximum.accumulate(rev)
+    kp[1:] = (rev[1:] > reached[:-1]).astype(np.int8)
+    if before is not None and len(before):
+        kp[0] = rev[0] > np.floor(np.max(before) / (2 * np.pi))
+    else:
+        frac = theta[0] / (2 * np.pi)
         kp[0] = 0 <= frac - np.floor(frac) < 1e-9   # a crossing exactly at the first sample
     return kp

@@ -23,7 +23,7 @@ ZONE_LINES = (("A_B", 3.0, (44, 160, 44)), ("B_C", 4.0, (255, 187, 0)), ("C_D", 
 ONE_X_COLOUR = (60, 60, 60)
 
 
-def _series(R: Recording, entity, timeline, index, values, colour, name, points=False):
+def series(R: Recording, entity, timeline, index, values, colour, name, points=False):
     rr = R.rr
     style = (rr.SeriesPoints(colors=[colour], names=[name], marker_sizes=[6.0]) if points
              else rr.SeriesLines(colors=[colour], names=[name]))
@@ -55,13 +55,13 @@ def save_stability(report, path) -> None:
         logf = np.log(report.f_hz)
         for k, (axis, m) in enumerate(report.axes.items()):
             mag = np.exp(np.interp(np.log(hz), logf, np.log(np.abs(report.S[k]))))
-            _series(R, f"/sensitivity/{axis}/magnitude_db", "frequency_hz", hz, 20 * np.log10(mag),
+            series(R, f"/sensitivity/{axis}/magnitude_db", "frequency_hz", hz, 20 * np.log10(mag),
                     AXIS_COLOURS[axis], f"|S| {axis} (dB)")
-            _series(R, f"/sensitivity/{axis}/peak", "frequency_hz", [round(m.peak_hz)], [m.sensitivity_peak_db],
+            series(R, f"/sensitivity/{axis}/peak", "frequency_hz", [round(m.peak_hz)], [m.sensitivity_peak_db],
                     AXIS_COLOURS[axis], f"peak {axis}: {m.sensitivity_peak:.2f} at {m.peak_hz:.1f} Hz, zone {m.zone}",
                     points=True)
         for name, limit, colour in ZONE_LINES:
-            _series(R, f"/sensitivity/zones/{name}", "frequency_hz", hz[[0, -1]], [20 * np.log10(limit)] * 2,
+            series(R, f"/sensitivity/zones/{name}", "frequency_hz", hz[[0, -1]], [20 * np.log10(limit)] * 2,
                     colour, f"zone {name.replace('_', '/')}: |S| = {limit:g} ({20 * np.log10(limit):.1f} dB)")
         R.static("/sensitivity/summary", rr.TextDocument(report.format()))
         R.close(rrb.Blueprint(rrb.Vertical(
@@ -86,12 +86,12 @@ def save_campbell(report, path) -> None:
         for k, track in enumerate(report.tracks):
             colour = VARIANT_COLOURS[k % len(VARIANT_COLOURS)]
             key = track.name.replace(" ", "_")
-            _series(R, f"/campbell/frequency/{key}", "speed_rpm", rpm, track.freq_hz, colour, f"{track.name} (Hz)")
-            _series(R, f"/campbell/damping/{key}", "speed_rpm", rpm, track.zeta, colour, f"{track.name} damping")
-        _series(R, "/campbell/frequency/one_x", "speed_rpm", rpm, report.rpm / 60.0, ONE_X_COLOUR, "1X (Hz)")
+            series(R, f"/campbell/frequency/{key}", "speed_rpm", rpm, track.freq_hz, colour, f"{track.name} (Hz)")
+            series(R, f"/campbell/damping/{key}", "speed_rpm", rpm, track.zeta, colour, f"{track.name} damping")
+        series(R, "/campbell/frequency/one_x", "speed_rpm", rpm, report.rpm / 60.0, ONE_X_COLOUR, "1X (Hz)")
         if report.critical_speeds:
             crit = report.critical_speeds
-            _series(R, "/campbell/frequency/critical", "speed_rpm", [round(c.rpm) for c in crit], [c.freq_hz for c in crit],
+            series(R, "/campbell/frequency/critical", "speed_rpm", [round(c.rpm) for c in crit], [c.freq_hz for c in crit],
                     (214, 39, 40), "critical speeds", points=True)
         R.static("/campbell/summary", rr.TextDocument(report.format()))
         R.close(rrb.Blueprint(rrb.Horizontal(

@@ -66,6 +66,9 @@ class Options:
 
 
 STEPS_PER_SIGNAL_PERIOD = 16     # RK4 steps a period of a test signal's fastest line, at least
+KEYPHASOR_LOOKBACK = 65536      # samples before a block whose revolutions count as reached (keyphasor_from_angle)
+RK4_STABLE = 2.5                 # |lambda| dt of the fastest pole RK4 integrates: stable (its real-axis limit is 2.79)
+RK4_ACCURATE = 0.3               # ... and followed to (0.3)^4 / 120 = 7e-5 of a test signal's response near it
 
 
 def controller_options(machine, options: Options) -> Options:
@@ -153,11 +156,13 @@ class Simulation:
         return {k: v for k, v in self.effects.items() if k != TOUCHDOWN and k not in self.injections}
 
     def stable_step(self) -> float:
-        """Largest RK4 step, s, that keeps |lambda| dt <= 2.5 for the fastest pole of the
-        linear model that RK4 integrates (its real-axis limit is 2.79). The AMB's derivative
-        filters (tau_d = 50 us, the four fastest poles by far) do not count when the kernel
-        integrates them exactly (a continuous controller); the digital one holds them between
-        ticks."""
+        """Largest RK4 step, s, that keeps |lambda| dt <= RK4_STABLE for the fastest pole of
+        the linear model that RK4 integrates. The AMB's derivative filters (tau_d = 50 us,
+        the four fastest poles by far) do not count when the kernel integrates them exactly
+        (a continuous controller); the digital one holds them between ticks. A run with test
+        signals whose filters RK4 integrates takes RK4_ACCURATE for them: their response
+        reaches up to the filters' pole, where a step stable enough for a running record
+        leaves 5e-4 of error in the coils' current at 2 kHz."""
         from twin.linear.model import LinearModel
 
         lin = self.model_effects
@@ -168,7 +173,8 @@ class Simulation:
         by_rk4 = not self.exact_filters and self.opt.controller != "digital"   # the derivative filters' poles
         fastest = lam[-1] if by_rk4 else lam[-5]
         lags = [lag.fastest_rate for lag in model.lags]   # the loop's lags' own states (amplifier, delay, probe)
-        return 2.5 / max([fastest, *lags])
+        step = RK4_STABLE / max([fastest, *lags])
+        return min(step, RK4_ACCURATE / lam[-1]) if by_rk4 and self.injections else step
 
     def signal_step(self) -> float:
         """Largest RK4 step, s, that follows the fastest line of the run's test signals with
@@ -179,11 +185,13 @@ class Simulation:
     @property
     def exact_filters(self) -> bool:
         """Whether the kernel integrates the AMB's derivative filters exactly: a continuous
-        controller, and no reading law that filters the readings (its state's rate is not
-        in the readings' rate the exact filters take: RK4 then integrates them, at a step
-        the filters' poles allow)."""
-        return self.opt.controller != "digital" and not any(e.kind == "reading" and e.reading_stage == "electronics"
-                                                          for e in self.effects.values())
+        controller, and no effect whose states follow the loop's signals (``follower_states``:
+        a probe filter, whose state's rate is not in the readings' rate the exact filters
+        take; an amplifier's lag or a delay, whose states integrate the command at RK4's
+        inner stages, where the exact filters' output is an extrapolation: at 2 kHz the coil
+        current came out 3% off the linear model). RK4 then integrates the filters, at a
+        step their poles allow."""
+        return self.opt.controller != "digital" and not any(e.follower_states for e in self.effects.values())
 
     # set-up ------------------------------------------------------------------------
     def _lookup(self, state_names):
@@ -534,11 +542,12 @@ class _Recorder:
         channels = {k: self.buffer[r, cols] for r, k in enumerate(REC_FIXED)}
         channels.update({k: self.buffer[r, cols] for k, r in self.force_columns.items()})
         theta = channels["theta"]
-        if i0 > 0 and len(theta):   # a pulse at the block's first sample needs the sample before it
-            before = self.buffer[REC_FIXED.index("theta"), (i0 - 1) % self.buffer.shape[1]]
-            channels["keyphasor"] = keyphasor_from_angle(np.concatenate([[before], theta]))[1:]
-        else:
-            channels["keyphasor"] = keyphasor_from_angle(theta)
+        before = None
+        if i0 > 0 and len(theta):   # a pulse at the block's first sample needs the samples before it (those held)
+            first = max(0, i0 - KEYPHASOR_LOOKBACK) if self.kept else max(0, self.filled - self.buffer.shape[1])
+            held = np.arange(first, i0)
+            before = self.buffer[REC_FIXED.index("theta"), held % self.buffer.shape[1]]
+        channels["keyphasor"] = keyphasor_from_angle(theta, before)
         sim = self.sim
         t = self.t_record + np.arange(i0, i1) / self.fs
         for law in sim.injections.values():     # the test signals, and the probes without them

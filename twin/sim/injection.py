@@ -40,6 +40,7 @@ DEFAULT_POINTS = 40
 GRID_PER_LOW = 4                 # a multisine's period holds this many periods of the band's lowest line
 PRBS_CLOCK_PER_TOP = 2.5         # a PRBS's clock rate over the band's top (its lines are flat within -3 dB to 0.44 of it)
 LINE_FIELDS = 6                  # (axis, f Hz, amplitude, phase rad, t_on s, t_off s) per line in a law's p
+PERIODS_AT_LEAST = 3             # periods of a periodic signal a record holds: the first dropped, two averaged
 NO_END = 1e30                    # s, "never": a line on for the whole run
 
 
@@ -160,6 +161,10 @@ def plan(requests, fs: float, duration: float, band_hz=DEFAULT_BAND_HZ, points: 
     axes = [r.axis for r in requests]
     if len(set(axes)) != len(axes):
         raise UsageError(f"--inject: one signal an axis ({', '.join(axes)})")
+    kinds = sorted({r.kind for r in requests})
+    if len(kinds) > 1:
+        raise UsageError(f"--inject: several axes at once take one kind (here {', '.join(kinds)}), so that their "
+                         "lines share one grid and stay apart")
     rng = np.random.default_rng(seed)
     out = []
     for k, r in enumerate(requests):

@@ -24,10 +24,11 @@ def compared(measured: list[AxisResponses], machine, names) -> list[AxisComparis
     return out
 
 
-def identify(records, machine, names, fit: bool = False, progress=None) -> Identification:
+def identify(records, machine, names, fit: bool = False, progress=None, period_s: float | None = None) -> Identification:
     """The identification of injection ``records`` (twin.core.result.Result each) against
-    ``machine`` with the effects ``names``; with ``fit``, the machine updated from them."""
-    measured = [r for record in records for r in responses(record, machine["controller"]["sensor_gain"])]
+    ``machine`` with the effects ``names``; with ``fit``, the machine updated from them.
+    ``period_s``: a periodic signal's period where no sidecar gives it (``responses``)."""
+    measured = [r for record in records for r in responses(record, machine["controller"]["sensor_gain"], period_s)]
     notes = []
     if any(m.currents is None for m in measured):
         notes.append("a record without the coil currents (i_b1x ... i_b2y): no plant, and the update sees "

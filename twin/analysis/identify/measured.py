@@ -7,18 +7,25 @@ the response H_cb = Y_c / U_b is estimated at the signal's lines:
 
 - a periodic signal (multisine, PRBS) of known period: the record cut into whole periods
   (the first dropped when there are at least three, for the transient), each period's
-  discrete Fourier transform read at the lines, H = mean(Y) / mean(U) (periodic averaging:
-  no leakage, the signal known exactly); the standard error from the scatter of the periods'
-  own estimates, se^2 = sum |H_p - H|^2 / (P (P - 1));
+  discrete Fourier transform read at the lines, H = mean(Y) / U (periodic averaging: no
+  leakage, the signal known exactly); the standard error se^2 = s^2 / (P |U|^2), s^2 the
+  scatter of Y over the periods, sum |Y_p - mean(Y)|^2 / (P - 1), pooled over the line's own
+  bin and the NEIGHBOURS bins either side that carry no line (the noise's spectrum smooth
+  over a few bins): 2 (P - 1) (2 NEIGHBOURS + 1) degrees of freedom rather than 2 (P - 1),
+  so that chi2 and the tests' thresholds hold with few periods;
 - a stepped sine: each step's last STEP_KEPT of its dwell in SUB_BLOCKS blocks of whole
   cycles, each demodulated at the step's frequency; mean and standard error over the blocks;
 - a signal whose period is not known: Welch's H1 = S_uy / S_uu (Hann windows, half
   overlap) at the bins where the signal has power, se^2 = |H|^2 (1 - gamma^2) / (n gamma^2)
   (Bendat and Piersol's random error of H1, two-sided), gamma^2 the coherence.
 
-se is the RMS of the complex error (E |H_est - H|^2 = se^2); the 95% band of H is a disc of
-radius BAND_FACTOR se about it (a circular Gaussian error: |error|^2 / se^2 is chi-square of
-2 degrees over 2).
+se is the RMS of the complex error (E |H_est - H|^2 = se^2). A model is held to sigma^2 =
+se^2 + (MODEL_RELATIVE_ERROR max|H|)^2, the max over the lines and the channels of a kind
+(the probes', the currents'): the model's own floor, twin's linear loop against its MuJoCo
+runs (their integration error is about 1.6e-4 of S at 16 steps a period of the top line,
+where the probes' response is small), so that a noiseless simulated record is not held
+tighter than the twin computes. The 95% band of H is a disc of radius BAND_FACTOR sigma
+about it (a circular Gaussian error: |error|^2 / sigma^2 is chi-square of 2 degrees over 2).
 """
 from __future__ import annotations
 
@@ -35,6 +42,8 @@ STEP_KEPT = 0.6          # the share of a step's dwell read (the rest lets the s
 SUB_BLOCKS = 4           # blocks a step's read part is cut into, for its scatter
 WELCH_SEGMENT_S = 1.0    # s, Welch's segment when the period is not known
 SIGNAL_POWER_SHARE = 1e-4  # a bin carries the signal when its power is above this share of the largest
+MODEL_RELATIVE_ERROR = 1e-4  # the model's own floor, of the largest response of a kind (the module's docstring)
+NEIGHBOURS = 4           # bins either side of a line (carrying none) whose scatter joins the line's own
 
 
 @dataclass(frozen=True)
@@ -64,8 +73,21 @@ class AxisResponses:
         return 1.0 + self.probes[:, self.axis] if self.at == "v" else None
 
     @property
-    def sensitivity_se(self) -> np.ndarray | None:
-        return self.probes_se[:, self.axis] if self.at == "v" else None
+    def probes_sigma(self) -> np.ndarray:
+        """The probes' uncertainty a comparison holds them to: the standard error and the model's
+        own floor, MODEL_RELATIVE_ERROR of the largest probe response over the lines, in quadrature."""
+        return np.hypot(self.probes_se, MODEL_RELATIVE_ERROR * np.abs(self.probes).max())
+
+    @property
+    def currents_sigma(self) -> np.ndarray | None:
+        """The currents' uncertainty, as ``probes_sigma`` (the floor of the largest current response)."""
+        if self.currents is None:
+            return None
+        return np.hypot(self.currents_se, MODEL_RELATIVE_ERROR * np.abs(self.currents).max())
+
+    @property
+    def sensitivity_sigma(self) -> np.ndarray | None:
+        return self.probes_sigma[:, self.axis] if self.at == "v" else None
 
     @property
     def plant(self) -> np.ndarray | None:
@@ -75,18 +97,19 @@ class AxisResponses:
         return self.probes[:, self.axis] / self.currents[:, self.axis]
 
     @property
-    def plant_se(self) -> np.ndarray | None:
-        """First-order standard error of the plant (the ratio's two errors combined)."""
+    def plant_sigma(self) -> np.ndarray | None:
+        """First-order uncertainty of the plant (the ratio's two combined)."""
         if self.currents is None:
             return None
         y, i = self.probes[:, self.axis], self.currents[:, self.axis]
-        return np.abs(y / i) * np.hypot(self.probes_se[:, self.axis] / np.abs(y), self.currents_se[:, self.axis] / np.abs(i))
+        return np.abs(y / i) * np.hypot(self.probes_sigma[:, self.axis] / np.abs(y),
+                                        self.currents_sigma[:, self.axis] / np.abs(i))
 
     def channels(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        """(name, H, se) of every response channel: the probes' y1 ... then the currents'."""
-        out = [(f"y_{d}", self.probes[:, k], self.probes_se[:, k]) for k, d in enumerate(DISPLACEMENTS)]
+        """(name, H, sigma) of every response channel: the probes' y1 ... then the currents'."""
+        out = [(f"y_{d}", self.probes[:, k], self.probes_sigma[:, k]) for k, d in enumerate(DISPLACEMENTS)]
         if self.currents is not None:
-            out += [(c, self.currents[:, k], self.currents_se[:, k]) for k, c in enumerate(CURRENTS)]
+            out += [(c, self.currents[:, k], self.currents_sigma[:, k]) for k, c in enumerate(CURRENTS)]
         return out
 
 
@@ -103,10 +126,13 @@ def signal_facts(record, column: str) -> dict | None:
     return None
 
 
-def responses(record, sensor_gain: float) -> list[AxisResponses]:
+def responses(record, sensor_gain: float, period_s: float | None = None) -> list[AxisResponses]:
     """The measured responses of every injected axis of ``record`` (a twin.core.result.Result
     as twin.analysis.measurement reads it, with the sidecar's facts in meta "injection" when
-    it has them); ``sensor_gain`` K_t V/m turns the probes' metres back into volts."""
+    it has them); ``sensor_gain`` K_t V/m turns the probes' metres back into volts.
+    ``period_s``: the period of a periodic signal the sidecar does not describe (a DAQ's
+    record), its lines then the bins of one period where the signal has power; without it
+    such a signal is read by Welch's estimate."""
     columns = injected_columns(record)
     if not columns:
         raise MeasurementError(f"{record.meta.get('source', 'record')}: no injection column (inj_<axis>_v or "
@@ -121,6 +147,8 @@ def responses(record, sensor_gain: float) -> list[AxisResponses]:
     for column in columns:
         axis, at = BEARING_AXES.index(column[4:-2]), column[-1]
         facts = signal_facts(record, column)
+        if facts is None and period_s:
+            facts = {"period_s": period_s, "lines_hz": lines_with_power(record[column], fs, period_s)}
         if facts and facts.get("kind") == "stepped":
             f, H, se, n, method = _stepped(record.t, record[column], outputs, facts)
         elif facts and facts.get("period_s", 0) > 0:
@@ -134,6 +162,19 @@ def responses(record, sensor_gain: float) -> list[AxisResponses]:
     return out
 
 
+def lines_with_power(u, fs: float, period_s: float) -> list[float]:
+    """The lines, Hz, of a periodic signal ``u`` of period ``period_s`` s: the bins of its
+    periods' mean where its power is above SIGNAL_POWER_SHARE of the largest."""
+    period = int(round(period_s * fs))
+    count = len(u) // period
+    if count < 1:
+        raise MeasurementError(f"the record is shorter than the signal's period {period_s:g} s")
+    mean = np.asarray(u)[:count * period].reshape(count, period).mean(axis=0)
+    power = np.abs(np.fft.rfft(mean)) ** 2
+    bins = np.flatnonzero(power > SIGNAL_POWER_SHARE * power.max())
+    return (bins[bins > 0] / period_s).tolist()
+
+
 def _periodic(u, outputs, fs, period_s, lines_hz):
     period = int(round(period_s * fs))
     if abs(period - period_s * fs) > 1e-6 * period:
@@ -145,13 +186,29 @@ def _periodic(u, outputs, fs, period_s, lines_hz):
     first = 1 if count >= 3 else 0
     cut = slice(first * period, count * period)
     bins = np.round(np.asarray(lines_hz) * period_s).astype(int)
-    U = np.fft.rfft(np.asarray(u)[cut].reshape(-1, period), axis=1)[:, bins]          # (P, n)
-    Y = np.fft.rfft(outputs[:, cut].reshape(len(outputs), -1, period), axis=2)[:, :, bins]   # (c, P, n)
-    P = U.shape[0]
-    H = (Y.mean(axis=1) / U.mean(axis=0)).T                                              # (n, c)
-    each = Y / U[None]
-    se = np.sqrt(np.sum(np.abs(each - H.T[:, None, :]) ** 2, axis=1) / (P * (P - 1))).T
+    U = np.fft.rfft(np.asarray(u)[cut].reshape(-1, period), axis=1)[:, bins].mean(axis=0)      # (n,)
+    Y_all = np.fft.rfft(outputs[:, cut].reshape(len(outputs), -1, period), axis=2)             # (c, P, bins)
+    P = Y_all.shape[1]
+    H = (Y_all[:, :, bins].mean(axis=1) / U).T                                                 # (n, c)
+    pooled = _pooled_bins(bins, Y_all.shape[2])
+    scatter = np.sum(np.abs(Y_all - Y_all.mean(axis=1, keepdims=True)) ** 2, axis=1) / (P - 1)  # (c, bins)
+    noise = np.array([scatter[:, group].mean(axis=1) for group in pooled])                    # (n, c)
+    se = np.sqrt(noise / (P * np.abs(U)[:, None] ** 2))
     return bins / period_s, H, se, P, "periodic"
+
+
+def _pooled_bins(lines: np.ndarray, n_bins: int) -> list[np.ndarray]:
+    """Each line's bin with the NEIGHBOURS bins nearest it on either side that carry no line
+    (nor the mean): the bins whose scatter over the periods gives the noise at the line."""
+    carried = np.zeros(n_bins, bool)
+    carried[lines] = True
+    carried[0] = True
+    free = np.flatnonzero(~carried)
+    out = []
+    for b in lines:
+        at = np.searchsorted(free, b)
+        out.append(np.concatenate([[b], free[max(at - NEIGHBOURS, 0):at], free[at:at + NEIGHBOURS]]))
+    return out
 
 
 def _stepped(t, u, outputs, facts):

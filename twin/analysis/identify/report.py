@@ -17,7 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from twin.analysis.diagnosis.judging import P_FALSE
 from twin.analysis.identify.measured import BAND_FACTOR, AxisResponses
+from twin.analysis.quantiles import chi2_isf
 from twin.linear.responses import ModelResponses
 from twin.linear.stability import axis_margins, sensitivities, zone
 
@@ -58,7 +60,7 @@ class Held:
     f_hz: np.ndarray
     measured: np.ndarray
     model: np.ndarray
-    se: np.ndarray
+    sigma: np.ndarray          # the measurement's standard error with the model's floor
 
     @property
     def error(self) -> np.ndarray:
@@ -67,12 +69,22 @@ class Held:
     @property
     def band(self) -> np.ndarray:
         """The 95% band's radius about the measured value."""
-        return BAND_FACTOR * self.se
+        return BAND_FACTOR * self.sigma
 
     @property
     def beyond(self) -> np.ndarray:
         """The lines where the model leaves the measurement's band."""
         return self.error > self.band
+
+    @property
+    def chi2(self) -> float:
+        """sum 2 |error|^2 / sigma^2: chi-square of 2 degrees a line when the model is right."""
+        return float(np.sum(2 * self.error ** 2 / np.maximum(self.sigma, 1e-300) ** 2))
+
+    @property
+    def holds(self) -> bool:
+        """Whether the model holds the measured lines: chi2 within its quantile at P_FALSE."""
+        return self.chi2 <= chi2_isf(P_FALSE, 2 * len(self.f_hz))
 
     @property
     def relative_rms(self) -> float:
@@ -109,14 +121,14 @@ class AxisComparison:
         m = self.measured
         if m.sensitivity is None:
             return None
-        return Held("S", m.f_hz, m.sensitivity, self.model.sensitivity, m.sensitivity_se)
+        return Held("S", m.f_hz, m.sensitivity, self.model.sensitivity, m.sensitivity_sigma)
 
     @property
     def plant(self) -> Held | None:
         m = self.measured
         if m.plant is None:
             return None
-        return Held("P", m.f_hz, m.plant, self.model.plant, m.plant_se)
+        return Held("P", m.f_hz, m.plant, self.model.plant, m.plant_sigma)
 
     @property
     def measured_peak(self) -> Peak | None:
@@ -147,7 +159,7 @@ class AxisComparison:
         L = [f"axis {m.axis_name}      signal at {at}, {len(m.f_hz)} lines {m.f_hz[0]:.1f}-{m.f_hz[-1]:.1f} Hz, "
              f"{m.method} over {m.averages} averages, {m.rpm:g} rpm"]
         if self.measured_peak is not None:
-            L.append(f"  |S| peak    measured {self.measured_peak.format()}")
+            L.append(f"  |S| peak    lines    {self.measured_peak.format()} (the largest line, refined)")
             if self.model_peak is not None:
                 L.append(f"              model    {self.model_peak.format()}")
         L += [f"  {h.format()}" for h in self.held()]
@@ -177,18 +189,29 @@ class Identification:
     updated_axes: list[AxisComparison] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
-    def graded(self) -> dict[str, Peak]:
-        """Per injected axis, the peak ISO 14839-3 grades: the updated model's (its curve through
-        the measured lines finds the peak between them), or the file's when the update kept it,
-        else (no update asked for) the lines'."""
-        out = {a.measured.axis_name: a.measured_peak for a in self.axes if a.measured_peak}
-        fitted = self.updated_axes or (self.axes if self.update is not None else [])   # the file's model, kept
-        out.update({a.measured.axis_name: a.model_peak for a in fitted if a.model_peak})
+    def graded(self) -> dict[str, tuple[Peak, str]]:
+        """Per injected axis at the sensor, the peak ISO 14839-3 grades and what it is read from:
+        the updated model's when it holds the measured lines (its curve finds the peak between
+        them), else the file's model's when it holds them, else the lines' own largest."""
+        out = {}
+        for a in self.axes:
+            if a.measured_peak is None:
+                continue
+            name = a.measured.axis_name
+            after = next((b for b in self.updated_axes if b.measured.source == a.measured.source
+                          and b.measured.axis_name == name), None)
+            if after is not None and after.sensitivity.holds:
+                out[name] = (after.model_peak, "the updated model, which holds the measured lines")
+            elif a.sensitivity.holds:
+                out[name] = (a.model_peak, "the model, which holds the measured lines")
+            else:
+                out[name] = (a.measured_peak, "the measured lines (the model does not hold them; a denser grid "
+                                              "about the peak, --inject-band and --inject-points, reads it closer)")
         return out
 
     def to_dict(self) -> dict:
         return {"records": self.records, "machine": self.machine, "effects": self.effects,
-                "graded": {k: v.to_dict() for k, v in self.graded().items()},
+                "graded": {k: {**peak.to_dict(), "from": source} for k, (peak, source) in self.graded().items()},
                 "axes": [a.to_dict() for a in self.axes],
                 "update": self.update.to_dict() if self.update is not None else None,
                 "updated_axes": [a.to_dict() for a in self.updated_axes], "notes": self.notes}
@@ -201,8 +224,7 @@ class Identification:
             if self.updated_axes:
                 L.append("after the update")
                 L += [a.format() for a in self.updated_axes]
-                L += [f"graded        {a.measured.axis_name}: |S| peak {a.model_peak.format()} (ISO 14839-3; the "
-                      f"updated model through the measured lines, {int((~a.sensitivity.beyond).sum())} of "
-                      f"{len(a.measured.f_hz)} within their 95% band)" for a in self.updated_axes if a.model_peak]
+        L += [f"graded        {axis}: |S| peak {peak.format()} (ISO 14839-3), from {source}"
+              for axis, (peak, source) in self.graded().items()]
         L += [f"note          {n}" for n in self.notes]
         return "\n".join(L)

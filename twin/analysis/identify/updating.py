@@ -1,9 +1,9 @@
 """Model updating from measured frequency responses: which of the loop's numbers are wrong,
 which of its effects are missing, and by how much, judged like the diagnosis.
 
-The misfit of a model is chi2 = sum over the responses and lines of 2 |H - H_model|^2 / V,
-V = se^2 + (MODEL_RELATIVE_ERROR |H|)^2 (the measurement's standard error and the model's
-own floor: twin's linear loop against its MuJoCo runs, 1e-4 of S), chi-square with two
+The misfit of a model is chi2 = sum over the responses and lines of 2 |H - H_model|^2 / sigma^2,
+sigma the measurement's standard error with the model's own floor
+(twin.analysis.identify.measured, AxisResponses.channels), chi-square with two
 degrees a line when the model is right. A candidate change (a machine value, a missing
 loop effect) is fitted by least squares and counts when it lowers chi2 by more than
 chi-square's quantile of its parameter count at P_FALSE (twin.analysis.diagnosis.judging):
@@ -15,7 +15,8 @@ whose estimates correlate beyond SEPARABLE are named as ones the data cannot tel
 A candidate whose drop is within the test's threshold of the one kept explains the
 responses as well: it is named too. For a candidate not kept the report gives the smallest
 change the test would have found with 90% power (the non-central chi-square of one degree:
-delta sqrt(I) = sqrt(threshold) + 1.28, I its Fisher information with the kept ones fitted).
+delta sqrt(I) = sqrt(threshold) + 1.28, I its Fisher information with the kept ones fitted),
+or says that the kept changes take it up (its correlation with them beyond SEPARABLE).
 
 Machine values are fitted as factors on the file's (k_s and k_i through the bias current
 and the gap, the magnet gain held: k_s ~ i0^2/g0^3, k_i ~ i0/g0^2); a missing lag as its
@@ -30,14 +31,13 @@ import numpy as np
 
 from twin.analysis.diagnosis.judging import P_FALSE, threshold
 from twin.analysis.diagnosis.problem import candidates_for
-from twin.analysis.quantiles import chi2_sf
+from twin.analysis.quantiles import chi2_isf, chi2_sf
 from twin.core.slip import slip_hz
 from twin.core.units import RPM
 from twin.effects import ALWAYS_ON, build_effects, lookup
 from twin.linear.model import LinearModel
 from twin.linear.responses import injection_responses
 
-MODEL_RELATIVE_ERROR = 1e-4   # the model's own floor, relative to each response (see the module's docstring)
 SEPARABLE = 0.95              # |correlation| of two kept changes beyond which the data cannot tell them apart
 MAX_CHANGES = 6               # changes a selection keeps, at most
 POWER_Z = 1.2816              # the normal quantile of 90% power
@@ -95,7 +95,10 @@ class Tested:
     detectable: float = math.nan      # relative (machine value) or in the parameter's unit (effect)
 
     def to_dict(self) -> dict:
-        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in self.__dict__.items()}
+        """Not finite (NaN: kept; inf: not separable from the kept changes) as None, with
+        ``separable`` saying which."""
+        out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.__dict__.items()}
+        return {**out, "separable": not math.isinf(self.detectable)}
 
 
 @dataclass
@@ -110,9 +113,21 @@ class Update:
     explained_equally_by: list[str] = field(default_factory=list)
     p_false: float = P_FALSE
 
+    @property
+    def chi2_limit(self) -> float:
+        """The chi2 a right model stays below but at the false-claim rate: its quantile on ``dof``."""
+        return float(chi2_isf(self.p_false, max(self.dof, 1)))
+
+    @property
+    def partial(self) -> bool:
+        """Whether the updated model still misses the responses beyond their noise: chi2 above
+        ``chi2_limit`` (something the catalogue lacks, or a value it does not vary)."""
+        return self.chi2_updated > self.chi2_limit
+
     def to_dict(self) -> dict:
         return {"changes": [c.to_dict() for c in self.changes], "tests": [t.to_dict() for t in self.tests],
                 "chi2_file": self.chi2_file, "chi2_updated": self.chi2_updated, "dof": self.dof,
+                "chi2_limit": self.chi2_limit, "partial": self.partial,
                 "cannot_separate": [list(p) for p in self.cannot_separate],
                 "explained_equally_by": self.explained_equally_by, "false_claim_rate": self.p_false}
 
@@ -120,8 +135,12 @@ class Update:
         L = [f"update        chi2 {self.chi2_file:.4g} -> {self.chi2_updated:.4g} on {self.dof} degrees "
              f"(a right model: {self.dof} +- {math.sqrt(2 * self.dof):.0f}); each change tested at a false-claim "
              f"rate of {self.p_false:g}"]
-        if not self.changes:
+        if not self.changes and not self.partial:
             L.append("              no change counts: the machine file explains the responses")
+        if self.partial:
+            L.append(f"              partial: chi2 {self.chi2_updated:.4g} stays above {self.chi2_limit:.4g}, what a right "
+                     f"model passes but at that rate: the {'update' if self.changes else 'file'} explains the "
+                     "responses only in part (an effect the catalogue lacks, or a value the update does not vary)")
         L += [f"  changed     {c.format()}" for c in self.changes]
         for a, b, r in self.cannot_separate:
             L.append(f"  cannot tell {a} from {b} apart (correlation {r:+.3f})")
@@ -129,18 +148,19 @@ class Update:
             L.append(f"  as well by  {', '.join(self.explained_equally_by)}")
         for t in self.tests:
             if not t.kept and not math.isnan(t.detectable):
-                L.append(f"  not found   {t.name}: drop {t.statistic:.3g} < {t.threshold:.3g}; the test finds "
-                         f"{_detectable_text(t)} with 90% power")
+                L.append(f"  not found   {t.name}: drop {t.statistic:.3g} < {t.threshold:.3g}; {_detectable_text(t)}")
         return "\n".join(L)
 
 
 def _detectable_text(t: Tested) -> str:
+    """What the test would have found of a candidate it did not keep."""
+    if math.isinf(t.detectable):
+        return f"the kept changes take it up (they correlate with it beyond {SEPARABLE:g}): not separable here"
     if t.name in MACHINE_VALUES:
-        return f"a change of {100 * t.detectable:.2g}%"
+        return f"the test finds a change of {100 * t.detectable:.2g}% with 90% power"
     key, unit = lag_parameter(t.name)
-    if unit == "Hz":
-        return f"a {t.name} of {key} {t.detectable:.3g} {unit} or lower"
-    return f"a {t.name} of {key} {t.detectable:.3g} {unit} or longer"
+    bound = "lower" if unit == "Hz" else "longer"
+    return f"the test finds a {t.name} of {key} {t.detectable:.3g} {unit} or {bound} with 90% power"
 
 
 # the model of a set of changes ------------------------------------------------------------
@@ -184,8 +204,7 @@ class Problem:
         self._data = []
         for m in self.measured:
             H = np.concatenate([h for _, h, _ in m.channels()])
-            se = np.concatenate([s for _, _, s in m.channels()])
-            sigma = np.sqrt(se ** 2 + (MODEL_RELATIVE_ERROR * np.abs(H)) ** 2)
+            sigma = np.concatenate([s for _, _, s in m.channels()])
             self._data.append((H, np.maximum(sigma, 1e-300)))
         self.dof = 2 * sum(len(H) for H, _ in self._data)
 
@@ -361,7 +380,7 @@ def _detectable(problem: Problem, fit: _Fit, name: str) -> float:
     info = J.T @ J
     kept_block = info[:-1, :-1]
     schur = info[-1, -1] - (info[-1, :-1] @ np.linalg.pinv(kept_block) @ info[:-1, -1] if fit.names else 0.0)
-    if schur <= 0:
+    if schur <= (1 - SEPARABLE ** 2) * info[-1, -1]:   # the kept changes take it up: not separable from them
         return math.inf
     delta = (math.sqrt(threshold(1)) + POWER_Z) / math.sqrt(schur)
     if name in MACHINE_VALUES:

@@ -1,0 +1,226 @@
+"""Commissioning: injection records (the twin's, and the independent plant's of tests/plant.py)
+read, their measured responses held against the model, and the model updated from them.
+
+The plant's records break the twin's assumptions where the issue asks: an amplifier of
+1.2 kHz, a one-sample delay, a negative stiffness off by 8%, an amplifier of two stages
+(which no effect of the catalogue describes). Each test asserts the whole verdict."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from plant import injection_record, machine_values, multisine, write_injection_csv
+from twin.analysis import measurement
+from twin.analysis.identify import identify
+from twin.analysis.identify.measured import responses
+from twin.cli.main import main
+from twin.core.machine import Machine
+from twin.core.result import Result
+from twin.effects import build_effects
+from twin.linear.model import LinearModel
+from twin.linear.responses import injection_responses
+from twin.linear.stability import analyse, loop_model
+from twin.sim import injection
+
+FS = 10000.0
+PERIOD = 0.4                    # s: lines 2.5 Hz apart
+PERIODS = 10
+NOISE_V, NOISE_A = 2e-3, 2e-3   # V and A RMS, white, on the probes' signals and the currents
+
+
+def plant_lines():
+    return np.unique(np.round(np.geomspace(5.0, 2000.0, 40) / (1 / PERIOD))) / PERIOD
+
+
+def plant_record(tmp_path, name, seed=1, **plant):
+    """The plant's injection record of a 0.2 V rms multisine into b1x at the sensor signal,
+    written as a DAQ would (no sidecar); read back with its period given."""
+    rng = np.random.default_rng(seed)
+    lines = plant_lines()
+    signal = multisine(lines, 0.2, rng)
+    t, probes, currents, columns = injection_record(FS, PERIOD * PERIODS, {(0, "v"): signal}, settle=1.0,
+                                                    noise_v=NOISE_V, noise_a=NOISE_A, rng=rng, **plant)
+    path = tmp_path / f"{name}.csv"
+    write_injection_csv(path, t, probes, currents, columns)
+    return path
+
+
+def identified(path, fit=True):
+    machine = Machine.load()
+    record = measurement.read(path, machine)
+    return identify([record], machine, [], fit=fit, period_s=PERIOD)
+
+
+def changed(result) -> dict[str, object]:
+    return {c.name: c for c in result.update.changes}
+
+
+@pytest.mark.slow
+def test_plant_amplifier_and_delay_found(tmp_path):
+    """A 1.2 kHz amplifier and a one-sample delay (100 us at 10 kHz): both found, each within
+    10%, nothing else claimed, and the updated model holds the lines."""
+    result = identified(plant_record(tmp_path, "lags", amplifier_hz=1200.0, delay_s=1e-4))
+    changes = changed(result)
+    assert set(changes) == {"amplifier_lag", "delay"}
+    assert changes["amplifier_lag"].value == pytest.approx(1200.0, rel=0.10)
+    assert changes["delay"].value == pytest.approx(1e-4, rel=0.10)
+    assert not result.update.partial
+    assert result.updated_axes[0].sensitivity.holds
+    assert not result.axes[0].sensitivity.holds       # the file's model did not
+
+
+@pytest.mark.slow
+def test_plant_negative_stiffness_off_by_8_percent(tmp_path):
+    """k_s 8% above the machine file's: found within 2% of the truth, alone."""
+    result = identified(plant_record(tmp_path, "k_s", k_s_scale=1.08))
+    changes = changed(result)
+    assert set(changes) == {"k_s"}
+    assert changes["k_s"].value / changes["k_s"].file_value == pytest.approx(1.08, rel=0.02)
+    assert not result.update.partial
+
+
+@pytest.mark.slow
+def test_plant_as_the_file_says_changes_nothing(tmp_path):
+    """The plant as the machine file describes it: no change counts, the explanation whole,
+    and the test states what it would have found (a detectable k_s change under 1%)."""
+    result = identified(plant_record(tmp_path, "null"))
+    assert result.update.changes == []
+    assert not result.update.partial
+    assert "no change counts" in result.format()
+    k_s = next(t for t in result.update.tests if t.name == "k_s")
+    assert 0 < k_s.detectable < 0.01
+    assert result.update.chi2_updated < result.update.chi2_limit
+
+
+@pytest.mark.slow
+def test_plant_amplifier_no_effect_describes_is_partial(tmp_path):
+    """Two amplifier stages at 1.2 kHz: amplifier_lag explains part, and the verdict says
+    that the explanation is partial."""
+    result = identified(plant_record(tmp_path, "two_stages", amplifier_hz=1200.0, amplifier_stages=2))
+    assert "amplifier_lag" in changed(result)
+    assert result.update.partial
+    assert "partial" in result.format()
+    assert result.update.chi2_updated < result.update.chi2_file / 10     # but a large part
+
+
+def test_point_mass_sensitivity_closed_form():
+    """Sensors at the bearings and J_t = m z_b^2 (the bearings' coordinates decoupled, each a
+    point mass m/2): S = 1 / (1 + K_t k_i C(s) / (m/2 s^2 - k_s)), C the PID of the machine
+    file, against the model's injection response at the sensor."""
+    raw = machine_values()
+    z = raw["geometry"]["bearing2_z"]
+    machine = Machine.load()
+    for name, value in (("geometry.sensor1_z", -z), ("geometry.sensor2_z", z),
+                        ("rotor.J_transverse", raw["rotor"]["mass"] * z ** 2)):
+        machine = machine.with_value(name, value)
+    c, amb = raw["controller"], raw["amb"]
+    k_s = 4 * amb["magnet_gain"] * amb["bias_current"] ** 2 / amb["gap"] ** 3
+    k_i = 4 * amb["magnet_gain"] * amb["bias_current"] / amb["gap"] ** 2
+    f = np.geomspace(2.0, 3000.0, 60)
+    s = 2j * math.pi * f
+    C = c["amplifier_gain"] * c["gain"] * (1 + 1 / (c["reset_time"] * s)
+                                           + c["prediction_time"] * s / (1 + c["derivative_time_constant"] * s))
+    S = 1 / (1 + c["sensor_gain"] * k_i * C / (0.5 * raw["rotor"]["mass"] * s ** 2 - k_s))
+    model = LinearModel(machine, build_effects(machine, []), 0.0, 0.0)
+    for axis in range(4):
+        assert np.allclose(injection_responses(model, f, axis, "v").sensitivity, S, rtol=1e-9, atol=1e-12)
+
+
+def test_model_against_the_plant_with_lags():
+    """The noiseless plant's responses with an amplifier and a delay against the model with
+    amplifier_lag and delay: the same loop written twice, to the plant's integration error."""
+    rng = np.random.default_rng(3)
+    lines = plant_lines()
+    signal = multisine(lines, 0.2, rng)
+    t, probes, currents, columns = injection_record(FS, PERIOD * 3, {(0, "v"): signal}, settle=1.0,
+                                                    amplifier_hz=1200.0, delay_s=1e-4)
+    record = Result(t, {"x1": probes[0], "y1": probes[1], "x2": probes[2], "y2": probes[3],
+                                    "speed_rpm": np.zeros(len(t)), "i_b1x": currents[0], "i_b1y": currents[1],
+                                    "i_b2x": currents[2], "i_b2y": currents[3], **columns},
+                                {"injection": {"signals": [{"column": "inj_b1x_v", "kind": "multisine",
+                                                            "period_s": PERIOD, "lines_hz": lines.tolist()}]}})
+    machine = Machine.load().with_effects({"amplifier_lag": {"bandwidth_hz": 1200.0}, "delay": {"delay_s": 1e-4}})
+    measured = responses(record, machine["controller"]["sensor_gain"])[0]
+    model = LinearModel(machine, build_effects(machine, ["amplifier_lag", "delay"]), 0.0, 0.0)
+    expected = injection_responses(model, measured.f_hz, 0, "v")
+    assert np.max(np.abs(measured.sensitivity - expected.sensitivity)) < 2e-4
+    assert np.max(np.abs(measured.plant / expected.plant - 1)) < 2e-3
+
+
+def test_injection_plan_signals():
+    """A multisine's and a PRBS's RMS is the amplitude asked; two axes take disjoint lines on
+    the period's grid; the sidecar's facts carry what identify reads back."""
+    for kind in ("multisine", "prbs"):
+        requests = [injection.InjectionRequest.parse(f"b1x:{kind}:0.1"), injection.InjectionRequest.parse(f"b2y:{kind}:0.5:a")]
+        first, second = injection.plan(requests, fs=FS, duration=4.0).injections
+        assert first.period_s == second.period_s and not set(first.lines_hz) & set(second.lines_hz)
+    with pytest.raises(Exception, match="one kind"):
+        injection.plan([injection.InjectionRequest.parse("b1x:multisine:0.1"),
+                        injection.InjectionRequest.parse("b2y:prbs:0.5:a")], fs=FS, duration=4.0)
+    for signal in (first, second):
+        t = np.arange(int(round(signal.period_s * FS))) / FS
+        assert np.sqrt(np.mean(signal.values(t) ** 2)) == pytest.approx(signal.amplitude, rel=1e-6)
+        assert np.allclose(np.array(signal.lines_hz) * signal.period_s, np.round(np.array(signal.lines_hz) * signal.period_s))
+    assert first.to_dict()["column"] == "inj_b1x_v" and second.to_dict()["column"] == "inj_b2y_a"
+    assert first.kind == "prbs"
+    for bad in ("b3x:multisine:0.1", "b1x:chirp:0.1", "b1x:multisine:-1", "b1x:multisine:0.1:q", "b1x:multisine"):
+        with pytest.raises(Exception, match="--inject"):
+            injection.InjectionRequest.parse(bad)
+
+
+def test_daq_record_mapped_columns(tmp_path):
+    """A DAQ's injection record: its own names mapped by --columns, no sidecar, the period
+    given; the measured sensitivity held by the model (the plant as the file says)."""
+    rng = np.random.default_rng(5)
+    lines = plant_lines()
+    t, probes, currents, columns = injection_record(FS, PERIOD * 4, {(0, "v"): multisine(lines, 0.2, rng)},
+                                                    settle=1.0, noise_v=NOISE_V, noise_a=NOISE_A, rng=rng)
+    path = tmp_path / "daq.csv"
+    write_injection_csv(path, t, probes, currents, {"Excitation": columns["inj_b1x_v"]})
+    out = tmp_path / "id.json"
+    status = main(["identify", str(path), "--columns", "inj_b1x_v=Excitation", "--period", str(PERIOD),
+                   "--json", str(out)])
+    assert status == 0
+    report = json.loads(out.read_text())
+    axis = report["axes"][0]
+    assert (axis["axis"], axis["at"], axis["method"], axis["lines"]) == ("b1x", "v", "periodic", len(lines))
+    assert report["graded"]["b1x"]["from"].startswith("the model")
+    assert report["update"] is None
+
+
+@pytest.mark.slow
+def test_twin_injection_run_graded_as_stability(tmp_path):
+    """twin simulate --inject at rest, then twin identify: the record holds the signal and the
+    currents; the model holds the measured lines; the graded peak within 1% of twin
+    stability's; --apply writes nothing when no change counts."""
+    record = tmp_path / "inj.csv.gz"
+    assert main(["simulate", "--rpm", "0", "--inject", "b1x:multisine:0.1", "--fs", "10000", "--duration", "2.4",
+                 "--settle", "0.5", "--noise-um", "0.05", "--out", str(record)]) == 0
+    facts = json.loads(measurement.sidecar_path(record).read_text())
+    assert facts["injection"]["signals"][0]["column"] == "inj_b1x_v"
+    read = measurement.read(record, Machine.load())
+    assert all(c in read for c in ("inj_b1x_v", "i_b1x", "i_b2y"))
+    out, updated = tmp_path / "id.json", tmp_path / "updated.toml"
+    assert main(["identify", str(record), "--apply", str(updated), "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["update"]["changes"] == [] and not report["update"]["partial"]
+    assert not updated.exists()
+    machine = Machine.load()
+    peak = analyse(loop_model(machine, [], 0.0), 0.0, []).axes["b1x"].sensitivity_peak
+    assert report["graded"]["b1x"]["value"] == pytest.approx(peak, rel=0.01)
+    assert report["graded"]["b1x"]["zone"] == "A"
+
+
+def test_simulate_refuses_a_record_too_short_to_average(tmp_path, capsys):
+    status = main(["simulate", "--rpm", "0", "--inject", "b1x:multisine:0.1", "--duration", "1.0",
+                   "--out", str(tmp_path / "short.csv")])
+    assert status == 2
+    assert "holds fewer than 3 to average" in capsys.readouterr().err
+
+
+def test_rpm_zero_needs_an_injection(tmp_path, capsys):
+    assert main(["simulate", "--rpm", "0", "--out", str(tmp_path / "rest.csv")]) == 2
+    assert "above zero" in capsys.readouterr().err
