@@ -224,3 +224,47 @@ def test_simulate_refuses_a_record_too_short_to_average(tmp_path, capsys):
 def test_rpm_zero_needs_an_injection(tmp_path, capsys):
     assert main(["simulate", "--rpm", "0", "--out", str(tmp_path / "rest.csv")]) == 2
     assert "above zero" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_all_four_axes_give_the_sensitivity_matrix(tmp_path):
+    """Four plant records, each axis in turn on one grid: the measured 4x4 output sensitivity,
+    its largest singular value's peak on the lines within 1% of the model's on the same lines,
+    the model's own 5.29 at 33.8 Hz far above each axis' |S| peak of 2.885 (the rotor couples
+    the planes: |S_b1x,b2x| is 2.5 there), and every line within 1% of the model's matrix."""
+    from twin.analysis.identify.matrix import largest_singular_values, peak_on_lines
+    machine = Machine.load()
+    records = []
+    for axis in range(4):
+        rng = np.random.default_rng(10 + axis)
+        signal = multisine(plant_lines(), 0.2, rng)
+        t, probes, currents, columns = injection_record(FS, PERIOD * PERIODS, {(axis, "v"): signal}, settle=1.0,
+                                                        noise_v=NOISE_V, noise_a=NOISE_A, rng=rng)
+        path = tmp_path / f"axis{axis}.csv"
+        write_injection_csv(path, t, probes, currents, columns)
+        records.append(measurement.read(path, machine))
+    result = identify(records, machine, [], period_s=PERIOD)
+    matrix = result.matrix
+    assert matrix is not None and matrix.measured.shape == (len(plant_lines()), 4, 4)
+    on_lines = peak_on_lines(matrix.f_hz, largest_singular_values(matrix.model))
+    assert matrix.measured_peak.value == pytest.approx(on_lines.value, rel=0.01)
+    assert matrix.model_peak.value == pytest.approx(5.292, rel=1e-3)      # the model's, on a dense grid
+    assert all(matrix.model_peak.value > 1.5 * a.model_peak.value for a in result.axes)
+    assert matrix.relative_error.max() < 0.01
+    assert "S matrix" in result.format() and result.to_dict()["sensitivity_matrix"]["peak"]["value"] > 1
+
+
+def test_axes_injected_at_once_leave_the_matrix_to_its_columns():
+    """Disjoint grids (axes at once) or fewer than four axes: no matrix."""
+    from twin.analysis.identify.matrix import measured_columns
+    from twin.analysis.identify.measured import AxisResponses
+
+    def column(axis, lines):
+        n = len(lines)
+        zeros = np.zeros((n, 4), complex)
+        return AxisResponses("r", axis, "v", np.asarray(lines, float), zeros, zeros.real, None, None, 2,
+                             "periodic", 0.0)
+    shared = [10.0, 20.0, 40.0]
+    assert measured_columns([column(a, shared) for a in range(4)]) is not None
+    assert measured_columns([column(a, shared) for a in range(3)]) is None
+    assert measured_columns([column(a, [10.0 + a, 20.0 + a, 40.0 + a]) for a in range(4)]) is None

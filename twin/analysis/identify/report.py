@@ -7,8 +7,8 @@ ISO 14839-3 zone; the model's S at the same lines, its own peak and zone (refine
 model, twin.linear.stability.axis_margins); the error |S - S_model| against frequency and the
 lines where it leaves the measurement's 95% band (BAND_FACTOR standard errors); the plant
 y_b/i_b likewise, where the record has the coil currents. The complementary sensitivity
-T = 1 - S and, when every axis is injected at its sensor, the 4x4 output sensitivity's
-columns (each at its own axis' lines) go to the JSON.
+T = 1 - S and each axis' column of the 4x4 output sensitivity go to the JSON; when every
+axis is injected at its sensor on one grid, the matrix itself (twin.analysis.identify.matrix).
 """
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.analysis.diagnosis.judging import P_FALSE
+from twin.analysis.identify.matrix import SensitivityMatrix, peak_on_lines
 from twin.analysis.identify.measured import BAND_FACTOR, AxisResponses
 from twin.analysis.quantiles import chi2_isf
 from twin.linear.responses import ModelResponses
@@ -40,17 +41,8 @@ class Peak:
 def measured_peak(f_hz: np.ndarray, S: np.ndarray) -> Peak:
     """The peak of |S| on the measured lines, refined by a parabola in log f through the
     largest and its two neighbours (the line itself at either end)."""
-    mag = np.abs(S)
-    i = int(np.argmax(mag))
-    f, value = float(f_hz[i]), float(mag[i])
-    if 0 < i < len(mag) - 1:
-        x = np.log(f_hz[i - 1:i + 2])
-        a, b, c = np.polyfit(x, mag[i - 1:i + 2], 2)
-        if a < 0:
-            top = -b / (2 * a)
-            if x[0] <= top <= x[2]:
-                f, value = float(math.exp(top)), float(np.polyval([a, b, c], top))
-    return Peak(value, f, zone(value))
+    top = peak_on_lines(f_hz, np.abs(S))
+    return Peak(top.value, top.freq_hz, zone(top.value))
 
 
 @dataclass
@@ -188,6 +180,8 @@ class Identification:
     update: object = None                      # twin.analysis.identify.updating.Update
     updated_axes: list[AxisComparison] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    matrix: SensitivityMatrix | None = None            # all four axes at the sensor on one grid
+    updated_matrix: SensitivityMatrix | None = None
 
     def graded(self) -> dict[str, tuple[Peak, str]]:
         """Per injected axis at the sensor, the peak ISO 14839-3 grades and what it is read from:
@@ -214,16 +208,21 @@ class Identification:
                 "graded": {k: {**peak.to_dict(), "from": source} for k, (peak, source) in self.graded().items()},
                 "axes": [a.to_dict() for a in self.axes],
                 "update": self.update.to_dict() if self.update is not None else None,
-                "updated_axes": [a.to_dict() for a in self.updated_axes], "notes": self.notes}
+                "updated_axes": [a.to_dict() for a in self.updated_axes], "notes": self.notes,
+                "sensitivity_matrix": self.matrix.to_dict() if self.matrix is not None else None,
+                "updated_sensitivity_matrix": self.updated_matrix.to_dict() if self.updated_matrix is not None
+                else None}
 
     def format(self) -> str:
         L = [f"records       {', '.join(self.records)}", f"model         {self.machine}: {' + '.join(self.effects)}"]
         L += [a.format() for a in self.axes]
+        L += [self.matrix.format()] if self.matrix is not None else []
         if self.update is not None:
             L.append(self.update.format())
             if self.updated_axes:
                 L.append("after the update")
                 L += [a.format() for a in self.updated_axes]
+                L += [self.updated_matrix.format()] if self.updated_matrix is not None else []
         L += [f"graded        {axis}: |S| peak {peak.format()} (ISO 14839-3), from {source}"
               for axis, (peak, source) in self.graded().items()]
         L += [f"note          {n}" for n in self.notes]
