@@ -16,13 +16,14 @@ from plant import injection_record, machine_values, multisine, write_injection_c
 from twin.analysis import measurement
 from twin.analysis.identify import identify
 from twin.analysis.identify.measured import responses
+from twin.analysis.identify.updating import machine_with
 from twin.cli.main import main
 from twin.core.machine import Machine
 from twin.core.result import Result
 from twin.effects import build_effects
 from twin.linear.model import LinearModel
 from twin.linear.responses import injection_responses
-from twin.linear.stability import analyse, loop_model
+from twin.linear.stability import analyse, loop_model, zone
 from twin.sim import injection
 
 FS = 10000.0
@@ -35,17 +36,26 @@ def plant_lines():
     return np.unique(np.round(np.geomspace(5.0, 2000.0, 40) / (1 / PERIOD))) / PERIOD
 
 
-def plant_record(tmp_path, name, seed=1, **plant):
+def plant_record(tmp_path, name, seed=1, rpm=0.0, **plant):
     """The plant's injection record of a 0.2 V rms multisine into b1x at the sensor signal,
     written as a DAQ would (no sidecar); read back with its period given."""
     rng = np.random.default_rng(seed)
     lines = plant_lines()
     signal = multisine(lines, 0.2, rng)
     t, probes, currents, columns = injection_record(FS, PERIOD * PERIODS, {(0, "v"): signal}, settle=1.0,
-                                                    noise_v=NOISE_V, noise_a=NOISE_A, rng=rng, **plant)
+                                                    noise_v=NOISE_V, noise_a=NOISE_A, rng=rng, rpm=rpm, **plant)
     path = tmp_path / f"{name}.csv"
-    write_injection_csv(path, t, probes, currents, columns)
+    write_injection_csv(path, t, probes, currents, columns, rpm=rpm)
     return path
+
+
+def true_peak(rpm=0.0, k_s_scale=1.0, amplifier_hz=0.0, delay_s=0.0) -> float:
+    """The plant's own b1x sensitivity peak: the linear model with the plant's values."""
+    machine = machine_with(Machine.load(), {"k_s": k_s_scale})
+    effects = {**({"amplifier_lag": {"bandwidth_hz": amplifier_hz}} if amplifier_hz else {}),
+               **({"delay": {"delay_s": delay_s}} if delay_s else {})}
+    machine = machine.with_effects({**machine.effects, **effects})
+    return analyse(loop_model(machine, list(effects), rpm), rpm, []).axes["b1x"].sensitivity_peak
 
 
 def identified(path, fit=True):
@@ -70,6 +80,27 @@ def test_plant_amplifier_and_delay_found(tmp_path):
     assert not result.update.partial
     assert result.updated_axes[0].sensitivity.holds
     assert not result.axes[0].sensitivity.holds       # the file's model did not
+    peak, source = result.graded()["b1x"]
+    assert "updated model" in source
+    assert peak.value == pytest.approx(true_peak(amplifier_hz=1200.0, delay_s=1e-4), rel=0.02)
+    assert peak.zone == zone(true_peak(amplifier_hz=1200.0, delay_s=1e-4))
+
+
+@pytest.mark.slow
+def test_plant_at_speed_with_a_lag_and_a_stiffness_error(tmp_path):
+    """At 3000 rpm (the gyroscopic coupling in the plant), a 1.2 kHz amplifier and k_s 5%
+    high: both found (the lag within 10%, k_s within 2%), nothing else, the error in the
+    band after the update, and the graded peak within 2% of the plant's own."""
+    truth = {"k_s_scale": 1.05, "amplifier_hz": 1200.0}
+    result = identified(plant_record(tmp_path, "speed", rpm=3000.0, **truth))
+    changes = changed(result)
+    assert set(changes) == {"amplifier_lag", "k_s"}
+    assert changes["amplifier_lag"].value == pytest.approx(1200.0, rel=0.10)
+    assert changes["k_s"].value / changes["k_s"].file_value == pytest.approx(1.05, rel=0.02)
+    assert not result.update.partial and result.updated_axes[0].sensitivity.holds
+    assert result.axes[0].measured.rpm == pytest.approx(3000.0)
+    peak, _ = result.graded()["b1x"]
+    assert peak.value == pytest.approx(true_peak(rpm=3000.0, **truth), rel=0.02)
 
 
 @pytest.mark.slow
