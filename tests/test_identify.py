@@ -235,8 +235,15 @@ def test_twin_injection_run_graded_as_stability(tmp_path):
     read = measurement.read(record, Machine.load())
     assert all(c in read for c in ("inj_b1x_v", "i_b1x", "i_b2y"))
     out, updated = tmp_path / "id.json", tmp_path / "updated.toml"
-    assert main(["identify", str(record), "--apply", str(updated), "--json", str(out)]) == 0
+    rrd = tmp_path / "id.rrd"
+    assert main(["identify", str(record), "--apply", str(updated), "--json", str(out), "--rrd", str(rrd)]) == 0
     report = json.loads(out.read_text())
+    assert min(report["axes"][0]["coherence"]["x1"]) > 0.9
+    rr_chunk = pytest.importorskip("rerun.chunk")
+    paths = set(rr_chunk.RrdReader(str(rrd)).store().schema().entity_paths())
+    assert {"/identify/b1x/S/magnitude_db/measured", "/identify/b1x/S/magnitude_db/model",
+            "/identify/b1x/P/phase_deg/measured", "/identify/b1x/S/band_db/upper", "/identify/b1x/coherence/x1",
+            "/identify/zones/A_B", "/identify/summary"} <= paths
     assert report["update"]["changes"] == [] and not report["update"]["partial"]
     assert not updated.exists()
     machine = Machine.load()

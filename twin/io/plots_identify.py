@@ -6,6 +6,7 @@ Entity paths (stable: scripts and tests read them), on the sequence timeline
   /identify/{axis}/{S|P}/magnitude_db/{measured,model,updated}   |H| in dB (S: the sensitivity; P: the plant, dB re 1 V/A)
   /identify/{axis}/{S|P}/phase_deg/{measured,model,updated}      the phase, degrees
   /identify/{axis}/{S|P}/band_db/{upper,lower}                   the measurement's 95% band on |H|
+  /identify/{axis}/coherence/{x1|y1|x2|y2, i_b1x|...}              the injected axis' probe's and coil's coherence (0-1)
   /identify/zones/{A_B,B_C,C_D}                                  the ISO 14839-3 zone limits on |S|
   /identify/summary                                              the report's text
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from twin.core.result import CURRENTS, DISPLACEMENTS
 from twin.io.plots_amb import ZONE_LINES, series
 from twin.io.recording import Recording
 
@@ -41,6 +43,17 @@ def _log_function(R: Recording, root: str, held, kind: str) -> None:
                    BAND_COLOUR, f"95% band, {side}")
 
 
+def _log_coherence(R: Recording, root_axis: str, measured) -> None:
+    """The coherence of the injected axis' own probe and coil (the channels S and P are read from)."""
+    index = np.round(1000 * measured.f_hz).astype(np.int64)
+    own = [(DISPLACEMENTS[measured.axis], measured.axis)]
+    if measured.currents is not None:
+        own.append((CURRENTS[measured.axis], 4 + measured.axis))
+    for (name, k), colour in zip(own, (KIND_COLOURS["measured"], BAND_COLOUR)):
+        series(R, f"{root_axis}/coherence/{name}", TIMELINE, index, measured.coherence[:, k], colour,
+               f"coherence {name}", True)
+
+
 def save_identification(result, path) -> None:
     """The Bode plots of each injected axis' functions (measured, the file's model, the updated
     model), the ISO 14839-3 zone limits under the sensitivities, and the report's text."""
@@ -66,6 +79,8 @@ def save_identification(result, path) -> None:
                                                 contents=[f"{root}/magnitude_db/**", f"{root}/band_db/**", *zones]))
                 views.append(rrb.TimeSeriesView(name=f"{a.measured.axis_name}: phase {held.name} (deg)",
                                                 origin=root, contents=[f"{root}/phase_deg/**"]))
+            _log_coherence(R, root_axis, a.measured)
+            views.append(rrb.TimeSeriesView(name=f"{a.measured.axis_name}: coherence", origin=f"{root_axis}/coherence"))
         for name, limit, colour in ZONE_LINES:
             series(R, f"/identify/zones/{name}", TIMELINE, [0, top], [20 * np.log10(limit)] * 2, colour,
                    f"zone {name.replace('_', '/')}: |S| = {limit:g} ({20 * np.log10(limit):.1f} dB)")

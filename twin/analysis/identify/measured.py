@@ -105,6 +105,19 @@ class AxisResponses:
         return np.abs(y / i) * np.hypot(self.probes_sigma[:, self.axis] / np.abs(y),
                                         self.currents_sigma[:, self.axis] / np.abs(i))
 
+    @property
+    def coherence(self) -> np.ndarray:
+        """gamma^2 of each channel at each line, (n, 4) for the probes or (n, 8) with the
+        currents: |H|^2 / (|H|^2 + averages se^2), the share of the channel's power at the line
+        that the signal explains. Welch's H1: its own coherence estimate exactly (se^2 =
+        |H|^2 (1 - gamma^2) / (n gamma^2)); periodic and stepped: the same from the scatter of
+        the periods or the blocks."""
+        H, se = self.probes, self.probes_se
+        if self.currents is not None:
+            H, se = np.hstack([H, self.currents]), np.hstack([se, self.currents_se])
+        power = np.abs(H) ** 2
+        return power / np.maximum(power + self.averages * se ** 2, 1e-300)
+
     def channels(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """(name, H, sigma) of every response channel: the probes' y1 ... then the currents'."""
         out = [(f"y_{d}", self.probes[:, k], self.probes_sigma[:, k]) for k, d in enumerate(DISPLACEMENTS)]

@@ -21,8 +21,12 @@ from twin.analysis.diagnosis.judging import P_FALSE
 from twin.analysis.identify.matrix import SensitivityMatrix, peak_on_lines
 from twin.analysis.identify.measured import BAND_FACTOR, AxisResponses
 from twin.analysis.quantiles import chi2_isf
+from twin.core.result import CURRENTS, DISPLACEMENTS
 from twin.linear.responses import ModelResponses
 from twin.linear.stability import axis_margins, sensitivities, zone
+
+
+LOW_COHERENCE = 0.9     # a line whose coherence is below this is one the noise shares
 
 
 @dataclass(frozen=True)
@@ -143,17 +147,34 @@ class AxisComparison:
             column[:, m.axis] += 1.0
             out["sensitivity_column"] = {"re": column.real.tolist(), "im": column.imag.tolist()}
         out["functions"] = [h.to_dict() for h in self.held()]
+        names = [*DISPLACEMENTS, *(CURRENTS if m.currents is not None else ())]
+        out["coherence"] = {name: m.coherence[:, k].tolist() for k, name in enumerate(names)}
         return out
 
-    def format(self) -> str:
+    def coherence_text(self) -> str:
+        """The injected axis' own probe's (and coil's) coherence over the lines."""
+        m = self.measured
+        parts = [f"{DISPLACEMENTS[m.axis]} {m.coherence[:, m.axis].min():.4g}"]
+        if m.currents is not None:
+            parts.append(f"{CURRENTS[m.axis]} {m.coherence[:, 4 + m.axis].min():.4g}")
+        low = int((m.coherence[:, m.axis] < LOW_COHERENCE).sum())
+        return (f"  coherence   lowest over the lines: {', '.join(parts)}; {low} line(s) of the probe below "
+                f"{LOW_COHERENCE:g}")
+
+    def format(self, measured_too: bool = True) -> str:
+        """The axis' lines; ``measured_too`` False leaves out what the record alone says (the
+        lines' peak, the coherence: an updated model's lines after the file's)."""
         m = self.measured
         at = "the sensor signal (V)" if m.at == "v" else "the coils' current (A)"
         L = [f"axis {m.axis_name}      signal at {at}, {len(m.f_hz)} lines {m.f_hz[0]:.1f}-{m.f_hz[-1]:.1f} Hz, "
              f"{m.method} over {m.averages} averages, {m.rpm:g} rpm"]
         if self.measured_peak is not None:
-            L.append(f"  |S| peak    lines    {self.measured_peak.format()} (the largest line, refined)")
+            if measured_too:
+                L.append(f"  |S| peak    lines    {self.measured_peak.format()} (the largest line, refined)")
             if self.model_peak is not None:
-                L.append(f"              model    {self.model_peak.format()}")
+                L.append(f"  {'' if measured_too else '|S| peak':<10}  model    {self.model_peak.format()}")
+        if measured_too:
+            L.append(self.coherence_text())
         L += [f"  {h.format()}" for h in self.held()]
         return "\n".join(L)
 
@@ -221,7 +242,7 @@ class Identification:
             L.append(self.update.format())
             if self.updated_axes:
                 L.append("after the update")
-                L += [a.format() for a in self.updated_axes]
+                L += [a.format(measured_too=False) for a in self.updated_axes]
                 L += [self.updated_matrix.format()] if self.updated_matrix is not None else []
         L += [f"graded        {axis}: |S| peak {peak.format()} (ISO 14839-3), from {source}"
               for axis, (peak, source) in self.graded().items()]
