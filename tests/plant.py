@@ -167,7 +167,7 @@ def _integrate(grid_t, theta, omega, alpha, extra, force, p, every, settle_steps
 
 def record(fs, duration, theta, omega, alpha, *, m=None, unbalance_scale=1.0, k_pull=0.0, field_angle=0.0,
            slip_hz=0.0, pull_factor=1.0, gain_factors=(1, 1, 1, 1), runout=None, substeps=4, settle=3.0,
-           sensor_deg=(0.0, 0.0), actuator_deg=(0.0, 0.0), forces=None, cross_stiffness=0.0):
+           sensor_deg=(0.0, 0.0), actuator_deg=(0.0, 0.0), forces=None, cross_stiffness=0.0, k_s_scale=1.0):
     """Probe readings (4, N), m, sampled at fs (Hz) over [0, duration) s, for a rotor angle
     theta(t) (rad), speed omega(t) (rad/s) and acceleration alpha(t) (rad/s^2), vectorised
     callables valid from -settle on. k_pull: pull stiffness, N/m (k_m times the scale), its
@@ -180,10 +180,11 @@ def record(fs, duration, theta, omega, alpha, *, m=None, unbalance_scale=1.0, k_
     forces(t) -> (4, len): process forces at the bearings (b1x, b1y, b2x, b2y), N
     (``process_forces``). cross_stiffness: a cross-coupled stiffness k_xy at the motor plane,
     N/m (F_x = k_xy Y, F_y = -k_xy X: a seal's or the air gap's tangential force, outside
-    the twin's catalogue)."""
+    the twin's catalogue). k_s_scale: the magnets' negative stiffness k_s times this (k_i as
+    the file gives it)."""
     m = m or machine_values()
     r, g, a, c = m["rotor"], m["geometry"], m["amb"], m["controller"]
-    k_s = 4 * a["magnet_gain"] * a["bias_current"] ** 2 / a["gap"] ** 3
+    k_s = k_s_scale * 4 * a["magnet_gain"] * a["bias_current"] ** 2 / a["gap"] ** 3
     k_i = 4 * a["magnet_gain"] * a["bias_current"] / a["gap"] ** 2
     u = m["unbalance"]
     U1 = complex(*u["plane1_g_mm"]) * 1e-6 * unbalance_scale

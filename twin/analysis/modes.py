@@ -9,7 +9,7 @@ import numpy as np
 
 from twin.linear.model import critical_speeds
 from twin.linear.shapes import BearingEquivalent, ModeShape, mode_shapes
-from twin.linear.stability import loop_model, require_stable
+from twin.linear.stability import loop_model, require_stable, unstable_mode
 
 CROSS_SHARE = 0.01      # a bearing is cross-coupled when an off-diagonal term passes this share of the diagonal
 
@@ -85,3 +85,19 @@ def rotor_modes(machine, names, rpm: float) -> RotorModes:
     return RotorModes(rpm=rpm, effects=list(model.effects), controller_hz=machine.controller_hz or None,
                       modes=mode_shapes(model), k_s_n_m=machine.k_s, k_i_n_a=machine.k_i, k_m_n_m=machine.k_m,
                       critical_speeds=critical_speeds(machine, model.effects))
+
+
+def mode_near(machine, names, rpm: float, freq_hz: float) -> ModeShape | None:
+    """The model's rotor mode at ``rpm`` whose half-power band (f +- zeta f) holds
+    ``freq_hz``, the nearest such; None when there is none, or the loop is unstable."""
+    model = loop_model(machine, names, rpm)
+    if unstable_mode(model) is not None:
+        return None
+    near = [m for m in mode_shapes(model) if abs(freq_hz - m.freq_hz) <= m.zeta * m.freq_hz]
+    return min(near, key=lambda m: abs(freq_hz - m.freq_hz), default=None)
+
+
+def rung_mode_words(mode: ModeShape) -> str:
+    """What a line in a residual at ``mode`` is, in words."""
+    return (f"the model's {mode.shape} mode ({mode.freq_hz:.2f} Hz, zeta {mode.zeta:.3f}) rung by broadband forces "
+            "(process, drive); twin ringing reads it as a mode")

@@ -366,13 +366,14 @@ def line_frequency(x: np.ndarray, fs: float, near_hz: float, width_hz: float) ->
     return float(f[near][np.argmax(amplitude[k[near]])])
 
 
-def whiteness(residual: np.ndarray, fs: float) -> tuple[bool, str]:
+def whiteness(residual: np.ndarray, fs: float, name_line=None) -> tuple[bool, str]:
     """Is the residual (4, N) white noise? Its Welch spectrum (Hann, segments apart, so K
     segments give each bin chi-square with 2K degrees of freedom about its level) against
     the chi-square band: no bin above the band's top (Bonferroni over the bins: a line is
     left) and no band of WHITE_BANDS whose mean lies outside its own, narrower band
     (colour is left). The level is the noise floor's (median, bias-corrected). Returns
-    (white, what is left in words)."""
+    (white, what is left in words). ``name_line(f Hz)``, if given, says what a line at f
+    is (or None), and the words say it after the line's."""
     n = residual.shape[-1]
     nper = int(min(WELCH_SEGMENT, 2 ** int(np.log2(max(n // 8, 64)))))
     f, p = welch(residual, fs, nper, noverlap=0)
@@ -383,8 +384,10 @@ def whiteness(residual: np.ndarray, fs: float) -> tuple[bool, str]:
     top = chi2_isf(WHITE_P / ratio.size, 2 * k) / (2 * k)
     if np.any(ratio > top):
         c, i = np.unravel_index(np.argmax(ratio), ratio.shape)
-        return False, (f"a line at {line_frequency(residual[c], fs, f[i], fs / nper):.3f} Hz ({CHANNELS[c]}, "
-                       f"{10 * np.log10(ratio[c, i]):.0f} dB above the noise floor)")
+        at = line_frequency(residual[c], fs, f[i], fs / nper)
+        what = name_line(at) if name_line else None
+        return False, (f"{'a peak' if what else 'a line'} at {at:.3f} Hz ({CHANNELS[c]}, "
+                       f"{10 * np.log10(ratio[c, i]):.0f} dB above the noise floor)" + (f": {what}" if what else ""))
     edges = np.linspace(0, len(f), WHITE_BANDS + 1).astype(int)
     bands = np.column_stack([ratio[:, a:b].mean(axis=1) for a, b in zip(edges[:-1], edges[1:])])
     bands = bands / np.median(bands, axis=1, keepdims=True)

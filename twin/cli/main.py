@@ -10,12 +10,13 @@ import os
 import sys
 from pathlib import Path
 
-from twin.cli import batch, bode, campbell, compare, demo, diagnose, identify, modes, simulate, spin, stability, view
+from twin.cli import (batch, bode, campbell, compare, demo, diagnose, identify, modes, ringing, simulate, spin, stability,
+                      view)
 from twin.core import plugins
 from twin.core.errors import TwinError, UnstableMachine
 from twin.core.progress import notices_to
 
-COMMANDS = (simulate, modes, stability, identify, campbell, compare, diagnose, spin, bode, view, demo, batch)
+COMMANDS = (simulate, modes, stability, identify, campbell, compare, diagnose, ringing, spin, bode, view, demo, batch)
 
 
 def version() -> str:

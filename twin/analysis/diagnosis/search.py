@@ -20,6 +20,7 @@ from twin.analysis.diagnosis.judging import contained, judge, nested, ranked, ti
 from twin.analysis.diagnosis.problem import Held, JointProblem, Problem, candidates_for, long_enough
 from twin.analysis.diagnosis.report import Candidate, Diagnosis, RecordFit, Variant
 from twin.analysis.diagnosis.separability import equal_rivals, inseparable
+from twin.analysis.modes import mode_near, rung_mode_words
 from twin.core.threads import one_blas_thread
 from twin.effects import ALWAYS_ON, lookup
 
@@ -197,12 +198,25 @@ def record_fits(problem, before: list[float], after: list[float]) -> list[Record
 
 def residual_whiteness(problem, final_signals: list[np.ndarray]) -> tuple[bool, str]:
     """Whether every record's residual is white, and what is left where it is not."""
-    verdicts = [analysis.whiteness(analysis.residual(part.meas.displacements(), signals, part.meas.mask), part.meas.fs)
+    verdicts = [analysis.whiteness(analysis.residual(part.meas.displacements(), signals, part.meas.mask), part.meas.fs,
+                                   name_line=rung_mode_namer(part))
                 for part, signals in zip(problem.parts, final_signals)]
     if len(verdicts) == 1:
         return verdicts[0]
     left = [f"{part.meas.meta.get('source')}: {why}" for part, (white, why) in zip(problem.parts, verdicts) if not white]
     return not left, "; ".join(left)
+
+
+def rung_mode_namer(part):
+    """A function naming a residual's line at f Hz the rotor's mode rung by broadband
+    forces when the model (the record's machine and effects, its mean speed) has a mode there."""
+    rpm = float(np.mean(part.meas["speed_rpm"]))
+
+    def name(freq_hz: float) -> str | None:
+        mode = mode_near(part.machine, part.base, rpm, freq_hz)
+        return rung_mode_words(mode) if mode is not None else None
+
+    return name
 
 
 def variants(problem: Problem, baseline: Fit, candidates: list[Candidate]) -> list[Variant]:
