@@ -1,13 +1,14 @@
 """Benchmark: ``twin simulate --rpm 2000 --duration 3`` as a whole process (start-up, the
 default 3 s of settling, 3 s recorded and written, the default step: the engine's
 Options.dt, 2e-4 s), the same at half the step, with a warm kernel cache, beside a bare
-interpreter that imports numpy and mujoco; quiet and with one other core busy. Goal: <= 1.0 s.
+interpreter that imports numpy and mujoco, and ``twin --help``; quiet and with one other core
+busy. Goals: twin simulate <= 1.0 s, twin --help <= 0.3 s.
 
 Each figure is the median of ``--runs`` runs after a warm-up run (which fills the kernel
 cache and the bytecode cache: the child processes write their .pyc to a temporary folder,
 as an installed package has them, even where PYTHONDONTWRITEBYTECODE is set).
 
-    python scripts/bench_startup.py [--runs 7]
+    python scripts/bench_startup.py [--runs 5]
 """
 import argparse
 import os
@@ -21,7 +22,8 @@ from pathlib import Path
 
 from bench_busy import load_line, quiet_and_busy
 
-GOAL_S = 1.0
+GOAL_S, HELP_GOAL_S = 1.0, 0.3
+HELP = "twin --help"
 
 
 def timed(args, env) -> tuple[float, float]:
@@ -41,7 +43,7 @@ def median_of(args, env, runs) -> tuple[float, float, float]:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--runs", type=int, default=5)
     a = ap.parse_args()
     print(load_line())
     with tempfile.TemporaryDirectory() as d:
@@ -56,6 +58,7 @@ def main():
                 sys.executable, "-m", "twin", "simulate", "--rpm", "2000", "--duration", "3", "--dt", "1e-4",
                 "--out", out],
             bare: [sys.executable, "-c", "import numpy, mujoco"],
+            HELP: [sys.executable, "-m", "twin", "--help"],
         }
         for args in commands.values():
             timed(args, env)     # warm-up: kernel cache, bytecode
@@ -66,7 +69,8 @@ def main():
             print(f"  {name:55s} {med:6.3f} s  ({lo:.3f}-{hi:.3f})")
         main_cmd = next(iter(row))
         print(f"  twin simulate / goal ({GOAL_S:g} s) = {row[main_cmd][0] / GOAL_S:.2f}; "
-              f"/ the bare interpreter = {row[main_cmd][0] / row[bare][0]:.1f}")
+              f"/ the bare interpreter = {row[main_cmd][0] / row[bare][0]:.1f}; "
+              f"twin --help / goal ({HELP_GOAL_S:g} s) = {row[HELP][0] / HELP_GOAL_S:.2f}")
     print(f"busy / quiet, twin simulate: {rows[1][next(iter(rows[1]))][0] / rows[0][next(iter(rows[0]))][0]:.2f}")
 
 

@@ -30,9 +30,20 @@ def version() -> str:
     return f"twin {number} from {Path(twin.__file__).parent} (Python {sys.version.split()[0]})"
 
 
+class _Version(argparse.Action):
+    """--version: the version looked up (package metadata) only when it is asked for."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="twin", description="Digital twin of an AMB spindle with an induction motor.")
-    parser.add_argument("--version", action="version", version=version(), help="show the version and exit")
+    parser.add_argument("--version", action=_Version, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:
         command.add_parser(sub)
