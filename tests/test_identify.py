@@ -306,3 +306,27 @@ def test_axes_injected_at_once_leave_the_matrix_to_its_columns():
     assert measured_columns([column(a, shared) for a in range(4)]) is not None
     assert measured_columns([column(a, shared) for a in range(3)]) is None
     assert measured_columns([column(a, [10.0 + a, 20.0 + a, 40.0 + a]) for a in range(4)]) is None
+
+
+@pytest.mark.slow
+def test_twin_injection_at_speed_two_axes_at_once(tmp_path):
+    """At 2304 rpm with the unbalance's 1X (tens of um) in the probes, b1x and b2y injected at
+    once on disjoint grids: the rotation's lines subtracted and the signal's lines beside them
+    left out, so the coherence stays high and the model holds both axes; nothing changes."""
+    record = tmp_path / "speed.csv.gz"
+    assert main(["simulate", "--rpm", "2304", "--inject", "b1x:multisine:0.1", "--inject", "b2y:multisine:0.1",
+                 "--fs", "10000", "--duration", "2.4", "--settle", "0.5", "--noise-um", "0.05", "--seed", "2",
+                 "--out", str(record)]) == 0
+    machine = Machine.load()
+    read = measurement.read(record, machine)
+    read.meta["injection"] = measurement.read_sidecar(record, read)["injection"]
+    result = identify([read], machine, [], fit=True)
+    assert [a.measured.axis_name for a in result.axes] == ["b1x", "b2y"]
+    assert not set(result.axes[0].measured.f_hz) & set(result.axes[1].measured.f_hz)
+    for a in result.axes:
+        assert a.measured.near_rotation > 0
+        assert a.measured.coherence[:, a.measured.axis].min() > 0.9
+        assert a.sensitivity.holds and a.plant.holds
+    assert result.update.changes == [] and not result.update.partial
+    peak = analyse(loop_model(machine, [], 2304.0), 2304.0, []).axes["b1x"].sensitivity_peak
+    assert all(p.value == pytest.approx(peak, rel=0.01) for p, _ in result.graded().values())

@@ -19,6 +19,11 @@ the response H_cb = Y_c / U_b is estimated at the signal's lines:
   overlap) at the bins where the signal has power, se^2 = |H|^2 (1 - gamma^2) / (n gamma^2)
   (Bendat and Piersol's random error of H1, two-sided), gamma^2 the coherence.
 
+At speed the rotor's own response holds the rotation's lines (the unbalance's 1X and its
+harmonics, the pull's k f +- f_slip), far above a test signal's response: they are fitted
+on the record's rotor angle and subtracted first (twin.analysis.rotation_lines), and the
+signal's lines within ROTATION_GUARD resolutions of one are left out.
+
 se is the RMS of the complex error (E |H_est - H|^2 = se^2). A model is held to sigma^2 =
 se^2 + (MODEL_RELATIVE_ERROR max|H|)^2, the max over the lines and the channels of a kind
 (the probes', the currents'): the model's own floor, twin's linear loop against its MuJoCo
@@ -34,6 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.analysis.records import frequencies
+from twin.analysis.rotation_lines import line_frequencies, slip_angle, without_lines
 from twin.core.errors import MeasurementError
 from twin.core.result import BEARING_AXES, CURRENTS, DISPLACEMENTS, INJECTIONS
 
@@ -44,6 +51,7 @@ WELCH_SEGMENT_S = 1.0    # s, Welch's segment when the period is not known
 SIGNAL_POWER_SHARE = 1e-4  # a bin carries the signal when its power is above this share of the largest
 MODEL_RELATIVE_ERROR = 1e-4  # the model's own floor, of the largest response of a kind (the module's docstring)
 NEIGHBOURS = 4           # bins either side of a line (carrying none) whose scatter joins the line's own
+ROTATION_GUARD = 2       # resolutions about a rotation line (k f + m f_slip) within which a line is left out
 
 
 @dataclass(frozen=True)
@@ -62,6 +70,7 @@ class AxisResponses:
     averages: int
     method: str                 # "periodic", "stepped" or "welch"
     rpm: float
+    near_rotation: int = 0      # the signal's lines left out: within ROTATION_GUARD resolutions of a rotation line
 
     @property
     def axis_name(self) -> str:
@@ -156,23 +165,63 @@ def responses(record, sensor_gain: float, period_s: float | None = None) -> list
         outputs += [record[c] for c in CURRENTS]
     outputs = np.array(outputs)
     rpm = float(np.median(record["speed_rpm"]))
+    plans = {c: _facts(record, c, fs, period_s) for c in columns}
+    at_speed = rpm > 0 and "theta" in record       # a record as measurement.read gives it
+    rotation = _rotation_lines(record, plans, fs) if at_speed else []
+    shaft_hz, slip_hz = frequencies(record) if at_speed else (0.0, 0.0)
+    if rotation:
+        outputs = without_lines(outputs, record["theta"], slip_angle(record), rotation)
     out = []
     for column in columns:
         axis, at = BEARING_AXES.index(column[4:-2]), column[-1]
-        facts = signal_facts(record, column)
-        if facts is None and period_s:
-            facts = {"period_s": period_s, "lines_hz": lines_with_power(record[column], fs, period_s)}
+        facts = plans[column]
         if facts and facts.get("kind") == "stepped":
             f, H, se, n, method = _stepped(record.t, record[column], outputs, facts)
         elif facts and facts.get("period_s", 0) > 0:
             f, H, se, n, method = _periodic(record[column], outputs, fs, facts["period_s"], facts["lines_hz"])
         else:
             f, H, se, n, method = _welch(record[column], outputs, fs)
+        clear = _clear_of(f, rotation, shaft_hz, slip_hz, _resolution_hz(method, facts, fs))
+        f, H, se = f[clear], H[clear], se[clear]
         has_currents = len(outputs) == 8
         out.append(AxisResponses(str(record.meta.get("source", "")), axis, at, f, H[:, :4], se[:, :4],
                                  H[:, 4:] if has_currents else None, se[:, 4:] if has_currents else None,
-                                 n, method, rpm))
+                                 n, method, rpm, int((~clear).sum())))
     return out
+
+
+def _facts(record, column: str, fs: float, period_s: float | None) -> dict | None:
+    """The signal's plan: the sidecar's, else a periodic one of ``period_s``, else None (Welch)."""
+    facts = signal_facts(record, column)
+    if facts is None and period_s:
+        facts = {"period_s": period_s, "lines_hz": lines_with_power(record[column], fs, period_s)}
+    return facts
+
+
+def _rotation_lines(record, plans: dict, fs: float) -> list[tuple[int, int]]:
+    """The rotation's lines up to the signals' top line (Nyquist for a signal read by Welch)."""
+    shaft_hz, slip_hz = frequencies(record)
+    tops = [max(f["lines_hz"]) if f and f.get("lines_hz") else fs / 2 for f in plans.values()]
+    return line_frequencies(shaft_hz, slip_hz, record.duration, max(tops)) if shaft_hz > 0 else []
+
+
+def _resolution_hz(method: str, facts: dict | None, fs: float) -> float:
+    """The estimate's frequency resolution: 1/period, Welch's bin, a step's block's 1/length."""
+    if method == "periodic":
+        return 1.0 / facts["period_s"]
+    if method == "stepped":
+        return SUB_BLOCKS / (STEP_KEPT * min(b - a for a, b in zip(facts["t_on"], facts["t_off"])))
+    return fs / _welch_length(fs, np.inf)
+
+
+def _clear_of(f_hz: np.ndarray, rotation, shaft_hz: float, slip_hz: float, resolution_hz: float) -> np.ndarray:
+    """The lines farther than ROTATION_GUARD resolutions from every rotation line k f + m f_slip:
+    the rest share their bin with the rotor's own response, which the subtraction leaves a
+    trace of."""
+    if not rotation:
+        return np.ones(len(f_hz), bool)
+    centres = np.array([k * shaft_hz + m * slip_hz for k, m in rotation])
+    return np.min(np.abs(f_hz[:, None] - centres[None, :]), axis=1) > ROTATION_GUARD * resolution_hz
 
 
 def lines_with_power(u, fs: float, period_s: float) -> list[float]:
@@ -248,8 +297,13 @@ def _stepped(t, u, outputs, facts):
     return np.array(f_out), np.array(H_out), np.array(se_out), SUB_BLOCKS, "stepped"
 
 
+def _welch_length(fs: float, samples: float) -> int:
+    """Welch's segment, samples: a power of two near WELCH_SEGMENT_S, at most the record."""
+    return int(min(samples, 2 ** round(math.log2(WELCH_SEGMENT_S * fs))))
+
+
 def _welch(u, outputs, fs):
-    n = min(len(u), int(2 ** round(math.log2(WELCH_SEGMENT_S * fs))))
+    n = _welch_length(fs, len(u))
     step = n // 2
     starts = range(0, len(u) - n + 1, step)
     window = np.hanning(n)

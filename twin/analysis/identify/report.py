@@ -137,7 +137,7 @@ class AxisComparison:
     def to_dict(self) -> dict:
         m = self.measured
         out = {"source": m.source, "axis": m.axis_name, "at": m.at, "method": m.method, "averages": m.averages,
-               "rpm": m.rpm, "lines": len(m.f_hz)}
+               "rpm": m.rpm, "lines": len(m.f_hz), "lines_beside_rotation_left_out": m.near_rotation}
         if self.measured_peak is not None:
             out["sensitivity_peak"] = self.measured_peak.to_dict()
             out["model_sensitivity_peak"] = self.model_peak.to_dict() if self.model_peak else None
@@ -166,8 +166,9 @@ class AxisComparison:
         lines' peak, the coherence: an updated model's lines after the file's)."""
         m = self.measured
         at = "the sensor signal (V)" if m.at == "v" else "the coils' current (A)"
-        L = [f"axis {m.axis_name}      signal at {at}, {len(m.f_hz)} lines {m.f_hz[0]:.1f}-{m.f_hz[-1]:.1f} Hz, "
-             f"{m.method} over {m.averages} averages, {m.rpm:g} rpm"]
+        left_out = f" ({m.near_rotation} beside the rotation's lines left out)" if m.near_rotation else ""
+        L = [f"axis {m.axis_name}      signal at {at}, {len(m.f_hz)} lines {m.f_hz[0]:.1f}-{m.f_hz[-1]:.1f} Hz"
+             f"{left_out}, {m.method} over {m.averages} averages, {m.rpm:g} rpm"]
         if self.measured_peak is not None:
             if measured_too:
                 L.append(f"  |S| peak    lines    {self.measured_peak.format()} (the largest line, refined)")

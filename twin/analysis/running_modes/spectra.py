@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.analysis.records import frequencies
+from twin.analysis.rotation_lines import line_frequencies, slip_angle, without_lines
 from twin.analysis.welch import window
 
 #: the frequency resolution aimed at, Hz: a tenth of the half-power width of a mode with
@@ -55,22 +56,6 @@ class Spectra:
         (an isotropic rotor's x and y motions are alike; m^2/Hz)."""
         p = self.probes
         return 0.5 * (p[:, 0::2, 0::2] + p[:, 1::2, 1::2])
-
-
-def line_frequencies(shaft_hz: float, slip_hz: float, duration: float, top_hz: float) -> list[tuple[int, int]]:
-    """(k, m) of the lines k f + m f_slip to remove: k = 1 .. up to ``top_hz``; m = -1, 0, 1
-    where the record resolves f_slip (duration * f_slip > 2), else m = 0."""
-    kmax = max(int(np.ceil(top_hz / shaft_hz)) + 1, 1)
-    ms = (-1, 0, 1) if duration * slip_hz > 2 else (0,)
-    return [(k, m) for k in range(1, kmax + 1) for m in ms]
-
-
-def without_lines(x: np.ndarray, theta: np.ndarray, slip_angle: np.ndarray, lines) -> np.ndarray:
-    """x (4, N) less its mean and, by least squares, the sinusoids at k theta + m slip_angle."""
-    phases = np.array([k * theta + m * slip_angle for k, m in lines])
-    basis = np.vstack([np.ones_like(theta), np.cos(phases), np.sin(phases)]).T
-    coef, *_ = np.linalg.lstsq(basis, x.T, rcond=1e-10)
-    return x - (basis @ coef).T
 
 
 def segment_length(n: int, fs: float) -> int:
@@ -115,11 +100,9 @@ def record_spectra(meas, top_hz: float) -> Spectra:
 
     fs = meas.fs
     shaft_hz, slip_hz = frequencies(meas)
-    slip_angle = 2 * np.pi * np.concatenate([[0.0], np.cumsum(0.5 * (meas["slip_hz"][1:] + meas["slip_hz"][:-1])
-                                                              * np.diff(meas.t))])
     lines = line_frequencies(shaft_hz, slip_hz, meas.duration, top_hz) if shaft_hz > 0.5 else []
     x = meas.displacements()
-    x = without_lines(x, meas["theta"], slip_angle, lines) if lines else x - x.mean(axis=1, keepdims=True)
+    x = without_lines(x, meas["theta"], slip_angle(meas), lines) if lines else x - x.mean(axis=1, keepdims=True)
     nper = segment_length(x.shape[1], fs)
     spec = segment_spectra(x, nper)
     f = np.fft.rfftfreq(nper, 1 / fs)
