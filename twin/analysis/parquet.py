@@ -143,4 +143,5 @@ def read_columns(path: Path, f, names: list[str], label, lenient=frozenset()) ->
         writable = values.dtype == np.float64 and values.flags.writeable and values.base is None
         out[name] = values if writable else np.array(values, dtype=float)    # the checks scale in place
         del column, values
+    pa.default_memory_pool().release_unused()    # the column buffers' pages back to the system (90 MB of a 10-minute record)
     return out
