@@ -10,11 +10,8 @@ on the probe reading, twin.effects.amb) at the nominal gains. Its linear part is
 the loop's current path (``LoopLag``), which the linear model, the sensitivity and the
 harmonic steady state multiply in.
 """
-import math
-
 from twin.effects.amb import pid_bracket
-from twin.effects.base import READ, Effect, Param, register
-from twin.effects.linear_terms import LoopLag
+from twin.effects.base import READ, FirstOrderLag, Param, register
 
 RADIAL = 4      # the axes x1, y1, x2, y2 (the axial bearing's amplifier is left ideal)
 
@@ -39,11 +36,10 @@ def pid_law_params(amb, at) -> list[float]:
 
 
 @register
-class AmplifierLag(Effect):
+class AmplifierLag(FirstOrderLag):
     name = "amplifier_lag"
     signature = "a current amplifier slower than ideal: the loop's phase falls at high frequency"
-    seen_in = ("frequency_response",)
-    follower_states = True
+    lag_path = "current"
     requires = ("amb",)
     planes = ("bearing1", "bearing2")
     state_names = tuple(f"i_{a}" for a in ("x1", "y1", "x2", "y2"))
@@ -57,13 +53,5 @@ class AmplifierLag(Effect):
     fit_grid = {"bandwidth_hz": (800.0, 2000.0, 5000.0)}
     law = staticmethod(amplifier_lag_law)
 
-    @property
-    def rate(self) -> float:
-        """omega_a, rad/s."""
-        return 2 * math.pi * self.p["bandwidth_hz"]
-
     def law_params(self, at):
         return [*pid_law_params(self.others["amb"], at), at[self.name], self.rate]
-
-    def linear_part(self):
-        return [LoopLag("current", "first_order", self.rate)]

@@ -19,7 +19,7 @@ from twin.core.catalogue import (ALWAYS_ON, REGISTRY, Param, check_effect_params
 from twin.core.errors import UsageError
 from twin.core.state import (ALPHA, N_COMMON, OMEGA, R02, R12, R22, READ, SLIP_ANGLE,  # noqa: F401
                              SLIP_HZ, THETA, X, Y, Z, T, compile_helpers, helper, station)
-from twin.effects.linear_terms import Term
+from twin.effects.linear_terms import LoopLag, Term
 
 
 class Effect(ABC):
@@ -156,3 +156,20 @@ def build_effects(machine, names, always_on=ALWAYS_ON) -> dict[str, Effect]:
                 pending.remove(n)
                 break
     return built
+
+
+class FirstOrderLag(Effect):
+    """A first-order lag of the loop set by a ``bandwidth_hz`` (an amplifier's, a probe
+    filter's): its rate omega = 2 pi bandwidth_hz and its linear part, the lag on the loop's
+    ``lag_path`` ("current" or "reading", twin.effects.linear_terms.LoopLag)."""
+    lag_path: ClassVar[str]
+    follower_states = True
+    seen_in = ("frequency_response",)
+
+    @property
+    def rate(self) -> float:
+        """omega = 2 pi bandwidth_hz, rad/s."""
+        return 2 * math.pi * self.p["bandwidth_hz"]
+
+    def linear_part(self):
+        return [LoopLag(self.lag_path, "first_order", self.rate)]

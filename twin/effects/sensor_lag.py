@@ -7,10 +7,7 @@ A reading law with one state per probe, dr_out/dt = omega_p (r - r_out), run aft
 other reading laws (``reading_stage``). Its linear part is the lag on the loop's reading
 path (``LoopLag``).
 """
-import math
-
-from twin.effects.base import READ, Effect, Param, register
-from twin.effects.linear_terms import LoopLag
+from twin.effects.base import READ, FirstOrderLag, Param, register
 
 PROBES = 4      # x1, y1, x2, y2
 
@@ -24,12 +21,11 @@ def sensor_lag_law(x, p, f, dx):
 
 
 @register
-class SensorLag(Effect):
+class SensorLag(FirstOrderLag):
     name = "sensor_lag"
     kind = "reading"
     signature = "probe electronics slower than ideal: the loop's phase falls at high frequency"
-    seen_in = ("frequency_response",)
-    follower_states = True
+    lag_path = "reading"
     reading_stage = "electronics"
     state_names = tuple(f"r_{a}" for a in ("x1", "y1", "x2", "y2"))
     params = {
@@ -40,13 +36,5 @@ class SensorLag(Effect):
     fit_grid = {"bandwidth_hz": (2000.0, 5000.0, 15000.0)}
     law = staticmethod(sensor_lag_law)
 
-    @property
-    def rate(self) -> float:
-        """omega_p, rad/s."""
-        return 2 * math.pi * self.p["bandwidth_hz"]
-
     def law_params(self, at):
         return [at[self.name], self.rate]
-
-    def linear_part(self):
-        return [LoopLag("reading", "first_order", self.rate)]
