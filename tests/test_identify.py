@@ -330,3 +330,45 @@ def test_twin_injection_at_speed_two_axes_at_once(tmp_path):
     assert result.update.changes == [] and not result.update.partial
     peak = analyse(loop_model(machine, [], 2304.0), 2304.0, []).axes["b1x"].sensitivity_peak
     assert all(p.value == pytest.approx(peak, rel=0.01) for p, _ in result.graded().values())
+
+
+def test_a_stepped_sine_fades_in_and_out_of_each_step():
+    """Each step of a stepped sine starts and ends at zero (a switched sine at the mode kicked
+    the rotor onto the backup bearings), holds the same cycles, and is at full amplitude
+    between its fades."""
+    signal = injection.plan([injection.InjectionRequest.parse("b1x:stepped:0.1")], fs=FS, duration=20.0,
+                            points=10).injections[0]
+    on, off = signal.windows()
+    cycles = (off - np.maximum(on, 0.0)) * np.array(signal.lines_hz)
+    assert np.allclose(cycles, cycles[0]) and cycles[0] >= injection.STEP_CYCLES_AT_LEAST
+    for t_on, t_off, fade in list(zip(on, off, signal.fade_times()))[1:]:
+        assert abs(signal.values(np.array([t_on]))[0]) < 1e-12             # from zero
+        assert abs(signal.values(np.array([t_off - 1e-9]))[0]) < 1e-6      # to zero
+        middle = np.linspace(t_on + fade, t_off - fade, 2000)
+        assert np.max(np.abs(signal.values(middle))) == pytest.approx(0.1 * math.sqrt(2), rel=1e-3)
+
+
+def test_injection_mistakes_are_refused_in_one_line(tmp_path, capsys):
+    """A ramp with a test signal, a stepped sine too short to read, and a JSON that would
+    write over the record's own sidecar."""
+    cases = [(["simulate", "--rpm", "1000", "--rpm-end", "2000", "--inject", "b1x:multisine:0.1", "--duration", "4",
+               "--out", str(tmp_path / "r.csv")], "one operating point"),
+             (["simulate", "--rpm", "0", "--inject", "b1x:stepped:0.1", "--duration", "8",
+               "--out", str(tmp_path / "s.csv")], "record at least 16.8 s")]
+    for argv, says in cases:
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert says in err and len(err.strip().splitlines()) == 1
+    record = tmp_path / "rec.csv"
+    rng = np.random.default_rng(3)
+    t, probes, currents, columns = injection_record(FS, PERIOD * 5, {(0, "v"): multisine(plant_lines(), 0.2, rng)},
+                                                    settle=0.5)
+    write_injection_csv(record, t, probes, currents, columns)
+    assert main(["identify", str(record), "--period", str(PERIOD), "--json", str(tmp_path / "rec.json")]) == 2
+    assert "sidecar of the input" in capsys.readouterr().err
+    assert main(["identify", str(record), "--period", str(0.77)]) == 2      # not the signal's period
+    assert "does not repeat every 0.77 s" in capsys.readouterr().err
+    assert main(["identify", str(record)]) == 2                               # Welch: 2 s holds too few segments
+    assert "needs 8 segments" in capsys.readouterr().err
+    assert main(["ringing", str(record)]) == 2
+    assert "twin identify reads it" in capsys.readouterr().err

@@ -195,7 +195,10 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     meta["masked_samples"] = sum(int((~np.isfinite(channels[c])).sum()) for c in DISPLACEMENTS) if allow_gaps else 0
     meta["probe_offsets_m"] = _remove_offsets(channels, allow_gaps)
     fit = {}
-    channels["theta"], meta["angle_from"] = rotor_angle(t, speed, keyphasor, details=fit)
+    if speed is not None and not np.any(speed):        # levitated at rest: the rotor does not turn
+        channels["theta"], meta["angle_from"], fit["angle_fit"] = np.zeros(len(t)), "at rest", "none (at rest)"
+    else:
+        channels["theta"], meta["angle_from"] = rotor_angle(t, speed, keyphasor, details=fit)
     meta["angle_fit"] = fit["angle_fit"]
     if speed is None:      # the speed the angle through the pulses gives
         channels["speed_rpm"] = np.gradient(channels["theta"], t) * 30 / math.pi

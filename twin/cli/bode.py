@@ -31,7 +31,7 @@ def run(args) -> int:
     from twin.analysis.bode import bode
     from twin.analysis.evaluate import is_steady
 
-    refuse_overwrites(args, args.measurement, args.slow_roll)
+    refuse_overwrites(args, records=[args.measurement, args.slow_roll])
     if args.revs < 1:
         raise UsageError(f"--revs {args.revs}: must be at least 1")
     machine, names = configure(args.machine)

@@ -24,7 +24,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from twin.analysis.compare import compare
 
-    refuse_overwrites(args, args.measurement, args.machine, args.slow_roll)
+    refuse_overwrites(args, args.machine, records=[args.measurement, args.slow_roll])
     machine, names = machine_from_args(args)
     with StageProgress.for_command() as progress:
         progress(f"reading {args.measurement}")

@@ -35,7 +35,7 @@ def run(args) -> int:
     from twin.analysis.diagnosis import diagnose, diagnose_records
 
     paths = [args.measurement, *args.more]
-    refuse_overwrites(args, *paths, args.machine, more=[args.apply])
+    refuse_overwrites(args, args.machine, more=[args.apply], records=paths)
     if args.rrd and args.more:
         raise UsageError("--rrd records one record's diagnosis; give one measurement file with it")
     machine, names = machine_from_args(args)

@@ -43,7 +43,7 @@ def run(args) -> int:
     from twin.io import plots_identify
 
     paths = [args.measurement, *args.more]
-    refuse_overwrites(args, *paths, args.machine, more=[args.apply])
+    refuse_overwrites(args, args.machine, more=[args.apply], records=paths)
     if args.period is not None and not args.period > 0:
         raise UsageError(f"--period must be above zero, not {args.period:g}")
     machine, names = machine_from_args(args)

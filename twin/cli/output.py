@@ -5,9 +5,11 @@ new format is one new module there and every command that reports has it."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 from twin.cli.formats import FORMATS
+from twin.core.errors import UsageError
 from twin.core.report import Report
 from twin.io.output import refuse_overwrite
 
@@ -34,10 +36,18 @@ def output_paths(args) -> list[str]:
     return [p for p in (fmt.path(args) for fmt in FORMATS) if p]
 
 
-def refuse_overwrites(args, *inputs, more=()) -> None:
-    """Refuse (UsageError) any output (the formats', and ``more``) that is one of the inputs."""
+def refuse_overwrites(args, *inputs, more=(), records=()) -> None:
+    """Refuse (UsageError) any output (the formats', and ``more``) that is one of the inputs,
+    or the sidecar of one of the measurement files ``records`` (those among the inputs too)."""
+    sidecars = {}
+    if records:
+        from twin.analysis.measurement import sidecar_path
+        sidecars = {Path(sidecar_path(r)).resolve(): r for r in records if r}
     for out in [*output_paths(args), *more]:
-        refuse_overwrite(out, *inputs)
+        refuse_overwrite(out, *inputs, *records)
+        if out is not None and Path(out).resolve() in sidecars:
+            raise UsageError(f"{out} is the sidecar of the input {sidecars[Path(out).resolve()]} (how it was made); "
+                             "refusing to overwrite it")
 
 
 def emit(args, output: Output, only: tuple[str, ...] | None = None) -> None:

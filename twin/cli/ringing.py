@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
                                    "(frequency, damping ratio, with standard errors), its shape from the planes' "
                                    "phase (cylindrical, conical) and its whirl; held against the linear model's "
                                    "modes at the record's speed, with how much each machine value (k_s, k_i, the "
-                                   "gains, mass, inertia) moves them per 1%% and the single change of each that "
+                                   "gains, mass, inertia) moves them per 1% and the single change of each that "
                                    "puts the model on the measured frequencies.")
     measurement_opts(s)
     machine_opts(s)
@@ -30,7 +30,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from twin.analysis.running_modes import running_modes
 
-    refuse_overwrites(args, args.measurement, args.machine)
+    refuse_overwrites(args, args.machine, records=[args.measurement])
     low, high = args.band
     if not 0 < low < high:
         raise UsageError(f"--band needs 0 < LOW_HZ < HIGH_HZ, not {low:g} {high:g}")

@@ -1,6 +1,8 @@
 """twin simulate: a run written as a measurement file."""
 from __future__ import annotations
 
+import math
+
 from twin.cli.options import machine_from_args, machine_opts, run_output_opts
 from twin.cli.output import refuse_overwrites
 from twin.cli.running import check_run_opts, check_something_written, check_speeds, run_command
@@ -58,7 +60,13 @@ def run(args) -> int:
             raise UsageError(f"{name} must be above zero, not {v:g}")
     check_run_opts(args)
     injection = injection_plan(args)
-    at_rest = injection is not None and args.rpm == 0 and args.rpm_end is None
+    if injection is not None and args.rpm_end is not None:
+        raise UsageError("--inject reads the loop at one operating point: a test signal through a ramp "
+                         "(--rpm-end) mixes the speeds it passes; give one --rpm")
+    if injection is None and args.rpm == 0:
+        raise UsageError("--rpm must be above zero, not 0 (0 rpm, levitated at rest, is for an injection "
+                         "record: add --inject AXIS:KIND:AMP)")
+    at_rest = injection is not None and args.rpm == 0
     check_speeds(machine, names, **({} if at_rest else {"rpm": args.rpm}), rpm_end=args.rpm_end)
     check_controller_hz(args, machine)
     check_something_written(args)
@@ -87,6 +95,13 @@ def injection_plan(args):
     made = injection.plan(requests, fs=args.fs, duration=args.duration, band_hz=(lo, hi),
                           points=args.inject_points, seed=args.seed)
     for signal in made.injections:
+        cycles = injection.step_cycles(signal.lines_hz, args.duration) if signal.kind == "stepped" else math.inf
+        if cycles < injection.STEP_CYCLES_AT_LEAST:
+            need = injection.STEP_CYCLES_AT_LEAST * args.duration / cycles
+            raise UsageError(f"--inject {signal.axis}:stepped: {len(signal.lines_hz)} steps from "
+                             f"{min(signal.lines_hz):g} Hz hold {cycles:.3g} cycles each in --duration "
+                             f"{args.duration:g} s, fewer than {injection.STEP_CYCLES_AT_LEAST} to read: record at "
+                             f"least {need:.3g} s, or take fewer steps (--inject-points) or a higher band")
         if signal.period_s and args.duration < injection.PERIODS_AT_LEAST * signal.period_s * (1 - 1e-9):
             raise UsageError(f"--inject {signal.axis}:{signal.kind}: its period is {signal.period_s:g} s (set by "
                              f"the band's bottom, {lo:g} Hz); --duration {args.duration:g} s holds fewer than "

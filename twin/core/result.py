@@ -109,10 +109,12 @@ def keyphasor_from_angle(theta: np.ndarray, before: np.ndarray | None = None) ->
     kp = np.zeros(len(rev), dtype=np.int8)
     if not len(rev):
         return kp
-    reached = np.maximum.accumulate(rev)
+    had = before is not None and len(before)
+    start = np.floor(np.max(before) / (2 * np.pi)) if had else -np.inf
+    reached = np.maximum.accumulate(np.maximum(rev, start))
     kp[1:] = (rev[1:] > reached[:-1]).astype(np.int8)
-    if before is not None and len(before):
-        kp[0] = rev[0] > np.floor(np.max(before) / (2 * np.pi))
+    if had:
+        kp[0] = rev[0] > start
     else:
         frac = theta[0] / (2 * np.pi)
         kp[0] = 0 <= frac - np.floor(frac) < 1e-9   # a crossing exactly at the first sample

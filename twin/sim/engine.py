@@ -530,10 +530,21 @@ class _Recorder:
         self.buffer = np.zeros((len(REC_FIXED) + 3 * rows, n if self.kept else ring))   # the kernel writes
         self.events: list[TouchdownEvent] = []                                        # sample i at i % width
         self.touched = [False, False]
+        self._reached: dict[int, float] = {}   # sample i -> the largest rotor angle of the blocks given before it
 
     def samples_until(self, t: float) -> int:
         """How many samples the record has at times <= t."""
         return int(np.clip(math.floor((t - self.t_record) * self.fs * (1 + 1e-12)) + 1, 0, self.n_samples))
+
+    def _angles_before(self, i0: int) -> np.ndarray | None:
+        """The rotor angles a block from sample i0 counts as reached (keyphasor_from_angle): the
+        largest of the blocks already given (a stream's in order), else the samples still held."""
+        if i0 == 0:
+            return None
+        if i0 in self._reached:
+            return np.array([self._reached[i0]])
+        first = max(0, i0 - KEYPHASOR_LOOKBACK) if self.kept else max(0, self.filled - self.buffer.shape[1])
+        return self.buffer[REC_FIXED.index("theta"), np.arange(first, i0) % self.buffer.shape[1]]
 
     def result(self, i0: int = 0, i1: int | None = None) -> Result:
         """Samples i0 to i1 (default: all so far); streamed, only those still in the ring."""
@@ -542,12 +553,9 @@ class _Recorder:
         channels = {k: self.buffer[r, cols] for r, k in enumerate(REC_FIXED)}
         channels.update({k: self.buffer[r, cols] for k, r in self.force_columns.items()})
         theta = channels["theta"]
-        before = None
-        if i0 > 0 and len(theta):   # a pulse at the block's first sample needs the samples before it (those held)
-            first = max(0, i0 - KEYPHASOR_LOOKBACK) if self.kept else max(0, self.filled - self.buffer.shape[1])
-            held = np.arange(first, i0)
-            before = self.buffer[REC_FIXED.index("theta"), held % self.buffer.shape[1]]
-        channels["keyphasor"] = keyphasor_from_angle(theta, before)
+        channels["keyphasor"] = keyphasor_from_angle(theta, self._angles_before(i0))
+        if len(theta):
+            self._reached[i1] = max(self._reached.get(i0, -math.inf), float(np.max(theta)))
         sim = self.sim
         t = self.t_record + np.arange(i0, i1) / self.fs
         for law in sim.injections.values():     # the test signals, and the probes without them

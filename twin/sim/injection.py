@@ -12,7 +12,9 @@ current, A. Kinds:
   rate, its lines (those of the held sequence) within the band: the sequence band-limited
   as a DAC's reconstruction filter would shape it; periodic too.
 - ``stepped``: one sine at a time, the band's points in turn, each for an equal dwell of
-  the record (the first step also through the settling before it).
+  the same number of cycles (the first step also through the settling before it), faded in
+  and out over STEP_FADE of its dwell (a switched sine at a mode kicks the rotor to the
+  backup bearings).
 
 Several axes at once take disjoint grids (their lines dealt out in turn), so that each
 axis' response is read at its own lines. A signal is a list of lines, each a cosine
@@ -31,6 +33,7 @@ import numpy as np
 
 from twin.core.errors import UsageError
 from twin.core.result import BEARING_AXES
+from twin.core.state import helper
 from twin.effects.base import READ, T, Effect, axes_params
 
 KINDS = ("multisine", "prbs", "stepped")
@@ -39,7 +42,9 @@ DEFAULT_BAND_HZ = (5.0, 2000.0)
 DEFAULT_POINTS = 40
 GRID_PER_LOW = 4                 # a multisine's period holds this many periods of the band's lowest line
 PRBS_CLOCK_PER_TOP = 2.5         # a PRBS's clock rate over the band's top (its lines are flat within -3 dB to 0.44 of it)
-LINE_FIELDS = 6                  # (axis, f Hz, amplitude, phase rad, t_on s, t_off s) per line in a law's p
+LINE_FIELDS = 7                  # (axis, f Hz, amplitude, phase rad, t_on s, t_off s, fade s) per line in a law's p
+STEP_FADE = 0.15                 # the share of a step's dwell its sine fades in over, and out (a raised cosine)
+STEP_CYCLES_AT_LEAST = 12        # cycles a step of a stepped sine holds: its read part (after the fades) in blocks
 PERIODS_AT_LEAST = 3             # periods of a periodic signal a record holds: the first dropped, two averaged
 NO_END = 1e30                    # s, "never": a line on for the whole run
 
@@ -58,6 +63,7 @@ class Injection:
     t_on: tuple[float, ...] = ()
     t_off: tuple[float, ...] = ()
     period_s: float = 0.0     # 0: not periodic (stepped)
+    fades: tuple[float, ...] = ()   # s each step's sine fades in over after t_on and out before t_off (none: switched)
 
     @property
     def column(self) -> str:
@@ -79,17 +85,24 @@ class Injection:
         t = np.asarray(t, float)
         out = np.zeros_like(t)
         on, off = self.windows()
-        for f, a, phi, t0, t1 in zip(self.lines_hz, self.line_amplitudes, self.line_phases, on, off):
-            live = (t >= t0) & (t < t1)
-            out[live] += a * np.cos(2 * math.pi * f * t[live] + phi)
+        for f, a, phi, t0, t1, fade in zip(self.lines_hz, self.line_amplitudes, self.line_phases, on, off,
+                                           self.fade_times()):
+            live = np.flatnonzero((t >= t0) & (t < t1))
+            gain = np.array([envelope(float(tt), t0, t1, fade) for tt in t[live]]) if fade else 1.0
+            out[live] += gain * a * np.cos(2 * math.pi * f * t[live] + phi)
         return out
+
+    def fade_times(self) -> tuple[float, ...]:
+        """Each line's fade, s (0: switched on and off)."""
+        return self.fades or (0.0,) * len(self.lines_hz)
 
     def line_rows(self) -> list[float]:
         """Its lines as a law's p takes them (LINE_FIELDS each)."""
         on, off = self.windows()
         rows = []
-        for f, a, phi, t0, t1 in zip(self.lines_hz, self.line_amplitudes, self.line_phases, on, off):
-            rows += [float(self.axis_index), f, a, phi, t0, t1]
+        for f, a, phi, t0, t1, fade in zip(self.lines_hz, self.line_amplitudes, self.line_phases, on, off,
+                                           self.fade_times()):
+            rows += [float(self.axis_index), f, a, phi, t0, t1, fade]
         return rows
 
     def to_dict(self) -> dict:
@@ -97,7 +110,7 @@ class Injection:
         out = {"axis": self.axis, "kind": self.kind, "at": self.at, "amplitude_rms": self.amplitude,
                "column": self.column, "period_s": self.period_s, "lines_hz": list(self.lines_hz)}
         if self.kind == "stepped":
-            out["t_on"], out["t_off"] = list(self.t_on), list(self.t_off)
+            out["t_on"], out["t_off"], out["fade_s"] = list(self.t_on), list(self.t_off), list(self.fade_times())
         return out
 
 
@@ -230,17 +243,36 @@ def maximum_length_sequence(bits: int, rng) -> np.ndarray:
 
 def _stepped(r, k, n, fs, duration, lo, hi, points, rng) -> Injection:
     lines = _dealt(np.geomspace(lo, hi, points * n), k, n)
-    dwell = duration / len(lines)
-    on = np.arange(len(lines)) * dwell
-    off = on + dwell
-    on[0] = -NO_END                      # the first step through the settling too
+    dwell = step_cycles(lines, duration) / lines         # each step the same number of cycles
+    off = np.cumsum(dwell)
+    on = off - dwell
+    fades = STEP_FADE * dwell
+    on[0] = -NO_END                      # the first step through the settling too (faded in there)
     phases = -2 * math.pi * lines * np.maximum(on, 0.0)     # each step's sine starts at its own start
     return Injection(r.axis, r.kind, r.amplitude, r.at, tuple(lines.tolist()),
                      (r.amplitude * math.sqrt(2.0),) * len(lines), tuple(phases.tolist()),
-                     tuple(on.tolist()), tuple(off.tolist()))
+                     tuple(on.tolist()), tuple(off.tolist()), fades=tuple(fades.tolist()))
+
+
+def step_cycles(lines_hz, duration: float) -> float:
+    """The cycles each step of a stepped sine over ``lines_hz`` holds in ``duration`` s: the
+    same for every step (a step of f lasts cycles / f), as a stepped-sine analyser dwells."""
+    return duration / float(np.sum(1.0 / np.asarray(lines_hz, float)))
 
 
 # the laws ------------------------------------------------------------------------------
+@helper
+def envelope(t: float, t_on: float, t_off: float, fade: float) -> float:
+    """A step's amplitude factor at t: a raised cosine from 0 to 1 over ``fade`` s after t_on
+    and back over ``fade`` s before t_off, 1 between (and always, for fade 0), so that a step
+    starts and ends without a jump that kicks the loop (the derivative term's answer to one
+    is amperes)."""
+    if fade <= 0.0:
+        return 1.0
+    u = min(1.0, (t - t_on) / fade, (t_off - t) / fade)
+    return 0.5 - 0.5 * math.cos(math.pi * max(u, 0.0))
+
+
 def signal_law(x, p, f, dx):
     """p = (scale per axis x1, y1, x2, y2 (1/K_t m/V for a signal at the controller's input,
     0 for an axis without one), line count, then LINE_FIELDS per line): adds each live
@@ -250,7 +282,8 @@ def signal_law(x, p, f, dx):
         o = 5 + LINE_FIELDS * k
         if p[o + 4] <= t < p[o + 5]:
             a = int(p[o])
-            x[READ + a] += p[a] * p[o + 2] * math.cos(2 * math.pi * p[o + 1] * t + p[o + 3])
+            gain = envelope(t, p[o + 4], p[o + 5], p[o + 6])
+            x[READ + a] += gain * p[a] * p[o + 2] * math.cos(2 * math.pi * p[o + 1] * t + p[o + 3])
 
 
 def current_law(x, p, f, dx):
@@ -262,7 +295,8 @@ def current_law(x, p, f, dx):
         o = 7 + LINE_FIELDS * k
         if p[o + 4] <= t < p[o + 5]:
             a = int(p[o])
-            f[a // 2, 1 + a % 2] += p[2 + a] * p[o + 2] * math.cos(2 * math.pi * p[o + 1] * t + p[o + 3])
+            gain = envelope(t, p[o + 4], p[o + 5], p[o + 6])
+            f[a // 2, 1 + a % 2] += gain * p[2 + a] * p[o + 2] * math.cos(2 * math.pi * p[o + 1] * t + p[o + 3])
 
 
 class InjectionLaw(Effect):

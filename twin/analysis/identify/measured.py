@@ -49,6 +49,9 @@ STEP_KEPT = 0.6          # the share of a step's dwell read (the rest lets the s
 SUB_BLOCKS = 4           # blocks a step's read part is cut into, for its scatter
 WELCH_SEGMENT_S = 1.0    # s, Welch's segment when the period is not known
 SIGNAL_POWER_SHARE = 1e-4  # a bin carries the signal when its power is above this share of the largest
+WELCH_POWER_SHARE = 1e-2   # ... read by Welch's windows, whose leakage spreads each line over its neighbours
+WELCH_MIN_SEGMENTS = 8     # Welch's averages, at least (its coherence from fewer is biased to 1)
+REPEAT_TOLERANCE = 1e-2    # RMS change of a periodic signal from period to period, of its RMS, at most
 MODEL_RELATIVE_ERROR = 1e-4  # the model's own floor, of the largest response of a kind (the module's docstring)
 NEIGHBOURS = 4           # bins either side of a line (carrying none) whose scatter joins the line's own
 ROTATION_GUARD = 2       # resolutions about a rotation line (k f + m f_slip) within which a line is left out
@@ -71,6 +74,7 @@ class AxisResponses:
     method: str                 # "periodic", "stepped" or "welch"
     rpm: float
     near_rotation: int = 0      # the signal's lines left out: within ROTATION_GUARD resolutions of a rotation line
+    unread_steps_hz: tuple = ()  # a stepped sine's steps too short to read (Hz)
 
     @property
     def axis_name(self) -> str:
@@ -175,18 +179,22 @@ def responses(record, sensor_gain: float, period_s: float | None = None) -> list
     for column in columns:
         axis, at = BEARING_AXES.index(column[4:-2]), column[-1]
         facts = plans[column]
+        unread = []
         if facts and facts.get("kind") == "stepped":
-            f, H, se, n, method = _stepped(record.t, record[column], outputs, facts)
+            f, H, se, n, method, unread = _stepped(record.t, record[column], outputs, facts)
         elif facts and facts.get("period_s", 0) > 0:
             f, H, se, n, method = _periodic(record[column], outputs, fs, facts["period_s"], facts["lines_hz"])
         else:
             f, H, se, n, method = _welch(record[column], outputs, fs)
-        clear = _clear_of(f, rotation, shaft_hz, slip_hz, _resolution_hz(method, facts, fs))
+        clear = _clear_of(f, rotation, shaft_hz, slip_hz, _resolution_hz(method, facts, fs, f))
+        if not clear.any():
+            raise MeasurementError(f"{column}: every line of the signal sits beside a line of the rotation "
+                                   f"(k x {shaft_hz:.4g} Hz): none is left to read")
         f, H, se = f[clear], H[clear], se[clear]
         has_currents = len(outputs) == 8
         out.append(AxisResponses(str(record.meta.get("source", "")), axis, at, f, H[:, :4], se[:, :4],
                                  H[:, 4:] if has_currents else None, se[:, 4:] if has_currents else None,
-                                 n, method, rpm, int((~clear).sum())))
+                                 n, method, rpm, int((~clear).sum()), tuple(unread)))
     return out
 
 
@@ -205,16 +213,18 @@ def _rotation_lines(record, plans: dict, fs: float) -> list[tuple[int, int]]:
     return line_frequencies(shaft_hz, slip_hz, record.duration, max(tops)) if shaft_hz > 0 else []
 
 
-def _resolution_hz(method: str, facts: dict | None, fs: float) -> float:
-    """The estimate's frequency resolution: 1/period, Welch's bin, a step's block's 1/length."""
+def _resolution_hz(method: str, facts: dict | None, fs: float, f_hz: np.ndarray) -> np.ndarray:
+    """The estimate's frequency resolution at each line f_hz: 1/period, Welch's bin, or the
+    reciprocal of the length of one block of the line's step."""
     if method == "periodic":
-        return 1.0 / facts["period_s"]
+        return np.full(len(f_hz), 1.0 / facts["period_s"])
     if method == "stepped":
-        return SUB_BLOCKS / (STEP_KEPT * min(b - a for a, b in zip(facts["t_on"], facts["t_off"])))
-    return fs / _welch_length(fs, np.inf)
+        dwell = dict(zip(facts["lines_hz"], np.subtract(facts["t_off"], np.maximum(facts["t_on"], 0.0))))
+        return np.array([SUB_BLOCKS / (STEP_KEPT * dwell[f]) for f in f_hz])
+    return np.full(len(f_hz), fs / _welch_length(fs, np.inf))
 
 
-def _clear_of(f_hz: np.ndarray, rotation, shaft_hz: float, slip_hz: float, resolution_hz: float) -> np.ndarray:
+def _clear_of(f_hz: np.ndarray, rotation, shaft_hz: float, slip_hz: float, resolution_hz: np.ndarray) -> np.ndarray:
     """The lines farther than ROTATION_GUARD resolutions from every rotation line k f + m f_slip:
     the rest share their bin with the rotor's own response, which the subtraction leaves a
     trace of."""
@@ -231,7 +241,13 @@ def lines_with_power(u, fs: float, period_s: float) -> list[float]:
     count = len(u) // period
     if count < 1:
         raise MeasurementError(f"the record is shorter than the signal's period {period_s:g} s")
-    mean = np.asarray(u)[:count * period].reshape(count, period).mean(axis=0)
+    periods = np.asarray(u)[:count * period].reshape(count, period)
+    mean = periods.mean(axis=0)
+    change = float(np.sqrt(np.mean((periods - mean) ** 2) / max(np.mean(mean ** 2), 1e-300)))
+    if count >= 2 and change > REPEAT_TOLERANCE:
+        raise MeasurementError(f"the signal does not repeat every {period_s:g} s: from period to period it changes "
+                               f"by {100 * change:.2g}% of its RMS (a periodic signal's period is the DAQ's, or the "
+                               "sidecar's)")
     power = np.abs(np.fft.rfft(mean)) ** 2
     bins = np.flatnonzero(power > SIGNAL_POWER_SHARE * power.max())
     return (bins[bins > 0] / period_s).tolist()
@@ -274,12 +290,15 @@ def _pooled_bins(lines: np.ndarray, n_bins: int) -> list[np.ndarray]:
 
 
 def _stepped(t, u, outputs, facts):
-    f_out, H_out, se_out = [], [], []
-    for f, t_on, t_off in zip(facts["lines_hz"], facts["t_on"], facts["t_off"]):
-        start, end = max(t_on, float(t[0])), min(t_off, float(t[-1]))
+    f_out, H_out, se_out, unread = [], [], [], []
+    fades = facts.get("fade_s", 0.0)
+    fades = fades if isinstance(fades, list) else [float(fades)] * len(facts["lines_hz"])
+    for f, t_on, t_off, fade in zip(facts["lines_hz"], facts["t_on"], facts["t_off"], fades):
+        start, end = max(t_on + fade, float(t[0])), min(t_off - fade, float(t[-1]))   # at full amplitude
         start = end - STEP_KEPT * (end - start)
         cycles = int((end - start) * f) // SUB_BLOCKS
-        if cycles < 1:
+        if cycles < 1:          # the step too short for SUB_BLOCKS blocks of whole cycles at f
+            unread.append(f)
             continue
         estimates = []
         for k in range(SUB_BLOCKS):
@@ -293,8 +312,9 @@ def _stepped(t, u, outputs, facts):
         se_out.append(np.sqrt(np.sum(np.abs(estimates - estimates.mean(axis=0)) ** 2, axis=0)
                               / (SUB_BLOCKS * (SUB_BLOCKS - 1))))
     if not f_out:
-        raise MeasurementError("no step of the stepped sine holds whole cycles enough to read")
-    return np.array(f_out), np.array(H_out), np.array(se_out), SUB_BLOCKS, "stepped"
+        raise MeasurementError("no step of the stepped sine holds whole cycles enough to read: a longer record "
+                               "(--duration) or fewer steps (--inject-points)")
+    return np.array(f_out), np.array(H_out), np.array(se_out), SUB_BLOCKS, "stepped", unread
 
 
 def _welch_length(fs: float, samples: float) -> int:
@@ -306,11 +326,16 @@ def _welch(u, outputs, fs):
     n = _welch_length(fs, len(u))
     step = n // 2
     starts = range(0, len(u) - n + 1, step)
+    if len(starts) < WELCH_MIN_SEGMENTS:
+        need = (WELCH_MIN_SEGMENTS + 1) * step / fs
+        raise MeasurementError(f"a signal read by Welch's estimate (no period known) needs {WELCH_MIN_SEGMENTS} "
+                               f"segments of {n / fs:.3g} s, {need:.3g} s of record; this one holds "
+                               f"{len(u) / fs:.3g} s (a periodic signal: give --period)")
     window = np.hanning(n)
     U = np.array([np.fft.rfft(window * np.asarray(u)[s:s + n]) for s in starts])                  # (d, bins)
     Y = np.array([np.fft.rfft(window * outputs[:, s:s + n], axis=1) for s in starts])            # (d, c, bins)
     Suu = np.mean(np.abs(U) ** 2, axis=0)
-    keep = np.flatnonzero(Suu > SIGNAL_POWER_SHARE * Suu.max())
+    keep = np.flatnonzero(Suu > WELCH_POWER_SHARE * Suu.max())
     keep = keep[keep > 0]
     Suy = np.mean(Y[:, :, keep] * np.conj(U[:, None, keep]), axis=0)
     Syy = np.mean(np.abs(Y[:, :, keep]) ** 2, axis=0)

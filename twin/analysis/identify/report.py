@@ -31,22 +31,33 @@ LOW_COHERENCE = 0.9     # a line whose coherence is below this is one the noise 
 
 @dataclass(frozen=True)
 class Peak:
+    """A sensitivity peak, its frequency and zone; ``band``: a measured one's 95% radius at
+    its line (NaN for a model's)."""
     value: float
     freq_hz: float
     zone: str
+    band: float = math.nan
 
     def to_dict(self) -> dict:
-        return {"value": self.value, "db": 20 * math.log10(self.value), "freq_hz": self.freq_hz, "zone": self.zone}
+        out = {"value": self.value, "db": 20 * math.log10(self.value), "freq_hz": self.freq_hz, "zone": self.zone}
+        return out if math.isnan(self.band) else {**out, "band": self.band}
 
     def format(self) -> str:
-        return f"{self.value:.3f} ({20 * math.log10(self.value):.1f} dB) at {self.freq_hz:.1f} Hz, zone {self.zone}"
+        band = "" if math.isnan(self.band) else f" +- {self.band:.2g}"
+        return (f"{self.value:.3f}{band} ({20 * math.log10(self.value):.1f} dB) at {self.freq_hz:.1f} Hz, "
+                f"zone {self.zone}")
 
 
-def measured_peak(f_hz: np.ndarray, S: np.ndarray) -> Peak:
-    """The peak of |S| on the measured lines, refined by a parabola in log f through the
-    largest and its two neighbours (the line itself at either end)."""
+def measured_peak(f_hz: np.ndarray, S: np.ndarray, band: np.ndarray, coherent: np.ndarray) -> Peak | None:
+    """The peak of |S| on the measured lines whose coherence holds (``coherent``), refined by a
+    parabola in log f through the largest and its two neighbours among them, with the band
+    at that line; None when no line is coherent."""
+    if not coherent.any():
+        return None
+    f_hz, S, band = f_hz[coherent], S[coherent], band[coherent]
     top = peak_on_lines(f_hz, np.abs(S))
-    return Peak(top.value, top.freq_hz, zone(top.value))
+    i = int(np.argmax(np.abs(S)))
+    return Peak(top.value, top.freq_hz, zone(top.value), float(band[i]))
 
 
 @dataclass
@@ -57,6 +68,7 @@ class Held:
     measured: np.ndarray
     model: np.ndarray
     sigma: np.ndarray          # the measurement's standard error with the model's floor
+    unit: str = ""             # of the function's values ("" for S, V/V; "V/A" for the plant)
 
     @property
     def error(self) -> np.ndarray:
@@ -91,7 +103,7 @@ class Held:
         return {"name": self.name, "f_hz": self.f_hz.tolist(),
                 "measured_re": self.measured.real.tolist(), "measured_im": self.measured.imag.tolist(),
                 "model_re": self.model.real.tolist(), "model_im": self.model.imag.tolist(),
-                "band": self.band.tolist(), "error": self.error.tolist(),
+                "unit": self.unit or "1", "band": self.band.tolist(), "error": self.error.tolist(),
                 "lines_beyond_band": int(self.beyond.sum()), "relative_rms_error": self.relative_rms}
 
     def format(self) -> str:
@@ -100,7 +112,8 @@ class Held:
         if out.any():
             where = f" ({self.f_hz[out].min():.1f}-{self.f_hz[out].max():.1f} Hz)"
         worst = int(np.argmax(self.error / np.maximum(self.band, 1e-300)))
-        return (f"{self.name:<6} error {100 * self.relative_rms:.2f}% RMS, largest {self.error[worst]:.3g} at "
+        unit = f" {self.unit}" if self.unit else ""
+        return (f"{self.name:<6} error {100 * self.relative_rms:.2f}% RMS, largest {self.error[worst]:.3g}{unit} at "
                 f"{self.f_hz[worst]:.1f} Hz ({self.error[worst] / max(self.band[worst], 1e-300):.2g} x the band); "
                 f"{int(out.sum())} of {len(out)} lines beyond the 95% band{where}")
 
@@ -124,12 +137,16 @@ class AxisComparison:
         m = self.measured
         if m.plant is None:
             return None
-        return Held("P", m.f_hz, m.plant, self.model.plant, m.plant_sigma)
+        return Held("P", m.f_hz, m.plant, self.model.plant, m.plant_sigma, "V/A")
 
     @property
     def measured_peak(self) -> Peak | None:
-        S = self.measured.sensitivity
-        return None if S is None else measured_peak(self.measured.f_hz, S)
+        """The lines' peak of S, from the lines whose probe coherence is LOW_COHERENCE or more."""
+        m = self.measured
+        if m.sensitivity is None:
+            return None
+        coherent = m.coherence[:, m.axis] >= LOW_COHERENCE
+        return measured_peak(m.f_hz, m.sensitivity, BAND_FACTOR * m.sensitivity_sigma, coherent)
 
     def held(self) -> list[Held]:
         return [h for h in (self.sensitivity, self.plant) if h is not None]
@@ -137,9 +154,10 @@ class AxisComparison:
     def to_dict(self) -> dict:
         m = self.measured
         out = {"source": m.source, "axis": m.axis_name, "at": m.at, "method": m.method, "averages": m.averages,
-               "rpm": m.rpm, "lines": len(m.f_hz), "lines_beside_rotation_left_out": m.near_rotation}
-        if self.measured_peak is not None:
-            out["sensitivity_peak"] = self.measured_peak.to_dict()
+               "rpm": m.rpm, "lines": len(m.f_hz), "lines_beside_rotation_left_out": m.near_rotation,
+               "unread_steps_hz": list(m.unread_steps_hz)}
+        if m.sensitivity is not None:
+            out["sensitivity_peak"] = self.measured_peak.to_dict() if self.measured_peak else None
             out["model_sensitivity_peak"] = self.model_peak.to_dict() if self.model_peak else None
             out["complementary_sensitivity"] = {"re": (1 - m.sensitivity).real.tolist(),
                                                 "im": (1 - m.sensitivity).imag.tolist()}
@@ -167,11 +185,24 @@ class AxisComparison:
         m = self.measured
         at = "the sensor signal (V)" if m.at == "v" else "the coils' current (A)"
         left_out = f" ({m.near_rotation} beside the rotation's lines left out)" if m.near_rotation else ""
-        L = [f"axis {m.axis_name}      signal at {at}, {len(m.f_hz)} lines {m.f_hz[0]:.1f}-{m.f_hz[-1]:.1f} Hz"
-             f"{left_out}, {m.method} over {m.averages} averages, {m.rpm:g} rpm"]
-        if self.measured_peak is not None:
-            if measured_too:
-                L.append(f"  |S| peak    lines    {self.measured_peak.format()} (the largest line, refined)")
+        how = {"stepped": f"a stepped sine read in {m.averages} blocks a step",
+               "periodic": f"periodic averaging of {m.averages} periods"}.get(m.method,
+                                                                           f"Welch's H1 over {m.averages} segments")
+        L = [f"axis {m.axis_name}      signal added to {at}, {len(m.f_hz)} lines {m.f_hz[0]:.1f}-{m.f_hz[-1]:.1f} Hz"
+             f"{left_out}, {how}, {m.rpm:g} rpm"]
+        if m.unread_steps_hz:
+            L.append(f"  unread      {len(m.unread_steps_hz)} step(s) at {min(m.unread_steps_hz):.3g}-"
+                     f"{max(m.unread_steps_hz):.3g} Hz: too short for {m.averages} blocks of whole cycles after "
+                     "the fade (a longer --duration reads them)")
+        if m.at == "a":
+            L.append("  no zone     a signal at the coils' current gives the plant, not the sensitivity "
+                     "(ISO 14839-3 grades a signal at the sensor: AT v)")
+        if m.sensitivity is not None:
+            if measured_too and self.measured_peak is not None:
+                L.append(f"  |S| peak    lines    {self.measured_peak.format()} (the largest coherent line, refined)")
+            elif measured_too:
+                L.append(f"  |S| peak    lines    none: no line's coherence reaches {LOW_COHERENCE:g} (a larger "
+                         "signal, or more averages)")
             if self.model_peak is not None:
                 L.append(f"  {'' if measured_too else '|S| peak':<10}  model    {self.model_peak.format()}")
         if measured_too:
@@ -211,7 +242,7 @@ class Identification:
         them), else the file's model's when it holds them, else the lines' own largest."""
         out = {}
         for a in self.axes:
-            if a.measured_peak is None:
+            if a.measured.sensitivity is None:
                 continue
             name = a.measured.axis_name
             after = next((b for b in self.updated_axes if b.measured.source == a.measured.source
@@ -220,9 +251,10 @@ class Identification:
                 out[name] = (after.model_peak, "the updated model, which holds the measured lines")
             elif a.sensitivity.holds:
                 out[name] = (a.model_peak, "the model, which holds the measured lines")
-            else:
-                out[name] = (a.measured_peak, "the measured lines (the model does not hold them; a denser grid "
-                                              "about the peak, --inject-band and --inject-points, reads it closer)")
+            elif a.measured_peak is not None:
+                out[name] = (a.measured_peak, "the measured lines (the model does not hold them; lines can "
+                                              "undercut a peak between them: a denser grid about it, --inject-band "
+                                              "and --inject-points, or more signal reads it closer)")
         return out
 
     def to_dict(self) -> dict:

@@ -13,6 +13,7 @@ from twin.analysis.running_modes.fitting import ModeFit, read_modes
 from twin.analysis.running_modes.report import RunningMode, RunningModes, Sensitivity, SingleValue
 from twin.analysis.running_modes.spectra import record_spectra, segment_length
 from twin.core.errors import MeasurementError, RecordTooShort
+from twin.core.result import INJECTIONS
 
 __all__ = ["running_modes", "RunningModes", "RunningMode", "ModeFit", "Sensitivity", "SingleValue"]
 
@@ -25,6 +26,10 @@ def running_modes(meas, machine, names, band_hz: tuple[float, float] = BAND_HZ) 
     """The modes that ring in the record ``meas`` (steady speed), against the model of
     ``machine`` with the effects ``names`` at its speed."""
     require_resolution(meas)
+    signals = [c for c in INJECTIONS if c in meas]
+    if signals:
+        raise MeasurementError(f"{meas.meta.get('source', 'record')}: it holds a test signal ({', '.join(signals)}), "
+                               "whose lines are not modes rung by broadband forces: twin identify reads it")
     if meas.mask is not None:
         raise MeasurementError(f"{meas.meta.get('source', 'record')}: the modes are read from a record without gaps")
     spectra = record_spectra(meas, band_hz[1])
