@@ -93,7 +93,7 @@ def test_ramp_windows_hold_the_independent_plant(tmp_path):
     machine = Machine.reference()
     meas = measurement.read(path, machine)
     ramp = RampEvaluator(meas, max_change=window_speed_change(meas, machine))
-    assert sum(len(w.meas) for w in ramp.windows) == len(meas)
+    assert int(np.sum(ramp.windows.lengths)) == len(meas)
     model = machine.with_effects({"anisotropy": {"delta1": 0.1, "delta2": -0.05}})
     eta = sweep_rate(meas, machine)
     error = ramp.nrmse(model, ["anisotropy"])

@@ -20,6 +20,17 @@ __all__ = ["Evaluator", "Evaluators", "HarmonicEvaluator", "TimeDomainEvaluator"
            "has_harmonic_form", "is_steady"]
 
 
+#: Hz, the sampling rate the final check by runs reads a ramp at, at most: a record sampled
+#: faster is checked on every n-th sample (the engine's own step, 0.2 ms, then serves; at
+#: 20 kHz the step that divides 1 / fs is a quarter of it, four times the run)
+CHECK_FS = 5000.0
+
+
+def check_decimation(fs: float) -> int:
+    """Every how many samples the check by runs reads a record sampled at ``fs`` Hz."""
+    return max(1, int(fs / CHECK_FS + 1e-6))
+
+
 def has_harmonic_form(names) -> bool:
     return all(lookup(n).harmonic for n in names)
 
@@ -75,6 +86,7 @@ class Evaluators:
                       if self.sweep_rate is not None and self.sweep_rate <= QUASI_STEADY_ETA else None)
         self._time_domain = None if self.steady or self._ramp is not None else TimeDomainEvaluator(meas)
         self._whole_record_time_domain = None
+        self._check = None      # the final model's check by runs (check_by_runs)
 
     @property
     def engine(self) -> str:
@@ -104,12 +116,13 @@ class Evaluators:
     def check_by_runs(self) -> Evaluator | None:
         """A time-domain evaluator of the whole record when models with a harmonic form are
         held against it only approximately (a ramp on quasi-steady windows): MuJoCo runs
-        remain the check of the final model. None otherwise."""
+        remain the check of the final model, on at most CHECK_FS of its samples a second
+        (``check_decimation``). None otherwise."""
         if self._ramp is None:
             return None
-        if self._whole_record_time_domain is None:
-            self._whole_record_time_domain = TimeDomainEvaluator(self.meas)
-        return self._whole_record_time_domain
+        if self._check is None:
+            self._check = TimeDomainEvaluator(self.meas, every=check_decimation(self.meas.fs))
+        return self._check
 
     def covers_record(self, evaluator: Evaluator) -> bool:
         """Whether ``evaluator`` holds its model against the whole record (not a stretch)."""

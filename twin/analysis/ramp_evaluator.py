@@ -45,7 +45,8 @@ import numpy as np
 
 from twin.analysis.evaluator import (Evaluator, added_effects, equilibrated_solve, keyphasor_shift_bounds, kept,
                                      linear_model)
-from twin.analysis.harmonic_evaluator import HarmonicEvaluator, taylor_order
+from twin.analysis.harmonic_evaluator import taylor_order
+from twin.analysis.ramp_windows import power_of, unit_powers, window_terms
 from twin.effects import build_effects
 from twin.linear.harmonic import M_DEFAULT, SteadyStates
 from twin.linear.model import LinearModel, model_key
@@ -136,49 +137,36 @@ class RampEvaluator(Evaluator):
         measured = meas.displacements()
         kept = np.ones(len(meas)) if meas.mask is None else meas.mask.astype(float)
         self.offset = (measured * kept).sum(axis=1) / kept.sum()    # the probe offsets: the record's mean
-        self.windows = [self.window(a, b) for a, b in window_bounds(meas, max_change)]
-        self.speeds = np.array([w.omega for w in self.windows])
-        self.alphas = self.accelerations()
+        self.windows = window_terms(meas, window_bounds(meas, max_change), self.offset, M)
+        self.speeds = self.windows.omega
+        self.alphas = self.windows.alpha
         self.pull_phase = self.pull_offsets()
         self.anchor_speeds, self.anchor_slips, self.anchor_alphas = self.anchor_points()
-        self.measured_power = float(sum(w.measured_power for w in self.windows))
-        nodes = self.windows[0].nodes
+        self.power_channels = np.sum(self.windows.power_channels, axis=0)
+        self.measured_power = float(np.sum(self.power_channels))
+        nodes = self.windows.nodes
+        self.node_index = self.windows.index
         self.angle_order = np.array([k + 2 * m for k, m in nodes], float)    # line (k, m) turns as e^{j (k + 2 m) theta0}
         self.pull_order = np.array([2 * m for _, m in nodes], float)
-        self.power_channels = np.sum([w.measured_power_channels for w in self.windows], axis=0)
         self.weights = self.interpolation()
         self._anchor_cache: dict[tuple, np.ndarray] = {}
         self._model_cache: dict[tuple, LinearModel] = {}
         self._signals_cache: dict[tuple, np.ndarray] = {}
-        self.tau = np.array([w.tc for w in self.windows]) - self.tc     # each window's time from mid-record, s
+        self.tau = self.windows.tc - self.tc     # each window's time from mid-record, s
         self.base_phases = self.phases()
         self.gather()
         self.position = None
         self.move_to((0.0, 0.0))          # the alignment, in units of the keyphasor's bounds
-
-    def window(self, a: int, b: int) -> HarmonicEvaluator:
-        meas = self.meas
-        part = meas.slice(float(meas.t[a]), float(meas.t[b - 1]) + 0.5 * meas.step)
-        if meas.mask is not None:
-            part.meta["mask"] = meas.mask[a:b]
-        return HarmonicEvaluator(part, self.M, bounds=(self._bounds[0], 0.0), offset=self.offset)    # aligned by the ramp
-
-    def accelerations(self) -> np.ndarray:
-        """Each window's angular acceleration, rad/s^2: a parabola through its rotor angle."""
-        return np.array([2 * np.polyfit(w.meas.t - w.tc, w.meas["theta"], 2)[0] if len(w.meas) > 3 else 0.0
-                         for w in self.windows])
 
     def pull_offsets(self) -> np.ndarray:
         """phi per window: how far the pull axis (pi times the slip's integral since the
         record's start) is ahead of what the window's own line of it holds."""
         t, f = self.meas.t, np.asarray(self.meas["slip_hz"], float)
         F = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
-        out, a = [], 0
-        for w in self.windows:
-            b = a + len(w.meas)
-            tw, Fw = t[a:b], F[a:b] - F[a]
-            out.append(math.pi * F[a] + math.pi * float(np.mean(Fw - w.slip * tw)))
-            a = b
+        out = []
+        for a, n, slip in zip(self.windows.starts, self.windows.lengths, self.windows.slip):
+            tw, Fw = t[a:a + n], F[a:a + n] - F[a]
+            out.append(math.pi * F[a] + math.pi * float(np.mean(Fw - slip * tw)))
         return np.array(out)
 
     def anchor_points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -189,7 +177,7 @@ class RampEvaluator(Evaluator):
         n = 1 if hi <= lo else int(math.ceil(math.log(hi / lo) / ANCHOR_SPEED_STEP)) + 1
         speeds = np.exp(np.linspace(math.log(lo), math.log(hi), n)) if n > 1 else np.array([lo])
         order = np.argsort(self.speeds)
-        slips = np.interp(speeds, self.speeds[order], [self.windows[i].slip for i in order])
+        slips = np.interp(speeds, self.speeds[order], self.windows.slip[order])
         return speeds, slips, np.interp(speeds, self.speeds[order], self.alphas[order])
 
     # the model -----------------------------------------------------------------------
@@ -211,7 +199,7 @@ class RampEvaluator(Evaluator):
     def phases(self) -> np.ndarray:
         """e^{j ((k + 2 m) theta0 + 2 m phi)} per window and line (windows, nodes), at the
         keyphasor's angle (theta0 each window's own)."""
-        theta0 = np.array([w.theta0 for w in self.windows])
+        theta0 = self.windows.theta0
         return np.exp(1j * (np.outer(theta0, self.angle_order) + np.outer(self.pull_phase, self.pull_order)))
 
     def anchor_coefficients(self, machine, names) -> np.ndarray:
@@ -226,8 +214,8 @@ class RampEvaluator(Evaluator):
             middle = len(self.anchor_speeds) // 2
             model = linear_model(self._model_cache, machine, eff, self.anchor_speeds[middle], self.anchor_slips[middle])
             states = SteadyStates(model, self.anchor_speeds, self.anchor_slips, self.anchor_alphas, 0.0, self.M)
-            out = np.zeros((len(self.anchor_speeds), len(self.windows[0].nodes), 4), complex)
-            out[:, [self.windows[0].index[n] for n in states.nodes]] = states.Y
+            out = np.zeros((len(self.anchor_speeds), len(self.windows.nodes), 4), complex)
+            out[:, [self.node_index[n] for n in states.nodes]] = states.Y
             return out
 
         return kept(self._anchor_cache, model_key(machine, eff), compute)
@@ -262,8 +250,8 @@ class RampEvaluator(Evaluator):
         new sums; where the terms needed pass MAX_SHIFT_ORDER (a keyphasor with long
         gaps) the sums are taken anew at each alignment."""
         P = self.base_phases
-        self._B_w = np.array([w.B for w in self.windows]) * P.conj()[:, :, None]
-        self._G_w = np.array([w.G for w in self.windows]) * P.conj()[:, :, None] * P[:, None, :]
+        self._B_w = self.windows.B * P.conj()[:, :, None]
+        self._G_w = self.windows.G * P.conj()[:, :, None] * P[:, None, :]
         first, weights = self.weights
         span = weights.shape[1]
         self._entries = {"B": (first[:, None] + np.arange(span), weights)}    # (row anchors, weights) per window
@@ -278,9 +266,8 @@ class RampEvaluator(Evaluator):
         x_max = 2 * float(np.max(np.abs(self.angle_order))) * self._bounds[1] * spread
         self.shift_order = taylor_order(x_max)
         self._moments, self._moments_held, self._window_gram = None, {}, {}
-        if self.shift_order <= MAX_SHIFT_ORDER:
-            self._moments = {(name, r): self.gathered(name, r) for name in self._entries
-                             for r in range(self.shift_order + 1)}
+        if self.shift_order <= MAX_SHIFT_ORDER:     # the projections' now, the Gram matrices' on the lines a model holds
+            self._moments = {("B", r): self.gathered("B", r) for r in range(self.shift_order + 1)}
 
     def turn_order(self, name) -> np.ndarray:
         """d (phase) / d (the alignment's angle) of term ``name``'s entries: -o for the
@@ -288,15 +275,16 @@ class RampEvaluator(Evaluator):
         o = self.angle_order
         return -o[:, None] * np.ones(4)[None] if name == "B" else o[None, :] - o[:, None]
 
-    def gathered(self, name, r: int, d_omega: float | None = None) -> np.ndarray:
+    def gathered(self, name, r: int, d_omega: float | None = None, held: np.ndarray | None = None) -> np.ndarray:
         """Moment r of term ``name`` ("B", or j for the Gram matrices between anchors a and
         a + j) per anchor a: sum_w weight (tau_w - tau_a)^r / r! X_w; or, with ``d_omega``,
-        the whole sum at that omega shift, sum_w weight e^{j o dw (tau_w - tau_a)} X_w."""
+        the whole sum at that omega shift, sum_w weight e^{j o dw (tau_w - tau_a)} X_w.
+        ``held``: a Gram matrix's on these lines only."""
         from scipy.sparse import csr_matrix
         rows, weights = self._entries[name]
         windows = np.repeat(np.arange(len(self.windows)), rows.shape[1])
         rows, weights = rows.ravel(), weights.ravel()
-        X = self._B_w if name == "B" else self._G_w
+        X = self._B_w if name == "B" else (self._G_w if held is None else self.window_gram(held))
         dt = self.tau[windows] - self.tau_anchor[rows]
         shape = (len(self.anchor_speeds), len(self.windows))
         if d_omega is None:
@@ -340,13 +328,13 @@ class RampEvaluator(Evaluator):
         return turn * total
 
     def held_moments(self, name, held: np.ndarray | None) -> list[np.ndarray]:
-        """The moments of term ``name`` (on the lines ``held``), kept for each set of lines."""
-        if held is None:
+        """The moments of term ``name`` (on the lines ``held``), kept for each set of lines
+        (a Gram matrix's gathered the first time a model holds them)."""
+        if held is None and name == "B":
             return [self._moments[(name, r)] for r in range(self.shift_order + 1)]
-        key = (name, held.tobytes())
+        key = (name, None if held is None else held.tobytes())
         if key not in self._moments_held:
-            self._moments_held[key] = [self._moments[(name, r)][:, held][:, :, held]
-                                       for r in range(self.shift_order + 1)]
+            self._moments_held[key] = [self.gathered(name, r, held=held) for r in range(self.shift_order + 1)]
         return self._moments_held[key]
 
     def apply_Q(self, Y: np.ndarray) -> np.ndarray:
@@ -385,18 +373,33 @@ class RampEvaluator(Evaluator):
         """The windows' readings, the last few models' kept (every candidate's evidence reads
         the model it is fitted on top of, at the same alignment)."""
         def compute():
-            Y = self.coefficients(machine, names)
-            out = np.concatenate([w.readings_of(c) for w, c in zip(self.windows, Y)], axis=1)
+            out = self.readings_of(self.coefficients(machine, names))
             out.flags.writeable = False
             return out
 
         key = model_key(machine, build_effects(machine, added_effects(names)))
         return kept(self._signals_cache, None if key is None else (key, self.position), compute, SIGNALS_KEPT)
 
+    def readings_of(self, Y: np.ndarray) -> np.ndarray:
+        """The readings (4, N) over the whole ramp of the windows' line coefficients Y
+        (windows, nodes, 4): line (k, m) of a window is a^k b^m at its samples
+        (WindowTerms), all windows at once; only the lines Y holds are summed."""
+        a, b = self.windows.a, self.windows.b
+        held = np.nonzero(np.any(Y != 0, axis=(0, 2)))[0]
+        nodes = [self.windows.nodes[n] for n in held]
+        powers_a = unit_powers(a, max((abs(k) for k, _ in nodes), default=0))
+        powers_b = unit_powers(b, max((abs(m) for _, m in nodes), default=0))
+        out = np.zeros((4, len(a)))
+        for n, (k, m) in zip(held, nodes):
+            line = power_of(powers_a, k) * power_of(powers_b, m)
+            per_sample = np.repeat(Y[:, n, :].T, self.windows.lengths, axis=1)     # (4, N)
+            out += line.real * per_sample.real - line.imag * per_sample.imag
+        return out
+
     def lines(self, machine, names):
         """The lines of the window where the record is largest (the evidence reads them)."""
-        i = int(np.argmax([w.measured_power for w in self.windows]))
-        return self.windows[i].nu / (2 * np.pi), self.coefficients(machine, names)[i]
+        i = int(np.argmax(np.sum(self.windows.power_channels, axis=1)))
+        return self.windows.nu(i) / (2 * np.pi), self.coefficients(machine, names)[i]
 
     # the alignment: the whole ramp's ---------------------------------------------------
     def shift_bounds(self) -> tuple[float, float]:

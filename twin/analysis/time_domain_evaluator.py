@@ -31,6 +31,7 @@ import numpy as np
 from twin.analysis.evaluator import Evaluator, added_effects, keyphasor_shift_bounds
 from twin.analysis.signals import residual
 from twin.core.profile import SpeedProfile
+from twin.core.result import Result
 from twin.sim.engine import Options, Simulation, SimulationError
 
 KNOT_S = 0.005        # spacing of the profile's knots, s
@@ -40,16 +41,27 @@ ALIGN_STEPS = 2       # linearised steps of an align, each confirmed by a run
 RUNS_KEPT = 2         # runs remembered (an align's last two), so asking again costs no run
 
 
+def every_nth(meas: Result, n: int) -> Result:
+    """Every n-th sample of ``meas`` (its mask too), from the first: the run then records at
+    fs / n and integrates in the engine's own step, not one that divides 1 / fs."""
+    meta = dict(meas.meta)
+    if meas.mask is not None:
+        meta["mask"] = meas.mask[::n]
+    return Result(meas.t[::n], {k: v[::n] for k, v in meas.channels.items()}, meta, list(meas.events))
+
+
 class TimeDomainEvaluator(Evaluator):
     kind = "mujoco"
     fast = False
     refine_starts = 1
     max_trials = 40
 
-    def __init__(self, meas, settle: float = 0.5, window: float | None = None):
-        """The record ``meas``, or with ``window`` (s) its first stretch of that length.
-        The alignment is that of the whole record (its bounds and its mid-record t_c), so a
-        shift means the same on a stretch as on all of it, and as in the harmonic evaluator."""
+    def __init__(self, meas, settle: float = 0.5, window: float | None = None, every: int = 1):
+        """The record ``meas``, or with ``window`` (s) its first stretch of that length;
+        with ``every`` > 1 only every such sample of it (``every_nth``: a check of a record
+        sampled faster than the engine needs). The alignment is that of the whole record
+        (its bounds and its mid-record t_c), so a shift means the same on a stretch as on
+        all of it, and as in the harmonic evaluator."""
         self.record = meas
         if window is None:
             self.meas = meas
@@ -58,6 +70,8 @@ class TimeDomainEvaluator(Evaluator):
             self.meas = meas.slice(meas.t[0], meas.t[0] + window)
             if meas.mask is not None:
                 self.meas.meta["mask"] = meas.mask[keep]
+        if every > 1:
+            self.meas = every_nth(self.meas, every)
         self.settle = settle
         mt = self.meas.displacements()
         self.measured_power = float(np.sum(residual(mt, np.zeros_like(mt), self.meas.mask) ** 2))

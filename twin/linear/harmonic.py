@@ -146,15 +146,23 @@ class SteadyStates:
         def dL_times(v):
             return dL * v if np.isscalar(dL) else np.einsum("snab,snb->sna", dL, v)
 
-        def solve(*vs):      # R v for each v, in one batched solve
-            out = np.linalg.solve(L, np.stack(vs, axis=-1))
-            return [out[..., i] for i in range(len(vs))]
+        R = self._resolvent(driven)
 
-        R_dL_X0, R_rates = solve(dL_times(X0[:, driven]), input_rates[:, driven])
-        X0_rate = -nu_rate[..., None] * R_dL_X0 + R_rates
+        def solve(v):        # R v
+            return (R @ v[..., None])[..., 0]
+
+        X0_rate = -nu_rate[..., None] * solve(dL_times(X0[:, driven])) + solve(input_rates[:, driven])
         lag = np.zeros_like(X0)
-        lag[:, driven] = 1j * solve(dL_times(X0_rate))[0]
+        lag[:, driven] = 1j * solve(dL_times(X0_rate))
         return lag
+
+    def _resolvent(self, driven: np.ndarray) -> np.ndarray:
+        """R = L^-1 of the loop at the lines ``driven`` (S, driven, 16, 16), kept with the
+        model's matrices like the loops: the direct response and the sweep's lag solve
+        with it three times, and a model that differs only in its inputs reuses it."""
+        loop = self.loop
+        return self.model.kept(("resolvent", self.nu.tobytes(), self.omega.tobytes(), self.slip_hz.tobytes(),
+                                driven.tobytes()), lambda: np.linalg.inv(loop[:, driven]))
 
     def _direct_response(self, inputs: np.ndarray) -> np.ndarray:
         """The loop's response to the direct inputs (S, nodes, 16), solved at the lines they
@@ -162,7 +170,7 @@ class SteadyStates:
         driven = np.nonzero(np.any(inputs != 0, axis=(0, 2)))[0]
         X = np.zeros_like(inputs)
         if len(driven):
-            X[:, driven] = np.linalg.solve(self.loop[:, driven], inputs[:, driven, :, None])[..., 0]
+            X[:, driven] = (self._resolvent(driven) @ inputs[:, driven, :, None])[..., 0]
         return X
 
     def _pull_response(self):
