@@ -62,6 +62,7 @@ ALIGN_TOL = 0.02             # the alignment's tolerance, in units of the keypha
 ALIGN_STEPS = 6              # and its most Gauss-Newton steps
 MAX_SHIFT_ORDER = 24         # the most terms of the anchors' expansion in the omega shift (beyond: summed exactly)
 SIGNALS_KEPT = 2             # models whose readings over the whole ramp are kept
+READING_BLOCK = 16384         # samples the readings are summed over at a time (``readings_of``)
 
 
 def window_bounds(meas, max_change: float = math.inf) -> list[tuple[int, int]]:
@@ -383,18 +384,30 @@ class RampEvaluator(Evaluator):
     def readings_of(self, Y: np.ndarray) -> np.ndarray:
         """The readings (4, N) over the whole ramp of the windows' line coefficients Y
         (windows, nodes, 4): line (k, m) of a window is a^k b^m at its samples
-        (WindowTerms), all windows at once; only the lines Y holds are summed."""
-        a, b = self.windows.a, self.windows.b
+        (WindowTerms), all windows at once, a stretch of whole windows (about
+        READING_BLOCK samples) at a time; only the lines Y holds are summed."""
+        windows = self.windows
         held = np.nonzero(np.any(Y != 0, axis=(0, 2)))[0]
-        nodes = [self.windows.nodes[n] for n in held]
-        powers_a = unit_powers(a, max((abs(k) for k, _ in nodes), default=0))
-        powers_b = unit_powers(b, max((abs(m) for _, m in nodes), default=0))
-        out = np.zeros((4, len(a)))
-        for n, (k, m) in zip(held, nodes):
-            line = power_of(powers_a, k) * power_of(powers_b, m)
-            per_sample = np.repeat(Y[:, n, :].T, self.windows.lengths, axis=1)     # (4, N)
-            out += line.real * per_sample.real - line.imag * per_sample.imag
+        nodes = [windows.nodes[n] for n in held]
+        k_max, m_max = (max((abs(x[i]) for x in nodes), default=0) for i in (0, 1))
+        out = np.zeros((4, len(windows.a)))
+        for first, last in self.reading_blocks():
+            a0, a1 = windows.starts[first], windows.starts[last - 1] + windows.lengths[last - 1]
+            powers_a, powers_b = unit_powers(windows.a[a0:a1], k_max), unit_powers(windows.b[a0:a1], m_max)
+            lengths = windows.lengths[first:last]
+            part = out[:, a0:a1]
+            for n, (k, m) in zip(held, nodes):
+                line = power_of(powers_a, k) * power_of(powers_b, m)
+                per_sample = np.repeat(Y[first:last, n, :].T, lengths, axis=1)     # (4, samples)
+                part += line.real * per_sample.real - line.imag * per_sample.imag
         return out
+
+    def reading_blocks(self) -> list[tuple[int, int]]:
+        """Runs [first, last) of whole windows of about READING_BLOCK samples each."""
+        ends = np.cumsum(self.windows.lengths)
+        cuts = np.searchsorted(ends, np.arange(READING_BLOCK, ends[-1], READING_BLOCK), side="right")
+        bounds = [0, *dict.fromkeys(int(c) for c in cuts if 0 < c < len(ends)), len(ends)]
+        return list(zip(bounds[:-1], bounds[1:]))
 
     def lines(self, machine, names):
         """The lines of the window where the record is largest (the evidence reads them)."""

@@ -188,16 +188,15 @@ class SteadyStates:
 
         def compute():
             S, N = self.nu.shape
-            pulls = [model.pulls_at(s) for s in self.slip_hz]
-            B_pulls = np.hstack([model.B_force(t.z) for t in pulls[0]])
+            pulls, strengths = model.pulls, model.pull_strengths(self.slip_hz)
+            B_pulls = np.hstack([model.B_force(t.z) for t in pulls])
             X_force = np.linalg.solve(self.loop, np.broadcast_to(B_pulls, (S, N) + B_pulls.shape))
-            C_pulls = np.vstack([model.C_station(t.z) for t in pulls[0]])
+            C_pulls = np.vstack([model.C_station(t.z) for t in pulls])
             npf = C_pulls.shape[0]                   # pull force components: (F_x, F_y) per pull
             P_up = np.zeros((S, npf, npf), complex)
-            for s, at_point in enumerate(pulls):
-                for i, t in enumerate(at_point):
-                    c0 = t.k_c / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
-                    P_up[s, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = c0 / 2 * np.array([[1, -1j], [-1j, -1]])
+            for i, t in enumerate(pulls):
+                c0 = strengths[:, i] / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
+                P_up[:, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = (c0 / 2)[:, None, None] * np.array([[1, -1j], [-1j, -1]])
             H = C_pulls @ X_force                    # (S, nodes, 2 pulls, 2 pulls)
             inverses = []
             for chain in self.chains():

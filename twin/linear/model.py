@@ -251,11 +251,20 @@ class LinearModel:
         return self.loop_matrices(nu[None], np.zeros((1, NS, NS)))[0]
 
     # the same model at other speeds ---------------------------------------------------
-    def pulls_at(self, slip_hz: float) -> list[TurningPull]:
-        """The turning pulls with their k_c at another slip (the PullFactors' of it)."""
-        if slip_hz == self.slip_hz:
-            return self.pulls
-        return [self._with_factors(t, slip_hz) for t in self.declared(TurningPull)]
+    def pull_strengths(self, slips) -> np.ndarray:
+        """The turning pulls' k_c at each slip (S, pulls), N/m: times the PullFactors at that slip."""
+        declared = self.declared(TurningPull)
+        factors = self.declared(PullFactor)
+        out = np.empty((len(slips), len(declared)), complex)
+        for i, slip in enumerate(np.asarray(slips, float)):
+            if slip == self.slip_hz:
+                out[i] = [t.k_c for t in self.pulls]
+                continue
+            scale = 1.0
+            for f in factors:
+                scale = scale * f.of_slip(slip)
+            out[i] = [t.k_c * scale for t in declared]
+        return out
 
     def speed_changes(self, omegas, slips) -> np.ndarray:
         """(S, 16, 16): A at each (omega rad/s, slip Hz) less this model's A. Two terms of
@@ -266,14 +275,13 @@ class LinearModel:
         G_rate = np.zeros((NQ, NQ))                      # d G / d omega
         G_rate[2, 3], G_rate[3, 2] = self.J_p, -self.J_p
         out[:, 4:8, 4:8] = -(omegas - self.omega)[:, None, None] * (self._Minv @ G_rate)[None]
-        for i, slip in enumerate(slips):
-            if slip == self.slip_hz or not self.pulls:
-                continue
-            dK = np.zeros((NQ, NQ))
-            for new, old in zip(self.pulls_at(slip), self.pulls):
-                T = station_rows(new.z)
-                dK += T.T @ cplx_matrix((new.k_c - old.k_c) / 2) @ T
-            out[i, 4:8, 0:4] += self._Minv @ dK
+        if not self.pulls or np.all(slips == self.slip_hz):
+            return out
+        change = (self.pull_strengths(slips) - np.array([t.k_c for t in self.pulls])[None]) / 2     # (S, pulls)
+        for j, pull in enumerate(self.pulls):        # K += T^T cplx_matrix(change) T, cplx_matrix linear in it
+            T = station_rows(pull.z)
+            along, across = (self._Minv @ T.T @ cplx_matrix(unit) @ T for unit in (1.0, 1j))
+            out[:, 4:8, 0:4] += change[:, j].real[:, None, None] * along + change[:, j].imag[:, None, None] * across
         return out
 
     def loop_matrices(self, nu, changes: np.ndarray) -> np.ndarray:
