@@ -28,17 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
+from twin.analysis import parquet
 from twin.analysis.quantiles import f_isf
+from twin.core import number_text
 from twin.core.errors import MeasurementError, UsageError
-from twin.core.files import atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
-from twin.core.result import CURRENTS, DISPLACEMENTS, Result
+from twin.core.files import atomic_file, atomic_write, atomic_write_bytes  # noqa: F401  (the writers' home)
+from twin.core.result import CURRENTS, DISPLACEMENTS, INJECTIONS, Result
 
 REQUIRED = ("t", *DISPLACEMENTS, "speed_rpm")
 OPTIONAL = ("slip_hz", "keyphasor")
 COLUMNS = REQUIRED + OPTIONAL
-#: extra columns a result may carry, written after the format's own and read when a file has
-#: all of them (the coil currents, A)
-EXTRA_COLUMNS = CURRENTS
+#: extra columns a result may carry, written after the format's own: the coil currents, A
+#: (read when a file has all four), and an injection record's test signals (each read when
+#: the file has it)
+EXTRA_COLUMNS = CURRENTS + INJECTIONS
 GAP_WITHOUT_MACHINE = 0.75e-3   # m, the bearing gap displacements are checked against when no machine is given
 UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "mil": 25.4e-6}          # displacement units, m each
 UNIT_NAMES = {"m": "m", "mm": "mm", "um": "um", "µm": "um", "μm": "um", "micron": "um", "microns": "um",
@@ -63,9 +66,10 @@ class Layout:
 
     def __post_init__(self):
         for ours, theirs in self.columns.items():
-            if ours not in COLUMNS:
+            if ours not in COLUMNS + EXTRA_COLUMNS:
                 raise UsageError(f"--columns {ours}={theirs}: {ours!r} is not a column of the format; "
-                                 f"map {', '.join(COLUMNS)}")
+                                 f"map {', '.join(COLUMNS)}, the currents {', '.join(CURRENTS)} or an "
+                                 f"injection inj_<axis>_v, inj_<axis>_a")
         taken = list(self.columns.values())
         for theirs in taken:
             if not theirs or taken.count(theirs) > 1:
@@ -172,15 +176,7 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     ``layout``: how a DAQ file differs from the format (its names, units, rate)."""
     path = Path(path)
     layout = layout or Layout()
-    lines = _Lines(path)
-    try:
-        table = _Table(path, lines, layout)
-        channels = _parse(path, table, lines)
-    except MeasurementError:
-        lines.check_rest()      # a bad stream is the file's fault, whatever its text says before it
-        raise
-    finally:
-        lines.close()
+    table, channels = (_read_parquet if parquet.is_parquet(path) else _read_text)(path, layout)
     columns = list(table.used)
     _check_finite(path, table, channels, columns, allow_gaps)
     meta = {"source": str(path), "masked_samples": 0,
@@ -189,7 +185,7 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     _check_displacements(path, table, channels, machine["amb"]["gap"] if machine is not None else GAP_WITHOUT_MACHINE)
     keyphasor = _keyphasor(path, table, channels, meta) if "keyphasor" in channels else None
     if "speed_rpm" in channels:
-        _check_speed(path, table, channels["speed_rpm"])
+        _check_speed(path, table, channels["speed_rpm"], at_rest=keyphasor is None and any(c in channels for c in INJECTIONS))
         speed = channels["speed_rpm"]
         meta["speed_from"] = "speed column"
     else:
@@ -208,14 +204,84 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
         channels["keyphasor"] = keyphasor.astype(np.int8)
     channels["t"] = t
     t0 = float(t[0])
-    res = Result(t - t0, channels, meta)
+    res = Result(t - t0 if t0 else t, channels, meta)     # a record from 0 shares its times
     res.meta["t0"] = t0
     if allow_gaps:
         res.meta["mask"] = kept
+    if getattr(table, "facts", None) is not None:
+        res.meta["sidecar"] = table.facts
     return res
 
 
-class _Table:
+def _read_text(path: Path, layout: Layout):
+    """(the file's _Table, its used columns' numbers) of a text file."""
+    lines = _Lines(path)
+    try:
+        table = _Table(path, lines, layout)
+        return table, _parse(path, table, lines)
+    except MeasurementError:
+        lines.check_rest()      # a bad stream is the file's fault, whatever its text says before it
+        raise
+    finally:
+        lines.close()
+
+
+def _read_parquet(path: Path, layout: Layout):
+    """(the file's _ParquetTable, its used columns' numbers) of a Parquet file."""
+    f, found = parquet.open_file(path)
+    table = _ParquetTable(path, found, layout)
+    lenient = {"t"} if layout.fs else set()
+    numbers = parquet.read_columns(path, f, [table.name(c) for c in table.used], table.label_of_file,
+                                   {table.name(c) for c in lenient if c in table.used})
+    return table, {c: numbers[table.name(c)] for c in table.used}
+
+
+class _Rows:
+    """What a file's table tells the checks: its columns by the format's names and the file's
+    (``name``, ``label``), and the file's number of each sample row (``row``)."""
+    layout: Layout
+    line_numbers: np.ndarray
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.line_numbers)
+
+    def name(self, ours: str) -> str:
+        return self.layout.file_name(ours)
+
+    def label(self, ours: str) -> str:
+        """The column as a message names it: the file's name, and ours when they differ."""
+        theirs = self.name(ours)
+        return repr(theirs) if theirs == ours else f"{theirs!r} ({ours})"
+
+    def row(self, i: int) -> int:
+        """The file's number of sample row i."""
+        return int(self.line_numbers[i])
+
+
+class _ParquetTable(_Rows):
+    """A Parquet file's columns (its schema's names), their units (field metadata), its rows
+    numbered from 1 (the first sample), and the sidecar's facts of its metadata (``facts``)."""
+
+    def __init__(self, path, found, layout: Layout):
+        self.layout, self.header, self.facts = layout, found.header, found.facts
+        self.units_place = "field metadata"
+        self.used = _used_columns(f"{path}: columns", self.header, layout)
+        if not found.rows:
+            raise MeasurementError(f"{path}: no samples")
+        self.line_numbers = np.arange(1, found.rows + 1)
+        self._units = found.units
+
+    def unit(self, ours: str) -> str | None:
+        """The unit a column's field metadata gives (lower case), or None."""
+        return self._units.get(self.name(ours))
+
+    def label_of_file(self, theirs: str) -> str:
+        ours = next((c for c in self.used if self.name(c) == theirs), theirs)
+        return self.label(ours)
+
+
+class _Table(_Rows):
     """The file's header (names), an optional row of units under it, and where its sample
     rows begin, read from the head of its lines; the delimiter and decimal mark found from
     the header and the first row; ``used``: the format's columns present, by their index,
@@ -239,10 +305,11 @@ class _Table:
         self.units_row = None
         if first is not None and not any(_is_number(f.replace(",", ".")) for f in self._split(first[1])):
             self.units_line, row = first
+            self.units_place = f"row {self.units_line}"
             self.units_row = [u.strip().strip('"').strip("[]()").strip() for u in self._split(row)]
             first = lines.line()
         self.decimal_comma = self.delimiter != "," and first is not None and "," in first[1]
-        self.used = self._columns(path)
+        self.used = _used_columns(f"{path}: row {self.header_line}", self.header, layout)
         if first is None:
             raise MeasurementError(f"{path}: header only, no samples")
         self._check_named(path, *first)
@@ -273,58 +340,47 @@ class _Table:
                                    f"{self.header_line}) names {len(self.header)} columns; name every column in the "
                                    f"header (a name missing from it would shift the columns after it)")
 
-    @property
-    def n_rows(self) -> int:
-        return len(self.line_numbers)
-
     def _split(self, line: str) -> list[str]:
         return line.split() if self.delimiter is None else line.split(self.delimiter)
 
     def _decimal(self, line: str) -> str:
         return line.replace(",", ".") if self.decimal_comma else line
 
-    def name(self, ours: str) -> str:
-        return self.layout.file_name(ours)
-
-    def label(self, ours: str) -> str:
-        """The column as a message names it: the file's name, and ours when they differ."""
-        theirs = self.name(ours)
-        return repr(theirs) if theirs == ours else f"{theirs!r} ({ours})"
-
-    def row(self, i: int) -> int:
-        """The file's line number of sample row i."""
-        return int(self.line_numbers[i])
-
-    def _columns(self, path) -> dict[str, int]:
-        lay, header = self.layout, self.header
-        where = f"{path}: row {self.header_line}"
-        need = [c for c in REQUIRED if not (c == "t" and lay.fs) and not (c == "speed_rpm" and "keyphasor" in
-                                                                           [o for o in COLUMNS if self.name(o) in header])]
-        hints = {"t": " (or give --fs for a file without a time column)",
-                 "speed_rpm": " (or a keyphasor column: the speed then follows from its pulses)"}
-        for c in need:
-            if self.name(c) not in header:
-                given = f"column {self.name(c)!r}, given for {c} by --columns" if c in lay.columns \
-                    else f"required column {c!r}"
-                raise MeasurementError(f"{where}: missing {given}{hints.get(c, '')} (header: {','.join(header)})")
-        for c in lay.columns:
-            if self.name(c) not in header:
-                raise MeasurementError(f"{where}: missing column {self.name(c)!r}, given for {c} by --columns "
-                                       f"(header: {','.join(header)})")
-        used = {c: header.index(self.name(c)) for c in COLUMNS if self.name(c) in header}
-        for c in used:
-            if header.count(self.name(c)) > 1:
-                raise MeasurementError(f"{where}: duplicate column {self.name(c)!r}")
-        currents = {c: header.index(c) for c in EXTRA_COLUMNS if header.count(c) == 1}
-        if len(currents) == len(EXTRA_COLUMNS) and not set(currents.values()) & set(used.values()):
-            used.update(currents)
-        return used
-
     def unit(self, ours: str) -> str | None:
         """What the units row says for one of our columns (lower case), or None."""
         if self.units_row is None or self.used[ours] >= len(self.units_row):
             return None
         return self.units_row[self.used[ours]].lower() or None
+
+
+def _used_columns(where: str, header: list[str], layout: Layout) -> dict[str, int]:
+    """The format's columns a file's ``header`` has, by their index (the coil currents too when
+    it has all of them, and each injection column it has); a required one missing, or a name twice, is refused ``where``."""
+    lay = layout
+    need = [c for c in REQUIRED if not (c == "t" and lay.fs) and not (c == "speed_rpm" and "keyphasor" in
+                                                                       [o for o in COLUMNS if lay.file_name(o) in header])]
+    hints = {"t": " (or give --fs for a file without a time column)",
+             "speed_rpm": " (or a keyphasor column: the speed then follows from its pulses)"}
+    for c in need:
+        if lay.file_name(c) not in header:
+            given = f"column {lay.file_name(c)!r}, given for {c} by --columns" if c in lay.columns \
+                else f"required column {c!r}"
+            raise MeasurementError(f"{where}: missing {given}{hints.get(c, '')} (header: {','.join(header)})")
+    for c in lay.columns:
+        if lay.file_name(c) not in header:
+            raise MeasurementError(f"{where}: missing column {lay.file_name(c)!r}, given for {c} by --columns "
+                                   f"(header: {','.join(header)})")
+    used = {c: header.index(lay.file_name(c)) for c in COLUMNS if lay.file_name(c) in header}
+    for c in used:
+        if header.count(lay.file_name(c)) > 1:
+            raise MeasurementError(f"{where}: duplicate column {lay.file_name(c)!r}")
+    extras = {c: header.index(lay.file_name(c)) for c in EXTRA_COLUMNS if header.count(lay.file_name(c)) == 1}
+    extras = {c: i for c, i in extras.items() if i not in used.values()}
+    if not all(c in extras for c in CURRENTS):    # the currents all four, or none
+        extras = {c: i for c, i in extras.items() if c not in CURRENTS}
+    used.update(extras)
+    return used
+
 
 
 def _delimiter(header: str) -> str | None:
@@ -394,7 +450,7 @@ def _check_finite(path, table, channels, names, allow_gaps):
     a time column --fs makes redundant is not checked, nor are the coil currents: a record
     whose currents have gaps is compared without them)."""
     skip = {name for name in names if (allow_gaps and name in DISPLACEMENTS) or (name == "t" and table.layout.fs)
-            or name in EXTRA_COLUMNS}
+            or name in CURRENTS}
     first = []
     for c, name in enumerate(names):
         if name not in skip:
@@ -416,7 +472,7 @@ def _time(path, table, channels, meta) -> np.ndarray:
     fs = table.layout.fs
     scale = OTHER_UNITS["t"].get(table.unit("t") or "s", 1.0) if "t" in channels else 1.0
     if not fs:
-        t = channels["t"] * scale
+        t = channels["t"] * scale if scale != 1.0 else channels["t"]
         _check_time(path, table, t)
         meta["time_from"] = "time column"
         return t
@@ -424,7 +480,7 @@ def _time(path, table, channels, meta) -> np.ndarray:
     t = np.arange(n) / fs
     meta["time_from"] = f"--fs {fs:g} Hz"
     if "t" in channels:
-        col = channels["t"] * scale
+        col = channels["t"] * scale if scale != 1.0 else channels["t"]
         if np.all(np.isfinite(col)) and n > 1:
             _check_time(path, table, col)
             step = (col[-1] - col[0]) / (n - 1)
@@ -464,10 +520,11 @@ def _check_displacements(path, table, channels, gap):
     for c in DISPLACEMENTS:
         said = UNIT_NAMES.get(table.unit(c) or "")
         if given and said and said != given:
-            raise MeasurementError(f"{path}: row {table.units_line}, column {table.label(c)}: the units row says "
+            raise MeasurementError(f"{path}: {table.units_place}, column {table.label(c)}: the units row says "
                                    f"{said}, --units says {given}")
         unit = given or said or "m"
-        channels[c] = channels[c] * UNITS[unit]
+        if UNITS[unit] != 1.0:
+            channels[c] = channels[c] * UNITS[unit]
         v = channels[c]
         big = np.abs(v) > gap
         if big.any():
@@ -479,13 +536,16 @@ def _check_displacements(path, table, channels, gap):
                                    f"the bearing gap {gap:g} m{why}")
 
 
-def _check_speed(path, table, speed):
+def _check_speed(path, table, speed, at_rest: bool = False):
+    """The speed is above zero; ``at_rest``: zero or above (an injection record of the rotor
+    levitated at rest)."""
     scale = OTHER_UNITS["speed_rpm"].get(table.unit("speed_rpm") or "rpm", 1.0)
     speed *= scale
-    if np.any(speed <= 0):
-        r = int(np.nonzero(speed <= 0)[0][0])
+    bad = speed < 0 if at_rest else speed <= 0
+    if np.any(bad):
+        r = int(np.nonzero(bad)[0][0])
         raise MeasurementError(f"{path}: row {table.row(r)}, column {table.label('speed_rpm')}: speed "
-                               f"{float(speed[r]):g} rpm must be above zero")
+                               f"{float(speed[r]):g} rpm must be {'zero or ' if at_rest else ''}above zero")
 
 
 def _keyphasor(path, table, channels, meta) -> np.ndarray:
@@ -546,7 +606,7 @@ def _remove_offsets(channels, allow_gaps):
     for c in DISPLACEMENTS:
         v = channels[c]
         offsets[c] = float(np.nanmean(v))
-        channels[c] = v - offsets[c]
+        v -= offsets[c]              # in place: the arrays are the reader's own
         if allow_gaps:
             channels[c] = np.where(np.isfinite(channels[c]), channels[c], 0.0)
     return offsets
@@ -768,24 +828,35 @@ def smooth_count(tk, k, t0, sc, coef, h, t):
 # writing ----------------------------------------------------------------------------
 
 
+#: the gzip level of a .csv.gz: its speed is the writer's (level 6 took twice as long as the
+#: numbers' formatting for a file a fifth smaller)
+GZIP_LEVEL = 2
+#: each column of the format as printf writes it: (decimals, fixed or scientific)
+_TEXT = {"t": (6, "f"), **dict.fromkeys(DISPLACEMENTS, (6, "e")), "speed_rpm": (3, "f"), "slip_hz": (4, "f"),
+         "keyphasor": (0, "d"), **dict.fromkeys(EXTRA_COLUMNS, (6, "e"))}
+
+
 def csv_chunks(res: Result, rows: int = 20000, t0: float | None = None, header: bool = True):
     """The measurement-format CSV of a result (t from ``t0``, default its first sample), in
     chunks of ``rows`` lines, after its header row (``header``); the EXTRA_COLUMNS the
     result has follow the format's own. A file written block by block gives each block
-    the record's t0 and the first the header."""
-    extra = [c for c in EXTRA_COLUMNS if c in res]
+    the record's t0 and the first the header. The numbers are printf's (%.6f for t, %.6e
+    for displacements and currents, %.3f rpm, %.4f Hz, %d), formatted a column at a time."""
+    names = [*COLUMNS, *(c for c in EXTRA_COLUMNS if c in res)]
     if header:
-        yield ",".join([*COLUMNS, *extra]).encode() + b"\n"
+        yield ",".join(names).encode() + b"\n"
     if t0 is None:
         t0 = res.t[0] if len(res.t) else 0.0
-    fmt = "%.6f,%.6e,%.6e,%.6e,%.6e,%.3f,%.4f,%d" + ",%.6e" * len(extra)
     for i in range(0, len(res.t), rows):
         sl = slice(i, i + rows)
-        arr = np.column_stack([res.t[sl] - t0] + [res[c][sl] for c in DISPLACEMENTS]
-                              + [res["speed_rpm"][sl], res["slip_hz"][sl]])
-        kp = res["keyphasor"][sl].astype(int).tolist()
-        more = np.column_stack([res[c][sl] for c in extra]).tolist() if extra else [()] * len(kp)
-        yield "".join(fmt % (*row, k, *e) + "\n" for row, k, e in zip(arr.tolist(), kp, more)).encode()
+        yield number_text.rows([_column_text(c, res.t[sl] - t0 if c == "t" else res[c][sl]) for c in names])
+
+
+def _column_text(name: str, values) -> np.ndarray:
+    decimals, kind = _TEXT[name]
+    if kind == "d":
+        return number_text.integer(values)
+    return (number_text.fixed if kind == "f" else number_text.scientific)(values, decimals)
 
 
 def to_csv_bytes(res: Result) -> bytes:
@@ -793,11 +864,54 @@ def to_csv_bytes(res: Result) -> bytes:
     return b"".join(csv_chunks(res))
 
 
+def record_names(res: Result) -> list[str]:
+    """The columns a result's file has: the format's, then the EXTRA_COLUMNS it has."""
+    return [*COLUMNS, *(c for c in EXTRA_COLUMNS if c in res)]
+
+
+class RecordWriter:
+    """A measurement file's body written to the binary file ``out``, block by block, as its
+    name ``path`` says: Parquet (.parquet), gzip CSV (.gz) or CSV. ``write(res, t0)`` adds a
+    block (t from ``t0``), ``close(sidecar)`` ends the file (a Parquet file's metadata takes
+    the sidecar's facts)."""
+
+    def __init__(self, out, path):
+        self.out, self.is_parquet = out, parquet.SUFFIX == Path(path).suffix
+        self._gz = gzip.GzipFile(filename="", mode="wb", fileobj=out, compresslevel=GZIP_LEVEL, mtime=0) \
+            if Path(path).suffix == ".gz" else None
+        self._blocks, self._started = None, False
+
+    def write(self, res: Result, t0: float) -> None:
+        if self.is_parquet:
+            self._parquet_block(res, t0)
+        else:
+            text = self._gz or self.out
+            for chunk in csv_chunks(res, t0=t0, header=not self._started):
+                text.write(chunk)
+        self._started = True
+
+    def _parquet_block(self, res: Result, t0: float) -> None:
+        names = record_names(res)
+        if self._blocks is None:
+            self._blocks = parquet.ParquetBlocks(self.out, names)
+        self._blocks.write({c: res.t - t0 if c == "t" else res[c] for c in names})
+
+    def close(self, sidecar: dict | None = None) -> None:
+        if self._blocks is not None:
+            self._blocks.close(sidecar)
+        if self._gz is not None:
+            self._gz.close()
+
+
 def write(res: Result, path, sidecar: dict | None = None) -> None:
-    """Write ``res`` as a measurement file (gzip when the name ends in .gz), atomically.
-    ``sidecar``: a description written as JSON beside it (name.json), like the examples'."""
+    """Write ``res`` as a measurement file (Parquet when the name ends in .parquet, gzip when
+    it ends in .gz, else CSV), atomically. ``sidecar``: a description written as JSON beside
+    it (name.json), like the examples' (and, in a Parquet file, as its metadata)."""
     path = Path(path)
-    atomic_write(path, csv_chunks(res), gzip_level=6 if path.suffix == ".gz" else None)
+    with atomic_file(path) as f:
+        writer = RecordWriter(f, path)
+        writer.write(res, res.t[0] if len(res.t) else 0.0)
+        writer.close(sidecar)
     if sidecar is not None:
         write_sidecar(path, sidecar)
 
@@ -810,7 +924,7 @@ def write_sidecar(path, sidecar: dict) -> None:
 def sidecar_path(path) -> Path:
     path = Path(path)
     name = path.name
-    for suf in (".csv.gz", ".csv", ".gz"):
+    for suf in (".csv.gz", ".csv", ".gz", ".parquet"):
         if name.endswith(suf):
             name = name[: -len(suf)]
             break

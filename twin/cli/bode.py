@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.analysis.bode import bode
-from twin.analysis.evaluate import is_steady
 from twin.cli.options import allow_gaps_opt, daq_opts, plugin_opt, read_measurement, read_slow_roll, slow_roll_opt
 from twin.cli.output import Output, add_options, emit, recording, refuse_overwrites
 from twin.core.errors import UsageError
@@ -17,7 +15,7 @@ def add_parser(sub) -> None:
     s = sub.add_parser(NAME, help="keyphasor-referenced 1X against speed, and the critical speeds",
                        description="1X amplitude and phase lag against speed from a ramp or a spin-down "
                                    "(twin spin), and each channel's critical speeds.")
-    s.add_argument("measurement", metavar="MEAS", help="measurement file of a ramp (.csv or .csv.gz)")
+    s.add_argument("measurement", metavar="MEAS", help="measurement file of a ramp (.csv, .csv.gz or .parquet)")
     daq_opts(s)
     s.add_argument("--machine", metavar="FILE",
                    help="machine file (TOML) for the bearing gap and slip table; default: the reference machine")
@@ -30,6 +28,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from twin.analysis.bode import bode
+    from twin.analysis.evaluate import is_steady
+
     refuse_overwrites(args, args.measurement, args.slow_roll)
     if args.revs < 1:
         raise UsageError(f"--revs {args.revs}: must be at least 1")
