@@ -38,3 +38,26 @@ def test_anisotropy_splits_x_and_y(machine):
     modes = LinearModel(m, build_effects(m, ["anisotropy"]), 0.0).rotor_modes()
     # stiffness ~ gain: x softer (1 - delta), y stiffer (1 + delta)
     assert modes[1].freq_hz - modes[0].freq_hz > 2.0
+
+
+def test_a_pull_of_another_field_angle_shares_the_matrices(machine):
+    """Models that differ only in a pull's field angle share their matrices (model_key without
+    inputs, LinearModel.with_inputs), and the steady state of the shared one is that of a
+    model built anew: the angle only turns the lines the pull couples."""
+    from twin.linear.harmonic import SteadyStates
+    from twin.linear.model import model_key
+
+    def effects(angle):
+        return build_effects(machine.with_effects({"ump": {"scale": 1.4, "field_angle": angle}}), ["ump"])
+
+    first, second = effects(0.3), effects(1.1)
+    assert model_key(machine, first, inputs=False) == model_key(machine, second, inputs=False)
+    assert model_key(machine, first) != model_key(machine, second)
+    omegas, slips = np.array([180.0, 220.0, 300.0]), np.array([0.4, 0.6, 0.9])
+    shared = LinearModel(machine, first, 220.0, 0.6)
+    SteadyStates(shared, omegas, slips, np.full(3, -10.0))
+    turned = SteadyStates(shared.with_inputs(second), omegas, slips, np.full(3, -10.0))
+    anew = SteadyStates(LinearModel(machine, second, 220.0, 0.6), omegas, slips, np.full(3, -10.0))
+    assert np.max(np.abs(turned.Y - anew.Y)) <= 1e-12 * np.max(np.abs(anew.Y))
+    assert np.max(np.abs(turned.Y - SteadyStates(shared, omegas, slips, np.full(3, -10.0)).Y)) > 1e-3 * np.max(
+        np.abs(anew.Y))

@@ -126,6 +126,13 @@ def combined(changes: list[Change]) -> Change:
                   max((c.size_m for c in changes), default=0.0))
 
 
+def real_transform(x: np.ndarray) -> np.ndarray:
+    """np.fft.rfft(x), the same values: scipy's transform, 2-3 times as fast at a length with
+    large prime factors (a record of 133333 samples: 16 against 36 ms)."""
+    import scipy.fft
+    return scipy.fft.rfft(x, workers=1)
+
+
 class BaseSpectrum:
     """A base model's side of ``spectral_change``, per channel: its residual's and its own
     transforms and each bin's variance, kept for every candidate fitted on top of it."""
@@ -143,11 +150,11 @@ class BaseSpectrum:
         self.R0, self.V, self.r0_power, self.power = [], [], [], []
         for c in range(measured.shape[0]):
             r0 = analysis.residual(measured[c:c + 1], base[c:c + 1], mask)[0]
-            M0 = np.fft.rfft(analysis.residual(base[c:c + 1], np.zeros((1, n)), mask)[0])
+            M0 = real_transform(analysis.residual(base[c:c + 1], np.zeros((1, n)), mask)[0])
             V = n * sigma2[c] + noise.error.budget(frequencies, np.abs(M0)[None, :])[0] ** 2
             for move in tolerance_moves:
-                V = V + np.abs(np.fft.rfft(analysis.residual(move[c:c + 1], np.zeros((1, n)), mask)[0])) ** 2
-            self.R0.append(np.fft.rfft(r0))
+                V = V + np.abs(real_transform(analysis.residual(move[c:c + 1], np.zeros((1, n)), mask)[0])) ** 2
+            self.R0.append(real_transform(r0))
             self.V.append(np.maximum(V, 1e-300))
             self.r0_power.append(float(np.sum(r0 ** 2)))
             self.power.append(float(np.sum(analysis.residual(measured[c:c + 1], np.zeros((1, n)), mask) ** 2)))
@@ -158,7 +165,7 @@ class BaseSpectrum:
         statistic = drop = changed = 0.0
         for c in range(self.measured.shape[0]):
             r1 = analysis.residual(self.measured[c:c + 1], fit[c:c + 1], self.mask)[0]
-            R1 = np.fft.rfft(r1)
+            R1 = real_transform(r1)
             statistic += float(np.sum(self.weights * (np.abs(self.R0[c]) ** 2 - np.abs(R1) ** 2) / self.V[c]))
             drop += self.r0_power[c] - float(np.sum(r1 ** 2))
             changed += float(np.sum((analysis.residual(self.base[c:c + 1], fit[c:c + 1], self.mask)[0]) ** 2))

@@ -179,8 +179,9 @@ class SteadyStates:
         """(states per unit force (F_x, F_y) at each pull's station (S, nodes, 16, 2 pulls),
         the pull stations' output rows (2 pulls, 16), P_up (S, 2 pulls, 2 pulls), and for
         each chain of lines of one order k (``chains``: the turning part couples (k, m) to
-        (k, m +- 1) only) the inverse of its system I - H P), kept with the model's matrices:
-        a model that differs only in its inputs (a balance state, a runout) reuses them.
+        (k, m +- 1) only) the inverse of its system I - H P), kept with the model's matrices
+        and the pulls' field angles: a model that differs only in its inputs (a balance
+        state, a runout) reuses them, one that differs in a field angle the receptance.
 
         Turning part: F = P_up d e^{2 j Omega t} + P_down d e^{-2 j Omega t} on the
         displacements d at the pull stations, so line (k, m) feels d of (k, m - 1) through
@@ -189,30 +190,50 @@ class SteadyStates:
         model = self.model
 
         def compute():
-            S, N = self.nu.shape
-            pulls, strengths = model.pulls, model.pull_strengths(self.slip_hz)
-            B_pulls = np.hstack([model.B_force(t.z) for t in pulls])
-            X_force = np.linalg.solve(self.loop, np.broadcast_to(B_pulls, (S, N) + B_pulls.shape))
-            C_pulls = np.vstack([model.C_station(t.z) for t in pulls])
-            npf = C_pulls.shape[0]                   # pull force components: (F_x, F_y) per pull
-            P_up = np.zeros((S, npf, npf), complex)
-            for i, t in enumerate(pulls):
-                c0 = strengths[:, i] / 2 * np.exp(2j * (t.field_angle + self.theta0))   # F = c0 conj(d) e^{2 j Omega t}
-                P_up[:, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = (c0 / 2)[:, None, None] * np.array([[1, -1j], [-1j, -1]])
-            H = C_pulls @ X_force                    # (S, nodes, 2 pulls, 2 pulls)
-            inverses = []
-            for chain in self.chains():
-                n = len(chain)
-                system = np.zeros((S, n, npf, n, npf), complex)
-                system[:, np.arange(n), :, np.arange(n), :] = np.eye(npf)
-                Hc = H[:, chain]
-                lower, upper = np.arange(n - 1), np.arange(1, n)
-                system[:, upper, :, lower, :] -= np.swapaxes(Hc[:, 1:] @ P_up[:, None], 0, 1)   # d of m - 1
-                system[:, lower, :, upper, :] -= np.swapaxes(Hc[:, :-1] @ np.conj(P_up)[:, None], 0, 1)
-                inverses.append(np.linalg.inv(system.reshape(S, n * npf, n * npf)))
-            return (X_force, C_pulls, P_up, *inverses)
+            X_force, C_pulls, H = self._pull_receptance()
+            P_up = self._turning_pull_matrix()
+            return (X_force, C_pulls, P_up, *[self._chain_inverse(H[:, chain], P_up) for chain in self.chains()])
 
-        return model.kept(("pull response", self.nu.tobytes(), self.slip_hz.tobytes(), self.theta0), compute)
+        angles = tuple(t.field_angle for t in model.pulls)
+        return model.kept(("pull response", self.nu.tobytes(), self.slip_hz.tobytes(), self.theta0, angles), compute)
+
+    def _pull_receptance(self):
+        """(states per unit force at the pull stations (S, nodes, 16, 2 pulls), the stations'
+        output rows (2 pulls, 16), the receptance H there (S, nodes, 2 pulls, 2 pulls)), kept
+        with the model's matrices (the pulls' field angles do not enter them)."""
+        model = self.model
+
+        def compute():
+            S, N = self.nu.shape
+            B_pulls = np.hstack([model.B_force(t.z) for t in model.pulls])
+            X_force = np.linalg.solve(self.loop, np.broadcast_to(B_pulls, (S, N) + B_pulls.shape))
+            C_pulls = np.vstack([model.C_station(t.z) for t in model.pulls])
+            return X_force, C_pulls, C_pulls @ X_force
+
+        return model.kept(("pull receptance", self.nu.tobytes(), self.slip_hz.tobytes()), compute)
+
+    def _turning_pull_matrix(self) -> np.ndarray:
+        """P_up (S, 2 pulls, 2 pulls): the turning part's force F = c0 conj(d) e^{2 j Omega t},
+        c0 = k_c / 2 e^{2 j (field angle + theta0)}, on (F_x, F_y) per unit (X, Y)."""
+        pulls, strengths = self.model.pulls, self.model.pull_strengths(self.slip_hz)
+        P_up = np.zeros((len(self.omega), 2 * len(pulls), 2 * len(pulls)), complex)
+        for i, t in enumerate(pulls):
+            c0 = strengths[:, i] / 2 * np.exp(2j * (t.field_angle + self.theta0))
+            P_up[:, 2 * i:2 * i + 2, 2 * i:2 * i + 2] = (c0 / 2)[:, None, None] * np.array([[1, -1j], [-1j, -1]])
+        return P_up
+
+    @staticmethod
+    def _chain_inverse(Hc: np.ndarray, P_up: np.ndarray) -> np.ndarray:
+        """The inverse of the system I - H P of one chain of lines (S, n npf, n npf), Hc its
+        lines' receptances (S, n, npf, npf): line m feels m - 1 through P_up, m + 1 through
+        conj(P_up)."""
+        S, n, npf = Hc.shape[0], Hc.shape[1], P_up.shape[-1]
+        system = np.zeros((S, n, npf, n, npf), complex)
+        system[:, np.arange(n), :, np.arange(n), :] = np.eye(npf)
+        lower, upper = np.arange(n - 1), np.arange(1, n)
+        system[:, upper, :, lower, :] -= np.swapaxes(Hc[:, 1:] @ P_up[:, None], 0, 1)   # d of m - 1
+        system[:, lower, :, upper, :] -= np.swapaxes(Hc[:, :-1] @ np.conj(P_up)[:, None], 0, 1)
+        return np.linalg.inv(system.reshape(S, n * npf, n * npf))
 
     def chains(self) -> list[np.ndarray]:
         """The lines of each order k, by m ascending (the nodes list them so: k, then m)."""

@@ -87,12 +87,20 @@ def cplx_matrix(a: complex) -> np.ndarray:
     return np.array([[a.real, -a.imag], [a.imag, a.real]])
 
 
+def as_in_matrices(term):
+    """A declared term as the model's matrices hold it: a TurningPull without its field angle
+    (only the steady state's coupling of the lines reads it, twin.linear.harmonic)."""
+    return replace(term, field_angle=0.0) if isinstance(term, TurningPull) else term
+
+
 def model_key(machine, effects: dict, inputs: bool = True) -> tuple | None:
     """What a linear model of these effects is built from: the rotor and the geometry, and
     every declared term (with ``inputs`` False, all but the INPUT_TERMS, which only drive
     it: the key of its matrices, equal for models that differ only in their inputs,
-    ``with_inputs``). None when a term cannot be compared (it then has no key)."""
-    terms = tuple(t for e in effects.values() for t in e.linear_part() if inputs or not isinstance(t, INPUT_TERMS))
+    ``with_inputs``; a TurningPull's field angle, which only turns the lines it couples, is
+    left out of it too). None when a term cannot be compared (it then has no key)."""
+    terms = tuple(t if inputs else as_in_matrices(t) for e in effects.values() for t in e.linear_part()
+                  if inputs or not isinstance(t, INPUT_TERMS))
     frame = tuple(sorted((section, k, repr(v)) for section in ("rotor", "geometry")
                          for k, v in machine[section].items()))
     try:
@@ -147,13 +155,15 @@ class LinearModel:
         return [t for t in self.terms if isinstance(t, kind)]
 
     def with_inputs(self, effects: dict) -> "LinearModel":
-        """This model driven by the inputs of ``effects`` (their INPUT_TERMS), its matrices
-        kept: for effects that differ from this model's in their inputs only (a balance
-        state, a runout), at no cost of a rebuild."""
+        """This model driven by the inputs of ``effects`` (their INPUT_TERMS) and with their
+        pulls' field angles, its matrices kept: for effects that differ from this model's in
+        these only (a balance state, a runout, a pull's angle), at no cost of a rebuild."""
         out = copy.copy(self)
         out.effects = effects
-        out.terms = ([t for t in self.terms if not isinstance(t, INPUT_TERMS)]
-                     + [t for e in effects.values() for t in e.linear_part() if isinstance(t, INPUT_TERMS)])
+        taken = (*INPUT_TERMS, TurningPull)
+        out.terms = ([t for t in self.terms if not isinstance(t, taken)]
+                     + [t for e in effects.values() for t in e.linear_part() if isinstance(t, taken)])
+        out.pulls = [out._with_factors(t) for t in out.declared(TurningPull)]
         return out
 
     def _with_factors(self, pull: TurningPull, slip_hz: float | None = None) -> TurningPull:

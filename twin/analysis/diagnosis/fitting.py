@@ -151,7 +151,17 @@ def fit_candidate(problem: Problem, effect: str | None, fixed: dict[str, dict], 
     The parameters of the effects already in the model (and of ``fixed``) are fitted
     with it, from their present values, so that an effect fitted earlier without this
     one can settle; those in ``frozen`` ((effect, parameter) pairs) stay at ``fixed``'s
-    values. ``effect=None`` refits the model as it is (the fair baseline)."""
+    values. ``effect=None`` refits the model as it is (the fair baseline). A fit asked
+    for again (the same effect, fixed values and frozen ones, at the same noise: a
+    verdict's rival refitted on top of nothing, as in the first round) is the kept one."""
+    key = (effect, repr(fixed), tuple(sorted(frozen)), problem.noise.noise_var)
+    if key not in problem.fits:
+        problem.fits[key] = fitted_anew(problem, effect, fixed, frozen)
+    return problem.fits[key]
+
+
+def fitted_anew(problem: Problem, effect: str | None, fixed: dict[str, dict], frozen=frozenset()) -> Fit:
+    """``fit_candidate``'s fit, made."""
     own = [v for v in fit_variables(effect) if v not in frozen] if effect is not None else []
     refit = [v for e in [*problem.base, *fixed] for v in fit_variables(e) if v not in own and v not in frozen]
     variables = list(dict.fromkeys([*refit, *own]))

@@ -154,6 +154,13 @@ class ModelSpace:
     def names_with(self, extra) -> list[str]:
         return list(dict.fromkeys([*self.base, *extra]))
 
+    @property
+    def fits(self) -> dict:
+        """The fits made of these models, by what each was fitted from (fitting.fit_candidate)."""
+        if "_fits" not in self.__dict__:
+            self._fits = {}
+        return self._fits
+
     def sse(self, extra: dict[str, dict], names=None) -> float:
         names = names or self.names_with(extra)
         return float(np.sum(self.evaluator(names).sse(self.machine_with(extra), names)))
