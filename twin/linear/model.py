@@ -87,12 +87,20 @@ def cplx_matrix(a: complex) -> np.ndarray:
     return np.array([[a.real, -a.imag], [a.imag, a.real]])
 
 
+def as_in_matrices(term):
+    """A declared term as the model's matrices hold it: a TurningPull without its field angle
+    (only the steady state's coupling of the lines reads it, twin.linear.harmonic)."""
+    return replace(term, field_angle=0.0) if isinstance(term, TurningPull) else term
+
+
 def model_key(machine, effects: dict, inputs: bool = True) -> tuple | None:
     """What a linear model of these effects is built from: the rotor and the geometry, and
     every declared term (with ``inputs`` False, all but the INPUT_TERMS, which only drive
     it: the key of its matrices, equal for models that differ only in their inputs,
-    ``with_inputs``). None when a term cannot be compared (it then has no key)."""
-    terms = tuple(t for e in effects.values() for t in e.linear_part() if inputs or not isinstance(t, INPUT_TERMS))
+    ``with_inputs``; a TurningPull's field angle, which only turns the lines it couples, is
+    left out of it too). None when a term cannot be compared (it then has no key)."""
+    terms = tuple(t if inputs else as_in_matrices(t) for e in effects.values() for t in e.linear_part()
+                  if inputs or not isinstance(t, INPUT_TERMS))
     frame = tuple(sorted((section, k, repr(v)) for section in ("rotor", "geometry")
                          for k, v in machine[section].items()))
     try:
@@ -147,13 +155,15 @@ class LinearModel:
         return [t for t in self.terms if isinstance(t, kind)]
 
     def with_inputs(self, effects: dict) -> "LinearModel":
-        """This model driven by the inputs of ``effects`` (their INPUT_TERMS), its matrices
-        kept: for effects that differ from this model's in their inputs only (a balance
-        state, a runout), at no cost of a rebuild."""
+        """This model driven by the inputs of ``effects`` (their INPUT_TERMS) and with their
+        pulls' field angles, its matrices kept: for effects that differ from this model's in
+        these only (a balance state, a runout, a pull's angle), at no cost of a rebuild."""
         out = copy.copy(self)
         out.effects = effects
-        out.terms = ([t for t in self.terms if not isinstance(t, INPUT_TERMS)]
-                     + [t for e in effects.values() for t in e.linear_part() if isinstance(t, INPUT_TERMS)])
+        taken = (*INPUT_TERMS, TurningPull)
+        out.terms = ([t for t in self.terms if not isinstance(t, taken)]
+                     + [t for e in effects.values() for t in e.linear_part() if isinstance(t, taken)])
+        out.pulls = [out._with_factors(t) for t in out.declared(TurningPull)]
         return out
 
     def _with_factors(self, pull: TurningPull, slip_hz: float | None = None) -> TurningPull:
@@ -262,11 +272,20 @@ class LinearModel:
         return self.loop_matrices(nu[None], np.zeros((1, NS, NS)))[0]
 
     # the same model at other speeds ---------------------------------------------------
-    def pulls_at(self, slip_hz: float) -> list[TurningPull]:
-        """The turning pulls with their k_c at another slip (the PullFactors' of it)."""
-        if slip_hz == self.slip_hz:
-            return self.pulls
-        return [self._with_factors(t, slip_hz) for t in self.declared(TurningPull)]
+    def pull_strengths(self, slips) -> np.ndarray:
+        """The turning pulls' k_c at each slip (S, pulls), N/m: times the PullFactors at that slip."""
+        declared = self.declared(TurningPull)
+        factors = self.declared(PullFactor)
+        out = np.empty((len(slips), len(declared)), complex)
+        for i, slip in enumerate(np.asarray(slips, float)):
+            if slip == self.slip_hz:
+                out[i] = [t.k_c for t in self.pulls]
+                continue
+            scale = 1.0
+            for f in factors:
+                scale = scale * f.of_slip(slip)
+            out[i] = [t.k_c * scale for t in declared]
+        return out
 
     def speed_changes(self, omegas, slips) -> np.ndarray:
         """(S, 16, 16): A at each (omega rad/s, slip Hz) less this model's A. Two terms of
@@ -277,14 +296,13 @@ class LinearModel:
         G_rate = np.zeros((NQ, NQ))                      # d G / d omega
         G_rate[2, 3], G_rate[3, 2] = self.J_p, -self.J_p
         out[:, 4:8, 4:8] = -(omegas - self.omega)[:, None, None] * (self._Minv @ G_rate)[None]
-        for i, slip in enumerate(slips):
-            if slip == self.slip_hz or not self.pulls:
-                continue
-            dK = np.zeros((NQ, NQ))
-            for new, old in zip(self.pulls_at(slip), self.pulls):
-                T = station_rows(new.z)
-                dK += T.T @ cplx_matrix((new.k_c - old.k_c) / 2) @ T
-            out[i, 4:8, 0:4] += self._Minv @ dK
+        if not self.pulls or np.all(slips == self.slip_hz):
+            return out
+        change = (self.pull_strengths(slips) - np.array([t.k_c for t in self.pulls])[None]) / 2     # (S, pulls)
+        for j, pull in enumerate(self.pulls):        # K += T^T cplx_matrix(change) T, cplx_matrix linear in it
+            T = station_rows(pull.z)
+            along, across = (self._Minv @ T.T @ cplx_matrix(unit) @ T for unit in (1.0, 1j))
+            out[:, 4:8, 0:4] += change[:, j].real[:, None, None] * along + change[:, j].imag[:, None, None] * across
         return out
 
     def loop_matrices(self, nu, changes: np.ndarray) -> np.ndarray:
