@@ -372,3 +372,69 @@ def test_injection_mistakes_are_refused_in_one_line(tmp_path, capsys):
     assert "needs 8 segments" in capsys.readouterr().err
     assert main(["ringing", str(record)]) == 2
     assert "twin identify reads it" in capsys.readouterr().err
+
+
+def synthetic_record(kind: str, rng, noise_m=2e-7):
+    """A record of a known response, x1 = G u with G(f) = 1e-4 m/V / (1 + j f / 100 Hz), the
+    other probes noise alone, white probe noise of ``noise_m``: (the Result, G)."""
+    fs, K_t = 4000.0, Machine.load()["controller"]["sensor_gain"]
+    if kind == "stepped":
+        signal = injection.plan([injection.InjectionRequest.parse("b1x:stepped:0.2")], fs=fs, duration=12.0,
+                                band_hz=(20.0, 400.0), points=12).injections[0]
+        duration = 12.0
+    else:
+        signal = injection.plan([injection.InjectionRequest.parse("b1x:multisine:0.2")], fs=fs, duration=4.0,
+                                band_hz=(5.0, 1000.0), points=150).injections[0]
+        duration = 3 * signal.period_s if kind == "periodic" else 40 * signal.period_s
+    t = np.arange(int(round(duration * fs))) / fs
+    gain = lambda f: 1e-4 / (1 + 1j * np.asarray(f) / 100.0)
+    if kind == "welch":        # Welch's case: a broadband random signal, G applied to its whole transform
+        f = np.fft.rfftfreq(len(t), 1 / fs)
+        U = np.fft.rfft(rng.normal(0, 0.2, len(t))) * ((f >= 20.0) & (f <= 400.0))      # 20-400 Hz
+        u, x1 = np.fft.irfft(U, len(t)), np.fft.irfft(gain(f) * U, len(t))
+        channels = {"x1": x1 + rng.normal(0, noise_m, len(t)), "inj_b1x_v": u}
+        channels.update({c: rng.normal(0, noise_m, len(t)) for c in ("y1", "x2", "y2")})
+        return Result(t, {**channels, "speed_rpm": np.zeros(len(t))}, {}), lambda f: K_t * gain(f)
+    x1 = np.zeros(len(t))
+    on, off = signal.windows()
+    for f, a, phi, t0, t1, fade in zip(signal.lines_hz, signal.line_amplitudes, signal.line_phases, on, off,
+                                       signal.fade_times()):
+        g = gain(f)
+        live = (t >= t0) & (t < t1)
+        env = np.array([injection.envelope(tt, t0, t1, fade) for tt in t[live]]) if fade else 1.0
+        x1[live] += env * a * np.abs(g) * np.cos(2 * np.pi * f * t[live] + phi + np.angle(g))
+    noise = lambda: rng.normal(0, noise_m, len(t))
+    channels = {"x1": x1 + noise(), "y1": noise(), "x2": noise(), "y2": noise(), "speed_rpm": np.zeros(len(t)),
+                "inj_b1x_v": signal.values(t)}
+    facts = {"injection": {"signals": [signal.to_dict()]}} if kind != "welch" else {}
+    return Result(t, channels, facts), lambda f: K_t * gain(f)
+
+
+@pytest.mark.parametrize("kind", ["periodic", "stepped", "welch"])
+def test_the_bands_cover_95_percent_and_chi2_has_its_mean(kind):
+    """Against a known response, over many lines and seeds: 95% of the lines within their
+    band (within 2 points), each line's 2 |e|^2 / sigma^2 of mean 2 (within 10%), and a
+    right model's chi2 within the limit the tests use (a false claim at most in 1 of 20).
+    The stepped sine's four blocks a step overstate its error (coverage 97%, the terms'
+    mean 1.2): held to be conservative, not exact."""
+    from twin.analysis.quantiles import matched_chi2_isf
+    inside, terms, over = [], [], 0
+    seeds = range(20)
+    level = 1e-3 if kind == "welch" else 0.05   # Welch's H1 keeps a bias of ~3% of the noise's power: 0.6 spreads
+                                                # of the sum of its 390 bins, nothing at the tests' 1e-6
+    for seed in seeds:
+        record, G = synthetic_record(kind, np.random.default_rng(seed))
+        m = responses(record, Machine.load()["controller"]["sensor_gain"])[0]
+        e = np.abs(m.probes[:, 0] - G(m.f_hz))
+        sigma = np.hypot(m.probes_se[:, 0] * math.sqrt(m.se_inflation), 0.0)
+        inside.append(e <= m.band_factor * sigma)
+        term = 2 * e ** 2 / sigma ** 2
+        terms.append(term)
+        over += term.sum() > matched_chi2_isf(level, 2 * len(term), len(term) * m.line_variance)
+    coverage, mean = np.mean(np.concatenate(inside)), np.mean(np.concatenate(terms))
+    if kind == "stepped":
+        assert coverage >= 0.95 and mean <= 2.0
+    else:
+        assert coverage == pytest.approx(0.95, abs=0.02)
+        assert mean == pytest.approx(2.0, rel=0.10)
+    assert over <= 3          # 1 in 20 expected at the 5% limit (periodic, stepped)

@@ -29,3 +29,12 @@ def chi2_sf(x, dof):
     """P(chi-square(dof) > x): the regularised upper incomplete gamma function Q(dof/2, x/2)."""
     from scipy.special import gammaincc
     return gammaincc(0.5 * dof, 0.5 * x)
+
+
+def matched_chi2_isf(p, mean, variance):
+    """x with P(S > x) ~ p for a sum S of independent terms of the given total mean and
+    variance, S taken as a scaled chi-square a chi-square(k) of the same two moments
+    (Satterthwaite's approximation: a = variance / (2 mean), k = 2 mean^2 / variance);
+    chi-square's own quantile when variance = 2 mean."""
+    scale, dof = variance / (2 * mean), 2 * mean * mean / variance
+    return scale * chi2_isf(p, dof)

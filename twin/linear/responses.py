@@ -12,7 +12,8 @@ which come, per unit of the signal:
 - the controller's inputs e_r = y_r + v delta_rb, V: column b of the output sensitivity
   S = e / v (``twin.linear.stability.sensitivity_matrix``), and T = 1 - S on its diagonal.
 
-The plant seen from the coil current to the probe is y_b / i_b (V/A) of either signal.
+The plant as the loop sees it is y_b / i_b (V/A) of either signal: axis b's probe over its coil
+current with the other loops closed (with the planes coupled, not the open-loop G_bb).
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ class ModelResponses:
 
     @property
     def plant(self) -> np.ndarray:
-        """The plant from axis b's coil current to its probe, y_b / i_b, V/A."""
+        """The plant as the loop sees it, y_b / i_b V/A (the other loops closed)."""
         return self.probes_v[:, self.axis] / self.currents_a[:, self.axis]
 
 

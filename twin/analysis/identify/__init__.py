@@ -45,8 +45,8 @@ def identify(records, machine, names, fit: bool = False, progress=None, period_s
     measured = [r for record in records for r in responses(record, machine["controller"]["sensor_gain"], period_s)]
     notes = []
     if any(m.currents is None for m in measured):
-        notes.append("a record without the coil currents (i_b1x ... i_b2y): no plant, and the update sees "
-                     "the loop only through the probes")
+        notes.append("a record without four usable coil currents (i_b1x ... i_b2y: absent, or with gaps): no "
+                     "plant, and the update sees the loop only through the probes")
     result = Identification([str(r.meta.get("source", "")) for r in records], machine.source,
                             [*ALWAYS_ON, *names], compared(measured, machine, names), notes=notes,
                             matrix=matrix_held(measured, machine, names))

@@ -29,8 +29,17 @@ se^2 + (MODEL_RELATIVE_ERROR max|H|)^2, the max over the lines and the channels 
 (the probes', the currents'): the model's own floor, twin's linear loop against its MuJoCo
 runs (their integration error is about 1.6e-4 of S at 16 steps a period of the top line,
 where the probes' response is small), so that a noiseless simulated record is not held
-tighter than the twin computes. The 95% band of H is a disc of radius BAND_FACTOR sigma
-about it (a circular Gaussian error: |error|^2 / sigma^2 is chi-square of 2 degrees over 2).
+tighter than the twin computes.
+
+Each estimator's se comes from the scatter of its own averages, of ``noise_dof`` degrees
+of freedom nu: 2 (P - 1) (2 NEIGHBOURS + 1) for periodic averaging, 2 (SUB_BLOCKS - 1)
+for a stepped sine, 2 d / (1 + 2 rho^2) for Welch's d half-overlapping segments. With an error e circular Gaussian,
+|e|^2 / se^2 is then F(2, nu) rather than chi-square(2) / 2: sigma takes se^2 nu / (nu - 2),
+so that each line's 2 |e|^2 / sigma^2 has chi-square(2)'s mean 2, and its variance is
+4 nu / (nu - 4) (``line_variance``, 4 for a known se); the tests' limits match both
+moments (twin.analysis.quantiles.matched_chi2_isf). The 95% band of H is a disc about it of
+radius ``band_factor`` sigma, sqrt(F_0.95(2, nu) (nu - 2) / nu): sqrt(ln 20) = 1.73 for
+a known se.
 """
 from __future__ import annotations
 
@@ -39,12 +48,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.analysis.quantiles import f_isf
 from twin.analysis.records import frequencies
 from twin.analysis.rotation_lines import line_frequencies, slip_angle, without_lines
 from twin.core.errors import MeasurementError
 from twin.core.result import BEARING_AXES, CURRENTS, DISPLACEMENTS, INJECTIONS
 
-BAND_FACTOR = math.sqrt(-2 * math.log(0.05))  # 2.45: the 95% radius of a circular Gaussian error, in se
+BAND_LEVEL = 0.95         # the confidence of a line's band
 STEP_KEPT = 0.6          # the share of a step's dwell read (the rest lets the step's transient die)
 SUB_BLOCKS = 4           # blocks a step's read part is cut into, for its scatter
 WELCH_SEGMENT_S = 1.0    # s, Welch's segment when the period is not known
@@ -55,6 +65,7 @@ REPEAT_TOLERANCE = 1e-2    # RMS change of a periodic signal from period to peri
 MODEL_RELATIVE_ERROR = 1e-4  # the model's own floor, of the largest response of a kind (the module's docstring)
 NEIGHBOURS = 4           # bins either side of a line (carrying none) whose scatter joins the line's own
 ROTATION_GUARD = 2       # resolutions about a rotation line (k f + m f_slip) within which a line is left out
+AT_REST_HZ = 0.5         # a shaft below this is at rest: no rotation lines (a tachometer's noise about 0)
 
 
 @dataclass(frozen=True)
@@ -75,6 +86,25 @@ class AxisResponses:
     rpm: float
     near_rotation: int = 0      # the signal's lines left out: within ROTATION_GUARD resolutions of a rotation line
     unread_steps_hz: tuple = ()  # a stepped sine's steps too short to read (Hz)
+    noise_dof: float = math.inf  # degrees of freedom of the standard errors (the module's docstring)
+
+    @property
+    def se_inflation(self) -> float:
+        """nu / (nu - 2): an estimated se^2's factor to the mean of the true error's."""
+        return self.noise_dof / (self.noise_dof - 2) if math.isfinite(self.noise_dof) else 1.0
+
+    @property
+    def band_factor(self) -> float:
+        """The 95% band's radius over sigma: sqrt(F_0.95(2, nu) / inflation)."""
+        if not math.isfinite(self.noise_dof):
+            return math.sqrt(-math.log(1 - BAND_LEVEL))
+        return math.sqrt(float(f_isf(1 - BAND_LEVEL, 2, self.noise_dof)) / self.se_inflation)
+
+    @property
+    def line_variance(self) -> float:
+        """The variance of one line's 2 |e|^2 / sigma^2 for a right model: 4 nu / (nu - 4)."""
+        nu = self.noise_dof
+        return 4 * nu / (nu - 4) if math.isfinite(nu) else 4.0
 
     @property
     def axis_name(self) -> str:
@@ -89,14 +119,15 @@ class AxisResponses:
     def probes_sigma(self) -> np.ndarray:
         """The probes' uncertainty a comparison holds them to: the standard error and the model's
         own floor, MODEL_RELATIVE_ERROR of the largest probe response over the lines, in quadrature."""
-        return np.hypot(self.probes_se, MODEL_RELATIVE_ERROR * np.abs(self.probes).max())
+        return np.hypot(self.probes_se * math.sqrt(self.se_inflation), MODEL_RELATIVE_ERROR * np.abs(self.probes).max())
 
     @property
     def currents_sigma(self) -> np.ndarray | None:
         """The currents' uncertainty, as ``probes_sigma`` (the floor of the largest current response)."""
         if self.currents is None:
             return None
-        return np.hypot(self.currents_se, MODEL_RELATIVE_ERROR * np.abs(self.currents).max())
+        return np.hypot(self.currents_se * math.sqrt(self.se_inflation),
+                        MODEL_RELATIVE_ERROR * np.abs(self.currents).max())
 
     @property
     def sensitivity_sigma(self) -> np.ndarray | None:
@@ -104,15 +135,17 @@ class AxisResponses:
 
     @property
     def plant(self) -> np.ndarray | None:
-        """The plant from axis b's coil current to its probe, y_b / i_b V/A (None without currents)."""
-        if self.currents is None:
+        """The plant as the record sees it, y_b / i_b V/A: axis b's probe over its coil current,
+        the other three loops closed (their currents answer too, so with the planes coupled by
+        the rotor it is not the open-loop G_bb; None without currents)."""
+        if self.currents is None or not np.any(self.currents[:, self.axis]):   # a dead coil channel: no plant
             return None
         return self.probes[:, self.axis] / self.currents[:, self.axis]
 
     @property
     def plant_sigma(self) -> np.ndarray | None:
         """First-order uncertainty of the plant (the ratio's two combined)."""
-        if self.currents is None:
+        if self.plant is None:
             return None
         y, i = self.probes[:, self.axis], self.currents[:, self.axis]
         return np.abs(y / i) * np.hypot(self.probes_sigma[:, self.axis] / np.abs(y),
@@ -165,12 +198,12 @@ def responses(record, sensor_gain: float, period_s: float | None = None) -> list
                                f"inj_<axis>_a, docs/measurement-format.md): not an injection record")
     fs = 1.0 / float(np.median(np.diff(record.t)))
     outputs = [sensor_gain * record[d] for d in DISPLACEMENTS]
-    if all(c in record for c in CURRENTS):
+    if usable_currents(record):
         outputs += [record[c] for c in CURRENTS]
     outputs = np.array(outputs)
     rpm = float(np.median(record["speed_rpm"]))
     plans = {c: _facts(record, c, fs, period_s) for c in columns}
-    at_speed = rpm > 0 and "theta" in record       # a record as measurement.read gives it
+    at_speed = rpm / 60 > AT_REST_HZ and "theta" in record       # a record as measurement.read gives it
     rotation = _rotation_lines(record, plans, fs) if at_speed else []
     shaft_hz, slip_hz = frequencies(record) if at_speed else (0.0, 0.0)
     if rotation:
@@ -181,11 +214,11 @@ def responses(record, sensor_gain: float, period_s: float | None = None) -> list
         facts = plans[column]
         unread = []
         if facts and facts.get("kind") == "stepped":
-            f, H, se, n, method, unread = _stepped(record.t, record[column], outputs, facts)
+            f, H, se, n, method, unread, nu = _stepped(record.t, record[column], outputs, facts)
         elif facts and facts.get("period_s", 0) > 0:
-            f, H, se, n, method = _periodic(record[column], outputs, fs, facts["period_s"], facts["lines_hz"])
+            f, H, se, n, method, nu = _periodic(record[column], outputs, fs, facts["period_s"], facts["lines_hz"])
         else:
-            f, H, se, n, method = _welch(record[column], outputs, fs)
+            f, H, se, n, method, nu = _welch(record[column], outputs, fs)
         clear = _clear_of(f, rotation, shaft_hz, slip_hz, _resolution_hz(method, facts, fs, f))
         if not clear.any():
             raise MeasurementError(f"{column}: every line of the signal sits beside a line of the rotation "
@@ -194,8 +227,14 @@ def responses(record, sensor_gain: float, period_s: float | None = None) -> list
         has_currents = len(outputs) == 8
         out.append(AxisResponses(str(record.meta.get("source", "")), axis, at, f, H[:, :4], se[:, :4],
                                  H[:, 4:] if has_currents else None, se[:, 4:] if has_currents else None,
-                                 n, method, rpm, int((~clear).sum()), tuple(unread)))
+                                 n, method, rpm, int((~clear).sum()), tuple(unread), float(nu)))
     return out
+
+
+def usable_currents(record) -> bool:
+    """Whether the record has all four coil currents, each finite throughout (a gap would
+    make every response NaN; the reader lets the currents have gaps)."""
+    return all(c in record and np.all(np.isfinite(record[c])) for c in CURRENTS)
 
 
 def _facts(record, column: str, fs: float, period_s: float | None) -> dict | None:
@@ -272,7 +311,7 @@ def _periodic(u, outputs, fs, period_s, lines_hz):
     scatter = np.sum(np.abs(Y_all - Y_all.mean(axis=1, keepdims=True)) ** 2, axis=1) / (P - 1)  # (c, bins)
     noise = np.array([scatter[:, group].mean(axis=1) for group in pooled])                    # (n, c)
     se = np.sqrt(noise / (P * np.abs(U)[:, None] ** 2))
-    return bins / period_s, H, se, P, "periodic"
+    return bins / period_s, H, se, P, "periodic", 2 * (P - 1) * (2 * NEIGHBOURS + 1)
 
 
 def _pooled_bins(lines: np.ndarray, n_bins: int) -> list[np.ndarray]:
@@ -314,7 +353,7 @@ def _stepped(t, u, outputs, facts):
     if not f_out:
         raise MeasurementError("no step of the stepped sine holds whole cycles enough to read: a longer record "
                                "(--duration) or fewer steps (--inject-points)")
-    return np.array(f_out), np.array(H_out), np.array(se_out), SUB_BLOCKS, "stepped", unread
+    return np.array(f_out), np.array(H_out), np.array(se_out), SUB_BLOCKS, "stepped", unread, 2 * (SUB_BLOCKS - 1)
 
 
 def _welch_length(fs: float, samples: float) -> int:
@@ -342,5 +381,14 @@ def _welch(u, outputs, fs):
     H = (Suy / Suu[keep]).T
     coherence = np.clip(np.abs(Suy) ** 2 / (Suu[keep] * Syy + 1e-300), 1e-12, 1.0).T
     d = len(starts)
-    se = np.abs(H) * np.sqrt((1 - coherence) / (d * coherence))
-    return keep * fs / n, H, se, d, "welch"
+    effective = d / welch_overlap_factor(window)
+    se = np.abs(H) * np.sqrt((1 - coherence) / (effective * coherence))
+    return keep * fs / n, H, se, d, "welch", 2 * effective
+
+
+def welch_overlap_factor(window: np.ndarray) -> float:
+    """1 + 2 rho^2, rho the correlation of half-overlapping segments under ``window`` (1/6 for
+    Hann's): the variance of a mean of d such segments is this over d (Welch 1967)."""
+    half = len(window) // 2
+    rho = float(np.sum(window[:half] * window[half:2 * half]) / np.sum(window * window))
+    return 1 + 2 * rho * rho

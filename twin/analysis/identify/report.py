@@ -5,7 +5,7 @@ Per injected axis: the measured sensitivity S_bb (a signal at the sensor), its p
 lines' largest, refined by a parabola in log frequency through it and its neighbours) and
 ISO 14839-3 zone; the model's S at the same lines, its own peak and zone (refined on the
 model, twin.linear.stability.axis_margins); the error |S - S_model| against frequency and the
-lines where it leaves the measurement's 95% band (BAND_FACTOR standard errors); the plant
+lines where it leaves the measurement's 95% band (AxisResponses.band_factor sigma); the plant
 y_b/i_b likewise, where the record has the coil currents. The complementary sensitivity
 T = 1 - S and each axis' column of the 4x4 output sensitivity go to the JSON; when every
 axis is injected at its sensor on one grid, the matrix itself (twin.analysis.identify.matrix).
@@ -19,8 +19,8 @@ import numpy as np
 
 from twin.analysis.diagnosis.judging import P_FALSE
 from twin.analysis.identify.matrix import SensitivityMatrix, peak_on_lines
-from twin.analysis.identify.measured import BAND_FACTOR, AxisResponses
-from twin.analysis.quantiles import chi2_isf
+from twin.analysis.identify.measured import AxisResponses
+from twin.analysis.quantiles import matched_chi2_isf
 from twin.core.result import CURRENTS, DISPLACEMENTS
 from twin.linear.responses import ModelResponses
 from twin.linear.stability import axis_margins, sensitivities, zone
@@ -69,6 +69,8 @@ class Held:
     model: np.ndarray
     sigma: np.ndarray          # the measurement's standard error with the model's floor
     unit: str = ""             # of the function's values ("" for S, V/V; "V/A" for the plant)
+    band_factor: float = math.sqrt(math.log(20))   # the 95% band's radius over sigma (AxisResponses.band_factor)
+    line_variance: float = 4.0                      # a line's chi2 term's variance for a right model
 
     @property
     def error(self) -> np.ndarray:
@@ -77,7 +79,7 @@ class Held:
     @property
     def band(self) -> np.ndarray:
         """The 95% band's radius about the measured value."""
-        return BAND_FACTOR * self.sigma
+        return self.band_factor * self.sigma
 
     @property
     def beyond(self) -> np.ndarray:
@@ -91,8 +93,10 @@ class Held:
 
     @property
     def holds(self) -> bool:
-        """Whether the model holds the measured lines: chi2 within its quantile at P_FALSE."""
-        return self.chi2 <= chi2_isf(P_FALSE, 2 * len(self.f_hz))
+        """Whether the model holds the measured lines: chi2 within its quantile at P_FALSE (the
+        quantile of a sum of the lines' terms, their mean 2 and variance ``line_variance``)."""
+        n = len(self.f_hz)
+        return self.chi2 <= matched_chi2_isf(P_FALSE, 2 * n, n * self.line_variance)
 
     @property
     def relative_rms(self) -> float:
@@ -130,14 +134,15 @@ class AxisComparison:
         m = self.measured
         if m.sensitivity is None:
             return None
-        return Held("S", m.f_hz, m.sensitivity, self.model.sensitivity, m.sensitivity_sigma)
+        return Held("S", m.f_hz, m.sensitivity, self.model.sensitivity, m.sensitivity_sigma, "", m.band_factor,
+                    m.line_variance)
 
     @property
     def plant(self) -> Held | None:
         m = self.measured
         if m.plant is None:
             return None
-        return Held("P", m.f_hz, m.plant, self.model.plant, m.plant_sigma, "V/A")
+        return Held("P", m.f_hz, m.plant, self.model.plant, m.plant_sigma, "V/A", m.band_factor, m.line_variance)
 
     @property
     def measured_peak(self) -> Peak | None:
@@ -146,7 +151,7 @@ class AxisComparison:
         if m.sensitivity is None:
             return None
         coherent = m.coherence[:, m.axis] >= LOW_COHERENCE
-        return measured_peak(m.f_hz, m.sensitivity, BAND_FACTOR * m.sensitivity_sigma, coherent)
+        return measured_peak(m.f_hz, m.sensitivity, m.band_factor * m.sensitivity_sigma, coherent)
 
     def held(self) -> list[Held]:
         return [h for h in (self.sensitivity, self.plant) if h is not None]

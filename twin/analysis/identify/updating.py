@@ -31,7 +31,7 @@ import numpy as np
 
 from twin.analysis.diagnosis.judging import P_FALSE, threshold
 from twin.analysis.diagnosis.problem import candidates_for
-from twin.analysis.quantiles import chi2_isf, chi2_sf
+from twin.analysis.quantiles import chi2_sf, matched_chi2_isf
 from twin.core.slip import slip_hz
 from twin.core.units import RPM
 from twin.effects import ALWAYS_ON, build_effects, lookup
@@ -112,11 +112,23 @@ class Update:
     cannot_separate: list[tuple[str, str, float]] = field(default_factory=list)
     explained_equally_by: list[str] = field(default_factory=list)
     p_false: float = P_FALSE
+    chi2_variance: float = math.nan    # chi2's variance for a right model (2 dof with known standard errors)
+
+    @property
+    def chi2_mean(self) -> float:
+        """chi2's mean for a right model with the kept changes fitted: dof less their count."""
+        return max(self.dof - len(self.changes), 1)
+
+    @property
+    def chi2_spread(self) -> float:
+        """chi2's standard deviation for a right model."""
+        return math.sqrt(2 * self.dof if math.isnan(self.chi2_variance) else self.chi2_variance)
 
     @property
     def chi2_limit(self) -> float:
-        """The chi2 a right model stays below but at the false-claim rate: its quantile on ``dof``."""
-        return float(chi2_isf(self.p_false, max(self.dof, 1)))
+        """The chi2 a right model stays below but at the false-claim rate: the quantile of a
+        scaled chi-square of its mean and variance (twin.analysis.quantiles.matched_chi2_isf)."""
+        return float(matched_chi2_isf(self.p_false, self.chi2_mean, self.chi2_spread ** 2))
 
     @property
     def partial(self) -> bool:
@@ -127,13 +139,14 @@ class Update:
     def to_dict(self) -> dict:
         return {"changes": [c.to_dict() for c in self.changes], "tests": [t.to_dict() for t in self.tests],
                 "chi2_file": self.chi2_file, "chi2_updated": self.chi2_updated, "dof": self.dof,
-                "chi2_limit": self.chi2_limit, "partial": self.partial,
+                "chi2_limit": self.chi2_limit, "chi2_mean": self.chi2_mean, "chi2_spread": self.chi2_spread,
+                "partial": self.partial,
                 "cannot_separate": [list(p) for p in self.cannot_separate],
                 "explained_equally_by": self.explained_equally_by, "false_claim_rate": self.p_false}
 
     def format(self) -> str:
         L = [f"update        chi2 {self.chi2_file:.4g} -> {self.chi2_updated:.4g} on {self.dof} degrees "
-             f"(a right model: {self.dof} +- {math.sqrt(2 * self.dof):.0f}); each change tested at a false-claim "
+             f"(a right model: {self.chi2_mean:.0f} +- {self.chi2_spread:.0f}); each change tested at a false-claim "
              f"rate of {self.p_false:g}"]
         if not self.changes and not self.partial:
             L.append("              no change counts: the machine file explains the responses")
@@ -207,6 +220,7 @@ class Problem:
             sigma = np.concatenate([s for _, _, s in m.channels()])
             self._data.append((H, np.maximum(sigma, 1e-300)))
         self.dof = 2 * sum(len(H) for H, _ in self._data)
+        self.variance = sum(len(H) * m.line_variance for (H, _), m in zip(self._data, self.measured))
 
     def model_responses(self, machine, names, lags: dict[str, float]):
         """Per record axis, the model's responses as its channels stack (probes', then currents')."""
@@ -324,7 +338,8 @@ def update(measured, machine, names, progress=None) -> Update:
         current = trials[best]
     say("the kept changes' uncertainty")
     changes, separate = _changes(problem, current)
-    result = Update(changes, [*tests.values()], chi2_file, current.chi2, problem.dof, separate, equal)
+    result = Update(changes, [*tests.values()], chi2_file, current.chi2, problem.dof, separate, equal,
+                    chi2_variance=problem.variance)
     for t in result.tests:
         if not t.kept:
             t_index = result.tests.index(t)

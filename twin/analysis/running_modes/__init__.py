@@ -11,7 +11,7 @@ from twin.analysis.records import frequencies
 from twin.analysis.running_modes.against_model import change_onto, model_mode, model_modes, sensitivity
 from twin.analysis.running_modes.fitting import ModeFit, read_modes
 from twin.analysis.running_modes.report import RunningMode, RunningModes, Sensitivity, SingleValue
-from twin.analysis.running_modes.spectra import record_spectra, segment_length
+from twin.analysis.running_modes.spectra import MIN_SEGMENTS, record_spectra, segment_length
 from twin.core.errors import MeasurementError, RecordTooShort
 from twin.core.result import INJECTIONS
 
@@ -47,9 +47,11 @@ def require_resolution(meas) -> None:
     """RecordTooShort when the record cannot give COARSEST_HZ with its segments."""
     df = meas.fs / segment_length(len(meas), meas.fs)
     if df > COARSEST_HZ:
+        segment = 2 ** int(np.ceil(np.log2(meas.fs / COARSEST_HZ)))          # samples for COARSEST_HZ
+        need = (MIN_SEGMENTS + 1) * segment / (2 * meas.fs)                      # MIN_SEGMENTS half-overlapping
         raise RecordTooShort(f"{meas.meta.get('source', 'record')}: {meas.duration:.3g} s resolves its modes to "
                              f"{df:.2g} Hz only; reading them needs {COARSEST_HZ:g} Hz (a record of at least "
-                             f"{9 * meas.duration * df / (2 * COARSEST_HZ):.2g} s)")
+                             f"{need:.2g} s)")
 
 
 def model_effects(machine, names, rpm: float) -> list[str]:

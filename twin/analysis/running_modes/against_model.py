@@ -39,7 +39,7 @@ def model_modes(machine, names, rpm: float):
 def model_mode(modes, fit: ModeFit, near_hz: float | None = None) -> tuple[float, float, str] | None:
     """(f Hz, zeta, whirl) of the model's mode to hold ``fit`` against (module doc), nearest
     ``near_hz`` (default the fit's frequency); None when the model has none of that shape."""
-    same = [m for m in modes if m.shape == fit.shape] or list(modes)
+    same = [m for m in modes if m.shape == fit.shape]
     if not same:
         return None
     near = fit.freq_hz if near_hz is None else near_hz
