@@ -116,7 +116,7 @@ BLOCKS: dict[str, tuple] = {
                                     "--out spin.csv.gz"),
                             Command("twin bode spin.csv.gz")]),
     "toolkit-identify": (None, [Command("twin simulate --rpm 0 --inject b1x:multisine:0.1 --effects amplifier_lag "
-                                        "--set amplifier_lag.bandwidth_hz=1200 --duration 2.4 --fs 10000 "
+                                        "--set amplifier_lag.bandwidth_hz=1200 --inject-band 10:2000 --duration 1.2 --fs 10000 "
                                         "--noise-um 0.1 --seed 1 --out inj.csv.gz"),
                                 Command("twin identify inj.csv.gz --apply updated.toml")]),
 }

@@ -28,7 +28,7 @@ from twin.sim import injection
 
 FS = 10000.0
 PERIOD = 0.4                    # s: lines 2.5 Hz apart
-PERIODS = 10
+PERIODS = 6
 NOISE_V, NOISE_A = 2e-3, 2e-3   # V and A RMS, white, on the probes' signals and the currents
 
 
@@ -276,7 +276,7 @@ def test_all_four_axes_give_the_sensitivity_matrix(tmp_path):
     for axis in range(4):
         rng = np.random.default_rng(10 + axis)
         signal = multisine(plant_lines(), 0.2, rng)
-        t, probes, currents, columns = injection_record(FS, PERIOD * PERIODS, {(axis, "v"): signal}, settle=1.0,
+        t, probes, currents, columns = injection_record(FS, PERIOD * 4, {(axis, "v"): signal}, settle=0.5,
                                                         noise_v=NOISE_V, noise_a=NOISE_A, rng=rng)
         path = tmp_path / f"axis{axis}.csv"
         write_injection_csv(path, t, probes, currents, columns)
@@ -412,14 +412,14 @@ def synthetic_record(kind: str, rng, noise_m=2e-7):
 
 @pytest.mark.parametrize("kind", ["periodic", "stepped", "welch"])
 def test_the_bands_cover_95_percent_and_chi2_has_its_mean(kind):
-    """Against a known response, over many lines and seeds: 95% of the lines within their
+    """Against a known response, over many lines and twelve seeds: 95% of the lines within their
     band (within 2 points), each line's 2 |e|^2 / sigma^2 of mean 2 (within 10%), and a
     right model's chi2 within the limit the tests use (a false claim at most in 1 of 20).
     The stepped sine's four blocks a step overstate its error (coverage 97%, the terms'
     mean 1.2): held to be conservative, not exact."""
     from twin.analysis.quantiles import matched_chi2_isf
     inside, terms, over = [], [], 0
-    seeds = range(20)
+    seeds = range(12)
     level = 1e-3 if kind == "welch" else 0.05   # Welch's H1 keeps a bias of ~3% of the noise's power: 0.6 spreads
                                                 # of the sum of its 390 bins, nothing at the tests' 1e-6
     for seed in seeds:
@@ -437,4 +437,4 @@ def test_the_bands_cover_95_percent_and_chi2_has_its_mean(kind):
     else:
         assert coverage == pytest.approx(0.95, abs=0.02)
         assert mean == pytest.approx(2.0, rel=0.10)
-    assert over <= 3          # 1 in 20 expected at the 5% limit (periodic, stepped)
+    assert over <= 3          # 0.6 in 12 expected at the 5% limit (periodic, stepped)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from twin.cli.options import machine_from_args, machine_opts, measurement_opts, read_measurement
 from twin.cli.output import Output, add_options, emit, refuse_overwrites
 from twin.core.errors import UsageError
+from twin.core.settings import RINGING_BAND_HZ
 
 NAME = "ringing"
 
@@ -21,7 +22,7 @@ def add_parser(sub) -> None:
                                    "puts the model on the measured frequencies.")
     measurement_opts(s)
     machine_opts(s)
-    s.add_argument("--band", nargs=2, type=float, default=(5.0, 300.0), metavar=("LOW_HZ", "HIGH_HZ"),
+    s.add_argument("--band", nargs=2, type=float, default=RINGING_BAND_HZ, metavar=("LOW_HZ", "HIGH_HZ"),
                    help="the band searched for modes, Hz (default 5 300)")
     add_options(s, "the modes")
     s.set_defaults(func=run)

@@ -15,6 +15,8 @@ from twin.core.machine import SCHEMA, Machine
 #: the engine's defaults the command line shows (twin.sim.engine.Options)
 DEFAULT_DT = 2e-4                 # s, the RK4 step at most
 DEFAULT_CONTROLLER_HZ = 20000.0   # Hz, a digital run's rate when neither the options nor the machine say
+#: the analyses' defaults the command line shows
+RINGING_BAND_HZ = (5.0, 300.0)    # Hz, where twin ringing looks for modes (twin.analysis.running_modes)
 
 
 def effect_list(text: str | None) -> list[str]:

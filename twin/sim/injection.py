@@ -35,9 +35,9 @@ from twin.core.errors import UsageError
 from twin.core.result import BEARING_AXES
 from twin.core.state import helper
 from twin.effects.base import READ, T, Effect, axes_params
+from twin.linear.responses import INJECTION_POINTS as POINTS   # the sensor signal (V) or the control current (A)
 
 KINDS = ("multisine", "prbs", "stepped")
-POINTS = ("v", "a")              # the sensor signal (V) or the control current (A)
 DEFAULT_BAND_HZ = (5.0, 2000.0)
 DEFAULT_POINTS = 40
 GRID_PER_LOW = 4                 # a multisine's period holds this many periods of the band's lowest line

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.analysis.diagnosis.judging import P_FALSE
-from twin.analysis.identify.matrix import SensitivityMatrix, peak_on_lines
+from twin.analysis.identify.matrix import DENSE_LINES, SensitivityMatrix, peak_on_lines
 from twin.analysis.identify.measured import AxisResponses
 from twin.analysis.quantiles import matched_chi2_isf
 from twin.core.result import CURRENTS, DISPLACEMENTS
@@ -220,7 +220,7 @@ def compare_axis(measured: AxisResponses, model_responses: ModelResponses, model
     """The comparison of one axis, the model's peak refined on the model itself."""
     peak = None
     if measured.at == "v":
-        f = np.geomspace(max(measured.f_hz[0] / 2, 0.1), measured.f_hz[-1], 800)
+        f = np.geomspace(max(measured.f_hz[0] / 2, 0.1), measured.f_hz[-1], DENSE_LINES)
         S = sensitivities(model, f)[measured.axis]
         margins = axis_margins(model, measured.axis, f, S)
         peak = Peak(margins.sensitivity_peak, margins.peak_hz, margins.zone)

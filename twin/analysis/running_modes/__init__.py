@@ -14,10 +14,11 @@ from twin.analysis.running_modes.report import RunningMode, RunningModes, Sensit
 from twin.analysis.running_modes.spectra import MIN_SEGMENTS, record_spectra, segment_length
 from twin.core.errors import MeasurementError, RecordTooShort
 from twin.core.result import INJECTIONS
+from twin.core.settings import RINGING_BAND_HZ
 
 __all__ = ["running_modes", "RunningModes", "RunningMode", "ModeFit", "Sensitivity", "SingleValue"]
 
-BAND_HZ = (5.0, 300.0)
+BAND_HZ = RINGING_BAND_HZ
 #: the coarsest resolution a fit takes, Hz: a fifth of the half-power width of a mode with zeta 0.05 at 40 Hz
 COARSEST_HZ = 2.5
 

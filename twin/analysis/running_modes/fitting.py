@@ -36,10 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.analysis.diagnosis.judging import P_FALSE   # the chance that probe noise alone is claimed as a mode
 from twin.analysis.quantiles import chi2_isf
 from twin.analysis.running_modes.spectra import Spectra
 
-P_FALSE = 1e-6        # the chance that probe noise alone is claimed as a mode, per record
 ENBW_BINS = 1.5       # the Hann window's equivalent noise bandwidth, bins
 FIT_WIDTH = 2.5       # the fit's half-width, in zeta f_n (half-power half-widths)
 ZETA_MIN, ZETA_MAX = 0.003, 0.6
