@@ -115,10 +115,10 @@ def test_ringing_command_text_and_json(reference, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_the_diagnosis_names_a_rung_mode(reference, machine):
+def test_the_diagnosis_names_a_rung_mode(tmp_path, machine):
     """The diagnosis' residual note: a peak at the model's mode is the mode rung by the
-    broadband forces, and twin ringing reads it."""
-    path, _ = reference
+    broadband forces, and twin ringing reads it (a record of 8 s)."""
+    path = plant_record(tmp_path / "rung.csv", seed=3, duration=8.0)
     d = diagnose(measurement.read(path, machine), machine, [])
     assert not d.residual_white
     assert "mode" in d.residual_left and "rung by broadband forces" in d.residual_left
