@@ -45,6 +45,7 @@ PRBS_CLOCK_PER_TOP = 2.5         # a PRBS's clock rate over the band's top (its 
 LINE_FIELDS = 7                  # (axis, f Hz, amplitude, phase rad, t_on s, t_off s, fade s) per line in a law's p
 STEP_FADE = 0.15                 # the share of a step's dwell its sine fades in over, and out (a raised cosine)
 STEP_CYCLES_AT_LEAST = 12        # cycles a step of a stepped sine holds: its read part (after the fades) in blocks
+MIN_CAPACITY = 64                # lines a law's parameters hold room for, at least (InjectionLaw.lines)
 PERIODS_AT_LEAST = 3             # periods of a periodic signal a record holds: the first dropped, two averaged
 NO_END = 1e30                    # s, "never": a line on for the whole run
 
@@ -309,8 +310,13 @@ class InjectionLaw(Effect):
         self.amb = amb
 
     def lines(self) -> list[float]:
+        """The line count, then LINE_FIELDS per line, padded with unused lines to a capacity of
+        a power of two (at least MIN_CAPACITY): the composition of laws is compiled for the
+        length of its parameters, so plans of 39 or 50 lines share one compilation."""
         rows = [v for i in self.injections for v in i.line_rows()]
-        return [float(len(rows) // LINE_FIELDS), *rows]
+        count = len(rows) // LINE_FIELDS
+        capacity = max(MIN_CAPACITY, 1 << max(count - 1, 0).bit_length())
+        return [float(count), *rows, *[0.0] * (LINE_FIELDS * (capacity - count))]
 
     def columns(self, t) -> dict[str, np.ndarray]:
         """The record's columns of these signals at the sample times t."""
