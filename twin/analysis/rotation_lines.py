@@ -24,6 +24,18 @@ def line_frequencies(shaft_hz: float, slip_hz: float, duration: float, top_hz: f
     return [(k, m) for k in range(1, kmax + 1) for m in ms]
 
 
+def line_centres_hz(shaft_hz: float, slip_hz: float, lines) -> np.ndarray:
+    """The frequencies k f + m f_slip of the lines (k, m), Hz."""
+    return np.array([k * shaft_hz + m * slip_hz for k, m in lines])
+
+
+def far_from(f_hz: np.ndarray, centres_hz: np.ndarray, guard_hz) -> np.ndarray:
+    """Which of f_hz lie farther than ``guard_hz`` (one value, or one a frequency) from every centre."""
+    if not len(centres_hz):
+        return np.ones(len(f_hz), bool)
+    return np.min(np.abs(np.asarray(f_hz)[:, None] - centres_hz[None, :]), axis=1) > guard_hz
+
+
 def _basis(theta: np.ndarray, slip: np.ndarray, lines) -> np.ndarray:
     """(N, 1 + 2 L): a constant, then cos and sin of each line's phase k theta + m slip."""
     phases = np.array([k * theta + m * slip for k, m in lines])

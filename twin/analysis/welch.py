@@ -56,3 +56,24 @@ def welch(x: np.ndarray, fs: float, nperseg: int, window_name: str = "hann", nov
         spectra[:, 1:(nperseg + 1) // 2] *= 2                       # one-sided: all but 0 Hz and Nyquist
         level[r] = np.median(spectra, axis=0) / median_bias(count) if average == "median" else spectra.mean(axis=0)
     return np.fft.rfftfreq(nperseg, 1.0 / fs), level.reshape(x.shape[:-1] + (nperseg // 2 + 1,))
+
+
+def segment_spectra(x: np.ndarray, nper: int, two_sided: bool = False) -> np.ndarray:
+    """(segments, bins, channels) Fourier transforms of x's (channels, N) Hann-windowed,
+    half-overlapping segments, each less its mean."""
+    step = nper // 2
+    count = (x.shape[-1] - nper) // step + 1
+    w = window("hann", nper)
+    seg = np.lib.stride_tricks.sliding_window_view(x, nper, axis=-1)[:, ::step][:, :count]
+    seg = (seg - seg.mean(axis=-1, keepdims=True)) * w
+    spec = np.fft.fft(seg, axis=-1) if two_sided else np.fft.rfft(seg, axis=-1)
+    return np.transpose(spec, (1, 2, 0))
+
+
+def overlap_factor(w: np.ndarray) -> float:
+    """1 + 2 rho^2, rho the correlation of half-overlapping segments under the window w (1/6
+    for Hann's): the variance of a mean of d such segments is this over d (Welch 1967, for
+    segments half overlapping)."""
+    half = len(w) // 2
+    rho = float(np.sum(w[:half] * w[half:2 * half]) / np.sum(w * w))
+    return 1 + 2 * rho * rho

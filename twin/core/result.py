@@ -22,6 +22,12 @@ BEARING_AXES = tuple(c.removeprefix("i_") for c in CURRENTS)   # b1x ... b2y: th
 #: an injection record's test signals per axis (docs/measurement-format.md): added to the
 #: sensor signal before the controller, V (``_v``), or to the control current, A (``_a``)
 INJECTIONS = tuple(f"inj_{axis}_{at}" for axis in BEARING_AXES for at in ("v", "a"))
+
+
+def injection_point(column: str) -> tuple[int, str]:
+    """(axis index 0-3 in BEARING_AXES, "v" or "a") of an injection column ``inj_<axis>_<at>``."""
+    _, axis, at = column.split("_")
+    return BEARING_AXES.index(axis), at
 UNITS = {**dict.fromkeys(DISPLACEMENTS, "m"), **dict.fromkeys(CURRENTS, "A"),
          **{c: "V" if c.endswith("_v") else "A" for c in INJECTIONS}, "speed_rpm": "rpm", "slip_hz": "Hz",
          "keyphasor": "1", "theta": "rad"}

@@ -292,14 +292,14 @@ class Simulation:
             amb_states = np.column_stack([linear[8:12], linear[12:16]]).ravel()  # int, filt per radial axis
             act[0:8] = amb_states
         act[:self.n_states - 1] += self._preload(profile)
-        return qpos, qvel, self._at_rest_with_input(qpos, qvel, act, t0)
+        return qpos, qvel, self._followers_settled(qpos, qvel, act, t0)
 
     def _followers(self) -> list[int]:
         """Indices of the states of effects whose states follow an input (``follower_states``)."""
         return [i for i in range(self.n_states - 1)
                 if self.effects[self._state_name(i).split(".")[0]].follower_states]
 
-    def _at_rest_with_input(self, qpos, qvel, act, t: float) -> np.ndarray:
+    def _followers_settled(self, qpos, qvel, act, t: float) -> np.ndarray:
         """``act`` with the follower states (the loop's lags) set so that their rates are zero at
         this state (they are linear in them: one least-squares step on their Jacobian)."""
         followers = self._followers()
@@ -338,7 +338,7 @@ class Simulation:
         def wrench(states):
             with kern.without_reading_laws():   # gravity only: no runout or other reading law at the rest angle
                 centred = np.array([0, 0, 0, 1.0, 0, 0, 0])
-                states = self._at_rest_with_input(centred, np.zeros(6), np.append(states, 0.0), 0.0)
+                states = self._followers_settled(centred, np.zeros(6), np.append(states, 0.0), 0.0)
                 d.time = 0.0
                 d.qpos[:], d.qvel[:], d.act[:] = 0.0, 0.0, 0.0
                 d.qpos[self.qadr + 3] = 1.0

@@ -44,15 +44,16 @@ a known se.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from twin.analysis.quantiles import f_isf
 from twin.analysis.records import frequencies
-from twin.analysis.rotation_lines import line_frequencies, slip_angle, without_lines
+from twin.analysis.rotation_lines import far_from, line_centres_hz, line_frequencies, slip_angle, without_lines
+from twin.analysis.welch import overlap_factor, segment_spectra, window
 from twin.core.errors import MeasurementError
-from twin.core.result import BEARING_AXES, CURRENTS, DISPLACEMENTS, INJECTIONS
+from twin.core.result import BEARING_AXES, CURRENTS, DISPLACEMENTS, INJECTIONS, injection_point
 
 BAND_LEVEL = 0.95         # the confidence of a line's band
 STEP_KEPT = 0.6          # the share of a step's dwell read (the rest lets the step's transient die)
@@ -66,6 +67,24 @@ MODEL_RELATIVE_ERROR = 1e-4  # the model's own floor, of the largest response of
 NEIGHBOURS = 4           # bins either side of a line (carrying none) whose scatter joins the line's own
 ROTATION_GUARD = 2       # resolutions about a rotation line (k f + m f_slip) within which a line is left out
 AT_REST_HZ = 0.5         # a shaft below this is at rest: no rotation lines (a tachometer's noise about 0)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What an estimator reads of one signal at its lines f_hz (n,): the responses H (n, c)
+    per unit of the signal, their standard errors se (n, c), the averages and the degrees of
+    freedom of se, and (a stepped sine) the steps too short to read."""
+    f_hz: np.ndarray
+    H: np.ndarray
+    se: np.ndarray
+    averages: int
+    method: str                 # "periodic", "stepped" or "welch"
+    noise_dof: float
+    unread_steps_hz: tuple = ()
+
+    def kept(self, lines: np.ndarray) -> "Estimate":
+        """The estimate at the lines ``lines`` (a mask) only."""
+        return replace(self, f_hz=self.f_hz[lines], H=self.H[lines], se=self.se[lines])
 
 
 @dataclass(frozen=True)
@@ -204,31 +223,39 @@ def responses(record, sensor_gain: float, period_s: float | None = None) -> list
     rpm = float(np.median(record["speed_rpm"]))
     plans = {c: _facts(record, c, fs, period_s) for c in columns}
     at_speed = rpm / 60 > AT_REST_HZ and "theta" in record       # a record as measurement.read gives it
-    rotation = _rotation_lines(record, plans, fs) if at_speed else []
     shaft_hz, slip_hz = frequencies(record) if at_speed else (0.0, 0.0)
+    rotation = _rotation_lines(record, plans, fs, shaft_hz, slip_hz) if at_speed else []
     if rotation:
         outputs = without_lines(outputs, record["theta"], slip_angle(record), rotation)
+    centres = line_centres_hz(shaft_hz, slip_hz, rotation)
     out = []
     for column in columns:
-        axis, at = BEARING_AXES.index(column[4:-2]), column[-1]
-        facts = plans[column]
-        unread = []
-        if facts and facts.get("kind") == "stepped":
-            f, H, se, n, method, unread, nu = _stepped(record.t, record[column], outputs, facts)
-        elif facts and facts.get("period_s", 0) > 0:
-            f, H, se, n, method, nu = _periodic(record[column], outputs, fs, facts["period_s"], facts["lines_hz"])
-        else:
-            f, H, se, n, method, nu = _welch(record[column], outputs, fs)
-        clear = _clear_of(f, rotation, shaft_hz, slip_hz, _resolution_hz(method, facts, fs, f))
+        axis, at = injection_point(column)
+        estimate = _estimate(record, column, plans[column], outputs, fs)
+        clear = far_from(estimate.f_hz, centres, ROTATION_GUARD * _resolution_hz(estimate, plans[column], fs))
         if not clear.any():
             raise MeasurementError(f"{column}: every line of the signal sits beside a line of the rotation "
                                    f"(k x {shaft_hz:.4g} Hz): none is left to read")
-        f, H, se = f[clear], H[clear], se[clear]
-        has_currents = len(outputs) == 8
-        out.append(AxisResponses(str(record.meta.get("source", "")), axis, at, f, H[:, :4], se[:, :4],
-                                 H[:, 4:] if has_currents else None, se[:, 4:] if has_currents else None,
-                                 n, method, rpm, int((~clear).sum()), tuple(unread), float(nu)))
+        out.append(_axis_responses(record, axis, at, estimate.kept(clear), rpm, int((~clear).sum())))
     return out
+
+
+def _estimate(record, column: str, facts: dict | None, outputs: np.ndarray, fs: float) -> Estimate:
+    """The signal in ``column`` read by its kind's estimator: stepped, periodic, else Welch's."""
+    u = record[column]
+    if facts and facts.get("kind") == "stepped":
+        return _stepped(record.t, u, outputs, facts)
+    if facts and facts.get("period_s", 0) > 0:
+        return _periodic(u, outputs, fs, facts["period_s"], facts["lines_hz"])
+    return _welch(u, outputs, fs)
+
+
+def _axis_responses(record, axis: int, at: str, e: Estimate, rpm: float, near_rotation: int) -> AxisResponses:
+    """The estimate split into the probes' responses and (with the currents) the coils'."""
+    currents = e.H.shape[1] == 8
+    return AxisResponses(str(record.meta.get("source", "")), axis, at, e.f_hz, e.H[:, :4], e.se[:, :4],
+                         e.H[:, 4:] if currents else None, e.se[:, 4:] if currents else None,
+                         e.averages, e.method, rpm, near_rotation, tuple(e.unread_steps_hz), float(e.noise_dof))
 
 
 def usable_currents(record) -> bool:
@@ -245,32 +272,22 @@ def _facts(record, column: str, fs: float, period_s: float | None) -> dict | Non
     return facts
 
 
-def _rotation_lines(record, plans: dict, fs: float) -> list[tuple[int, int]]:
+def _rotation_lines(record, plans: dict, fs: float, shaft_hz: float, slip_hz: float) -> list[tuple[int, int]]:
     """The rotation's lines up to the signals' top line (Nyquist for a signal read by Welch)."""
-    shaft_hz, slip_hz = frequencies(record)
     tops = [max(f["lines_hz"]) if f and f.get("lines_hz") else fs / 2 for f in plans.values()]
     return line_frequencies(shaft_hz, slip_hz, record.duration, max(tops)) if shaft_hz > 0 else []
 
 
-def _resolution_hz(method: str, facts: dict | None, fs: float, f_hz: np.ndarray) -> np.ndarray:
-    """The estimate's frequency resolution at each line f_hz: 1/period, Welch's bin, or the
+def _resolution_hz(estimate: Estimate, facts: dict | None, fs: float) -> np.ndarray:
+    """The estimate's frequency resolution at each of its lines: 1/period, Welch's bin, or the
     reciprocal of the length of one block of the line's step."""
-    if method == "periodic":
+    f_hz = estimate.f_hz
+    if estimate.method == "periodic":
         return np.full(len(f_hz), 1.0 / facts["period_s"])
-    if method == "stepped":
+    if estimate.method == "stepped":
         dwell = dict(zip(facts["lines_hz"], np.subtract(facts["t_off"], np.maximum(facts["t_on"], 0.0))))
         return np.array([SUB_BLOCKS / (STEP_KEPT * dwell[f]) for f in f_hz])
     return np.full(len(f_hz), fs / _welch_length(fs, np.inf))
-
-
-def _clear_of(f_hz: np.ndarray, rotation, shaft_hz: float, slip_hz: float, resolution_hz: np.ndarray) -> np.ndarray:
-    """The lines farther than ROTATION_GUARD resolutions from every rotation line k f + m f_slip:
-    the rest share their bin with the rotor's own response, which the subtraction leaves a
-    trace of."""
-    if not rotation:
-        return np.ones(len(f_hz), bool)
-    centres = np.array([k * shaft_hz + m * slip_hz for k, m in rotation])
-    return np.min(np.abs(f_hz[:, None] - centres[None, :]), axis=1) > ROTATION_GUARD * resolution_hz
 
 
 def lines_with_power(u, fs: float, period_s: float) -> list[float]:
@@ -311,7 +328,7 @@ def _periodic(u, outputs, fs, period_s, lines_hz):
     scatter = np.sum(np.abs(Y_all - Y_all.mean(axis=1, keepdims=True)) ** 2, axis=1) / (P - 1)  # (c, bins)
     noise = np.array([scatter[:, group].mean(axis=1) for group in pooled])                    # (n, c)
     se = np.sqrt(noise / (P * np.abs(U)[:, None] ** 2))
-    return bins / period_s, H, se, P, "periodic", 2 * (P - 1) * (2 * NEIGHBOURS + 1)
+    return Estimate(bins / period_s, H, se, P, "periodic", 2 * (P - 1) * (2 * NEIGHBOURS + 1))
 
 
 def _pooled_bins(lines: np.ndarray, n_bins: int) -> list[np.ndarray]:
@@ -353,7 +370,8 @@ def _stepped(t, u, outputs, facts):
     if not f_out:
         raise MeasurementError("no step of the stepped sine holds whole cycles enough to read: a longer record "
                                "(--duration) or fewer steps (--inject-points)")
-    return np.array(f_out), np.array(H_out), np.array(se_out), SUB_BLOCKS, "stepped", unread, 2 * (SUB_BLOCKS - 1)
+    return Estimate(np.array(f_out), np.array(H_out), np.array(se_out), SUB_BLOCKS, "stepped", 2 * (SUB_BLOCKS - 1),
+                    tuple(unread))
 
 
 def _welch_length(fs: float, samples: float) -> int:
@@ -370,9 +388,8 @@ def _welch(u, outputs, fs):
         raise MeasurementError(f"a signal read by Welch's estimate (no period known) needs {WELCH_MIN_SEGMENTS} "
                                f"segments of {n / fs:.3g} s, {need:.3g} s of record; this one holds "
                                f"{len(u) / fs:.3g} s (a periodic signal: give --period)")
-    window = np.hanning(n)
-    U = np.array([np.fft.rfft(window * np.asarray(u)[s:s + n]) for s in starts])                  # (d, bins)
-    Y = np.array([np.fft.rfft(window * outputs[:, s:s + n], axis=1) for s in starts])            # (d, c, bins)
+    spectra = segment_spectra(np.vstack([u, outputs]), n)             # (d, bins, 1 + c): Hann, half-overlapping
+    U, Y = spectra[:, :, 0], np.transpose(spectra[:, :, 1:], (0, 2, 1))
     Suu = np.mean(np.abs(U) ** 2, axis=0)
     keep = np.flatnonzero(Suu > WELCH_POWER_SHARE * Suu.max())
     keep = keep[keep > 0]
@@ -380,15 +397,7 @@ def _welch(u, outputs, fs):
     Syy = np.mean(np.abs(Y[:, :, keep]) ** 2, axis=0)
     H = (Suy / Suu[keep]).T
     coherence = np.clip(np.abs(Suy) ** 2 / (Suu[keep] * Syy + 1e-300), 1e-12, 1.0).T
-    d = len(starts)
-    effective = d / welch_overlap_factor(window)
+    d = len(spectra)
+    effective = d / overlap_factor(window("hann", n))
     se = np.abs(H) * np.sqrt((1 - coherence) / (effective * coherence))
-    return keep * fs / n, H, se, d, "welch", 2 * effective
-
-
-def welch_overlap_factor(window: np.ndarray) -> float:
-    """1 + 2 rho^2, rho the correlation of half-overlapping segments under ``window`` (1/6 for
-    Hann's): the variance of a mean of d such segments is this over d (Welch 1967)."""
-    half = len(window) // 2
-    rho = float(np.sum(window[:half] * window[half:2 * half]) / np.sum(window * window))
-    return 1 + 2 * rho * rho
+    return Estimate(keep * fs / n, H, se, d, "welch", 2 * effective)

@@ -25,7 +25,7 @@ time constant, from 0 (no lag) up.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -338,14 +338,9 @@ def update(measured, machine, names, progress=None) -> Update:
         current = trials[best]
     say("the kept changes' uncertainty")
     changes, separate = _changes(problem, current)
-    result = Update(changes, [*tests.values()], chi2_file, current.chi2, problem.dof, separate, equal,
-                    chi2_variance=problem.variance)
-    for t in result.tests:
-        if not t.kept:
-            t_index = result.tests.index(t)
-            result.tests[t_index] = Tested(t.name, t.statistic, t.threshold, t.p_value, False,
-                                           _detectable(problem, current, t.name))
-    return result
+    tested = [t if t.kept else replace(t, detectable=_detectable(problem, current, t.name)) for t in tests.values()]
+    return Update(changes, tested, chi2_file, current.chi2, problem.dof, separate, equal,
+                  chi2_variance=problem.variance)
 
 
 def _changes(problem: Problem, fit: _Fit) -> tuple[list[Change], list[tuple[str, str, float]]]:

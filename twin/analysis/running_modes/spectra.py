@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.analysis.records import frequencies
-from twin.analysis.rotation_lines import line_frequencies, slip_angle, without_lines
-from twin.analysis.welch import window
+from twin.analysis.rotation_lines import far_from, line_centres_hz, line_frequencies, slip_angle, without_lines
+from twin.analysis.welch import segment_spectra, window
 
 #: the frequency resolution aimed at, Hz: a tenth of the half-power width of a mode with
 #: zeta 0.05 at 30 Hz, so the window's smoothing moves neither its peak nor its width
@@ -65,18 +65,6 @@ def segment_length(n: int, fs: float) -> int:
     return int(min(target, longest))
 
 
-def segment_spectra(x: np.ndarray, nper: int, two_sided: bool = False) -> np.ndarray:
-    """(segments, bins, channels) Fourier transforms of x's (channels, N) Hann-windowed,
-    half-overlapping segments, each less its mean."""
-    step = nper // 2
-    count = (x.shape[-1] - nper) // step + 1
-    w = window("hann", nper)
-    seg = np.lib.stride_tricks.sliding_window_view(x, nper, axis=-1)[:, ::step][:, :count]
-    seg = (seg - seg.mean(axis=-1, keepdims=True)) * w
-    spec = np.fft.fft(seg, axis=-1) if two_sided else np.fft.rfft(seg, axis=-1)
-    return np.transpose(spec, (1, 2, 0))
-
-
 def cross_spectra(spec: np.ndarray, fs: float, nper: int, one_sided: bool) -> np.ndarray:
     """(bins, c, c): the segments' mean of X X^H, scaled to a density (m^2/Hz; one-sided
     doubled except at 0 Hz and Nyquist)."""
@@ -89,8 +77,8 @@ def cross_spectra(spec: np.ndarray, fs: float, nper: int, one_sided: bool) -> np
 
 def clear_of_lines(f: np.ndarray, shaft_hz: float, slip_hz: float, lines, df: float) -> np.ndarray:
     """The bins farther than LINE_GUARD_BINS from every line k f + m f_slip (and 0 Hz)."""
-    centres = np.array([0.0] + [k * shaft_hz + m * slip_hz for k, m in lines])
-    return np.min(np.abs(np.abs(f)[:, None] - centres[None, :]), axis=1) > LINE_GUARD_BINS * df
+    centres = np.concatenate([[0.0], line_centres_hz(shaft_hz, slip_hz, lines)])
+    return far_from(np.abs(f), centres, LINE_GUARD_BINS * df)
 
 
 def record_spectra(meas, top_hz: float) -> Spectra:
