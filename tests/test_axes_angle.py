@@ -208,7 +208,7 @@ def test_with_the_0_degree_machine_file_the_pull_does_not_fit(turned_record):
     balance state turned and the pull, [unbalance, ump]: the rotational symmetry above. Only
     the machine file can say the axes' angle."""
     m = Machine.reference()
-    d = diagnose(measurement.read(turned_record, m), m, [])
+    d = diagnose(measurement.read(turned_record, m), m, [], max_effects=2)    # a third round finds nothing
     pull = next(c for c in d.candidates if c.effect == "ump")
     assert pull.nrmse > 20 * d.noise_floor_nrmse
     assert not 0.8 < pull.params["scale"] / 1.3 < 1.25

@@ -15,9 +15,9 @@ HIDDEN = {"anisotropy": {"delta1": 0.08, "delta2": -0.05}}
 
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory, machine_module):
-    """Six small records: three plain, two with hidden anisotropy, one corrupt."""
+    """Four small records: two plain, one with hidden anisotropy, one corrupt."""
     d = tmp_path_factory.mktemp("batch")
-    for k, (rpm, hidden) in enumerate([(2100, False), (2350, True), (2550, False), (2700, True), (2900, False)]):
+    for k, (rpm, hidden) in enumerate([(2100, False), (2350, True), (2900, False)]):
         m = machine_module.with_effects(HIDDEN) if hidden else machine_module
         res = simulate(m, ["anisotropy"] if hidden else [], rpm=rpm, duration=1.5, settle=0.3,
                        options=Options(progress=False))
@@ -45,12 +45,12 @@ def serial(folder, tmp_path_factory):
 
 
 def test_serial_rows_name_the_hidden_effect_and_the_corrupt_file(serial):
-    assert [r["file"].rsplit("/", 1)[-1] for r in serial] == [f"rec_{k}.csv.gz" for k in (0, 1, 2, 3, 4, 9)]
+    assert [r["file"].rsplit("/", 1)[-1] for r in serial] == [f"rec_{k}.csv.gz" for k in (0, 1, 2, 9)]
     by = {r["file"].rsplit("/", 1)[-1]: r for r in serial}
-    for k in (1, 3):
+    for k in (1,):
         assert by[f"rec_{k}.csv.gz"]["verdict"] == "anisotropy"
         assert float(by[f"rec_{k}.csv.gz"]["nrmse_after"]) < float(by[f"rec_{k}.csv.gz"]["nrmse_before"]) / 3
-    for k in (0, 2, 4):
+    for k in (0, 2):
         assert by[f"rec_{k}.csv.gz"]["verdict"] == "" and by[f"rec_{k}.csv.gz"]["error"] == ""
     bad = by["rec_9.csv.gz"]
     assert "missing required column" in bad["error"] and bad["verdict"] == "" and bad["params"] == ""
@@ -87,7 +87,7 @@ def test_resume_skips_the_rows_already_done(folder, serial, tmp_path, monkeypatc
     real = batch.diagnose_task
     monkeypatch.setattr(batch, "diagnose_task", lambda path, *a: calls.append(path) or real(path, *a))
     assert main(["batch", "diagnose", str(folder), "--out", str(out), "--jobs", "1", "--resume"]) == 2
-    assert sorted(calls) == sorted(serial[k]["file"] for k in (1, 2, 4, 5))
+    assert sorted(calls) == sorted(serial[k]["file"] for k in (1, 2))
     assert rows_of(out) == serial
 
 

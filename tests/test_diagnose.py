@@ -33,9 +33,9 @@ def made(tmp_path_factory):
     return make
 
 
-def run(path, machine=None, names=()):
+def run(path, machine=None, names=(), **options):
     machine = machine or Machine.reference()
-    return diagnose(measurement.read(path, machine), machine, list(names))
+    return diagnose(measurement.read(path, machine), machine, list(names), **options)
 
 
 def params(rep, effect):
@@ -213,7 +213,7 @@ def test_a_users_own_effect_joins_the_diagnosis(tmp_path):
         assert main(["simulate", "--rpm", "2000", "--duration", "0.6", "--effects", "cross_stiffness_test",
                      "--set", "cross_stiffness_test.k_xy=15000", "--noise-um", "0.3", "--seed", "2",
                      "--settle", "0.5", "--out", str(p)]) == 0
-        rep = run(p)
+        rep = run(p, max_effects=1)     # one round: each of its candidates by MuJoCo runs
         # the user's effect is fitted and tested like the catalogue's; at one speed its 1X
         # change is also a balance state's, so either names the record (the statistics of
         # a fit by MuJoCo runs and one on the lines differ by their stretch's length)
