@@ -494,6 +494,18 @@ def _jit(fn):
     return _numba().njit(error_model="numpy")(fn)
 
 
+_COMPILED_LAWS: dict = {}
+
+
+def compiled_law(fn):
+    """A law compiled once per process for every composition that calls it, and kept by
+    numba's own cache beside its module when it is a module's function: a new composition
+    then compiles only its own glue (~1 s less for the laws of the catalogue)."""
+    if fn not in _COMPILED_LAWS:
+        _COMPILED_LAWS[fn] = _numba().njit(error_model="numpy", cache=_importable(fn))(fn)
+    return _COMPILED_LAWS[fn]
+
+
 def _pointer_intrinsic():
     """numba's intrinsic that makes an address a pointer (the callback's ``_as_pointer``)."""
     from numba import types
@@ -559,10 +571,11 @@ def composition_source(calls, laws, compiled: bool, offsets: dict | None, cache:
     lines += ["", compose(calls), "", stage_src]
     if compiled:
         lines += ["from numba import carray, cfunc, njit, types",
-                  "from twin.sim.kernel import AMB_STATES, N_HISTORY, N_I, N_PROBES, N_USERDATA, _as_pointer", ""]
+                  "from twin.sim.kernel import AMB_STATES, N_HISTORY, N_I, N_PROBES, N_USERDATA, _as_pointer, "
+                  "compiled_law", ""]
         lines += [f"O_{k.upper()} = {v}" for k, v in sorted(offsets.items())]
         lines += [f"N_W = {max(offsets.values()) + 1}", ""]
-        lines += [f'law_{k} = njit(error_model="numpy")(law_{k})' for k in range(len(laws))]
+        lines += [f'law_{k} = compiled_law(law_{k})' for k in range(len(laws))]
         lines += ['laws = njit(error_model="numpy")(laws)', 'stage = njit(error_model="numpy")(stage)',
                   _CALLBACK_SOURCE,
                   f'callback = cfunc(types.void(types.voidptr, types.voidptr), cache={cache}, '
