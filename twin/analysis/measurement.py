@@ -200,6 +200,8 @@ def read(path, machine=None, allow_gaps: bool = False, layout: Layout | None = N
     else:
         channels["theta"], meta["angle_from"] = rotor_angle(t, speed, keyphasor, details=fit)
     meta["angle_fit"] = fit["angle_fit"]
+    if "angle_terms" in fit:
+        meta["angle_terms"] = fit["angle_terms"]
     if speed is None:      # the speed the angle through the pulses gives
         channels["speed_rpm"] = np.gradient(channels["theta"], t) * 30 / math.pi
     channels["slip_hz"], meta["slip_from"] = _slip(path, channels, machine)
@@ -673,7 +675,7 @@ def rotor_angle(t, speed_rpm, keyphasor=None, details: dict | None = None):
             count = np.polynomial.polynomial.polyval((t - t[0]) / sc, coef)
             ratio, dof = crossing_residuals(tk, k, t[0], sc, coef, dt)
             r_time = crossing_time_residuals(tk, k, t[0], sc, coef)
-            details.update(angle_fit="line" if deg == 1 else f"polynomial of degree {deg}",
+            details.update(angle_fit="line" if deg == 1 else f"polynomial of degree {deg}", angle_terms=deg + 1,
                            crossing_residual_ratio=ratio,
                            crossing_jitter=timing_variance(r_time, dt) / (dt * dt / 12))
             if beyond_quantisation(ratio, dof) and wanders(r_time):

@@ -77,11 +77,21 @@ class NoiseStatistics:
         return NoiseStatistics(n_samples, self.noise_sse * n_samples / self.n_samples, self.noise_var)
 
 
+#: the terms of the rotor angle's polynomial in time that the alignment's shifts (an angle
+#: at mid-record, a drift of omega) take up
+ALIGNED_TERMS = 2
+
+
 def keyphasor_timing_s(meas) -> float:
-    """The keyphasor's timing error, s RMS: a crossing is known to a sample (h/sqrt(12)),
-    averaged over the pulses."""
+    """The keyphasor's timing error that the alignment leaves, s RMS. A crossing is known to
+    a sample (h/sqrt(12)); the rotor angle is a polynomial of p terms fitted through the n
+    crossings (measurement.rotor_angle: a line on a steady record, up to degree 5 on a
+    ramp), whose error, averaged over the record, has variance p/n of one crossing's. The
+    alignment takes up its line (ALIGNED_TERMS), which leaves p - 2 (at least 1) of the
+    p: on a ramp's quintic twice the error of one crossing averaged over all."""
     pulses = int(np.sum(meas["keyphasor"] > 0)) if "keyphasor" in meas else 0
-    return meas.step / np.sqrt(12 * max(pulses, 1))
+    left = max(int(meas.meta.get("angle_terms", ALIGNED_TERMS)) - ALIGNED_TERMS, 1)
+    return meas.step * np.sqrt(left / (12 * max(pulses, 1)))
 
 
 def speed_departure(meas) -> tuple[float, float]:
