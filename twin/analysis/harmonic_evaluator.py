@@ -38,6 +38,7 @@ import numpy as np
 
 from twin.analysis.evaluator import Evaluator, added_effects, coverage_gap, linear_model
 from twin.analysis.likelihood import Change, RecordNoise, line_statistic
+from twin.core.result import DISPLACEMENTS
 from twin.effects import build_effects
 from twin.effects.linear_terms import SHAFT_ORDERS
 from twin.linear.harmonic import M_DEFAULT, SteadyState
@@ -135,12 +136,13 @@ class HarmonicEvaluator(Evaluator):
         self.order = np.array([k + 2 * m for k, m in self.nodes], float)   # d nu / d omega
         self.field_order = np.array([2 * m for _, m in self.nodes], float)   # d (line phase) / d (field angle)
         self.mask = meas.mask        # samples kept (False: a masked dropout)
-        w = np.ones(len(meas)) if self.mask is None else self.mask.astype(float)
-        self.weights = w
-        measured = meas.displacements()
-        mean = (measured * w).sum(axis=1, keepdims=True) / w.sum() if offset is None else np.asarray(offset)[:, None]
-        self.measured = (measured - mean) * w   # less the offsets, kept
-        self.measured_power_channels = np.sum(self.measured ** 2, axis=1)
+        #: each sample's weight (1 kept, 0 a masked dropout); None when all are kept
+        self.weights = None if self.mask is None else self.mask.astype(float)
+        self.n_weight = float(len(meas) if self.weights is None else np.sum(self.weights))
+        self.offsets = self._record_offsets() if offset is None else np.asarray(offset, float)
+        self.measured_power_channels = np.zeros(4)
+        for a in range(0, len(meas), CHUNK):
+            self.measured_power_channels += np.sum(self.measured_block(a, a + CHUNK) ** 2, axis=1)
         self.measured_power = float(self.measured_power_channels.sum())
         t = meas.t
         self.tc = 0.5 * (t[0] + t[-1])
@@ -155,6 +157,28 @@ class HarmonicEvaluator(Evaluator):
             self._prepare_wander()
         self._project(self.omega, expansions=True)
 
+    # the record, a block at a time ---------------------------------------------------
+    def _record_offsets(self) -> np.ndarray:
+        """The probe offsets (4,), m: each channel's mean over the kept samples."""
+        total, n = np.zeros(4), len(self.meas)
+        for a in range(0, n, CHUNK):
+            total += np.sum(self.measured_block(a, a + CHUNK, demeaned=False), axis=1)
+        return total / self.n_weight
+
+    def weights_block(self, a: int, b: int) -> np.ndarray | float:
+        """The samples a:b's weights, or 1.0 when all are kept."""
+        return 1.0 if self.weights is None else self.weights[a:b]
+
+    def measured_block(self, a: int, b: int, demeaned: bool = True) -> np.ndarray:
+        """The samples a:b of the record (4, b - a), m: less the offsets, weighted (a masked
+        dropout 0); a block at a time, so that no weighted copy of a long record is held."""
+        channels = self.meas.channels
+        block = np.vstack([channels[c][a:b] for c in DISPLACEMENTS])
+        if demeaned:
+            block -= self.offsets[:, None]
+        block *= self.weights_block(a, b)
+        return block
+
     # the projections ------------------------------------------------------------------
     def _nu(self, omega):
         Omega = omega + math.pi * self.slip
@@ -166,13 +190,13 @@ class HarmonicEvaluator(Evaluator):
         self.nu = self._nu(omega)
         if self.wander is not None:
             return self._project_wander(omega)
-        t, measured = self.meas.t, self.measured
+        t = self.meas.t
         B = np.zeros((len(self.nodes), 4), complex)
         B1, B2 = np.zeros_like(B), np.zeros_like(B)
         for a in range(0, len(t), CHUNK):
             tt = t[a:a + CHUNK]
             E = np.exp(-1j * np.outer(tt, self.nu))
-            block = measured[:, a:a + CHUNK].T
+            block = self.measured_block(a, a + CHUNK).T
             B += E.T @ block
             if expansions:
                 dt = (tt - self.tc)[:, None]
@@ -249,13 +273,13 @@ class HarmonicEvaluator(Evaluator):
     def _project_wander(self, omega) -> None:
         """B = E^H m and its expansion in the speed shift, B_r = sum conj(E) (t - t_c)^r / r! m,
         r = 0..taylor_b; the table of the Gram matrix (``_gram_table``)."""
-        t, measured = self.meas.t, self.measured
+        t = self.meas.t
         R, n = self.taylor_b, len(self.nodes)
         Bs = np.zeros((n, (R + 1) * 4), complex)
         for a in range(0, len(t), CHUNK):
             b = min(a + CHUNK, len(t))
             E = self._wander_basis(omega, a, b)
-            scaled = (measured[:, a:b].T[:, None, :] * _taylor_weights(t[a:b] - self.tc, R)[:, :, None])
+            scaled = (self.measured_block(a, b).T[:, None, :] * _taylor_weights(t[a:b] - self.tc, R)[:, :, None])
             scaled = scaled.reshape(b - a, -1)
             Bs += E.real.T @ scaled - 1j * (E.imag.T @ scaled)     # conj(E)^T m (t - t_c)^r / r!
         self._Bs, self._omega0 = Bs.reshape(n, R + 1, 4).transpose(1, 0, 2).copy(), omega
@@ -278,14 +302,15 @@ class HarmonicEvaluator(Evaluator):
         |q| <= 2 M, r = 0..taylor_g, with a = e^{j (omega t + delta)} and
         b = e^{2 j (Omega t + delta + pi (F - f t))}: line n is a^k b^m, so G_nm reads
         T at (k_m - k_n, m_m - m_n) and the sum of line n at (k_n, m_n)."""
-        t, w = self.meas.t, self.weights
+        t = self.meas.t
         P, Q = self.gram_span
         R = self.taylor_g
         T = np.zeros(((R + 1) * (2 * P + 1), 2 * Q + 1), complex)
         for a in range(0, len(t), CHUNK):
             b = min(a + CHUNK, len(t))
             fa, fb = self._line_factors(omega, a, b)
-            fa = fa * w[a:b, None]
+            if self.weights is not None:
+                fa = fa * self.weights[a:b, None]
             stacked = (_taylor_weights(t[a:b] - self.tc, R)[:, :, None] * fa[:, None, :]).reshape(b - a, -1)
             T += stacked.T @ fb
         self._T = T.reshape(R + 1, 2 * P + 1, 2 * Q + 1)
@@ -294,7 +319,7 @@ class HarmonicEvaluator(Evaluator):
         ks, ms = self._ks, self._ms
         self._T_pair = (ks[None, :] - ks[:, None] + P, ms[None, :] - ms[:, None] + Q)
         self._T_line = (ks + P, ms + Q)
-        self._T_n = float(np.sum(w))
+        self._T_n = self.n_weight
 
     def _gram_wander(self, d_omega):
         """G = E~^H E~ of the de-meaned wandering lines at omega0 + d_omega, from the table:
@@ -441,7 +466,7 @@ class HarmonicEvaluator(Evaluator):
         changed = float(np.real(np.sum(D.conj() * (self.G @ D))))
         self.set_shift(fit_shift)
         return Change(statistic, drop, self.measured_power,
-                      math.sqrt(2 * max(changed, 0.0) / (4 * float(np.sum(self.weights)))))
+                      math.sqrt(2 * max(changed, 0.0) / (4 * self.n_weight)))
 
     def turning_shifts(self) -> tuple[int, ...]:
         return ((0,) if self.angle_bounds()[0] > 0 else ()) + ((2,) if self.field_free else ())

@@ -32,9 +32,35 @@ def _demean_kept(a: np.ndarray, mask) -> np.ndarray:
     return (a - (a * w).sum(axis=-1, keepdims=True) / w.sum()) * w
 
 
+def demean_in_place(a: np.ndarray, mask=None) -> np.ndarray:
+    """``a`` (float, (..., N)) de-meaned over the kept samples in place, masked samples
+    (mask False) set to zero: no copy of a long record is made."""
+    if mask is None:
+        a -= a.mean(axis=-1, keepdims=True)
+        return a
+    w = np.asarray(mask, float)
+    a -= (a @ w)[..., None] / w.sum()
+    a *= w
+    return a
+
+
 def residual(measured, model, mask=None) -> np.ndarray:
-    """(measured - model), each channel de-meaned (over the kept samples)."""
-    return _demean_kept(measured, mask) - _demean_kept(model, mask)
+    """(measured - model), each channel de-meaned (over the kept samples): one new array."""
+    return demean_in_place(np.subtract(measured, model, dtype=float), mask)
+
+
+def demeaned(signals, mask=None) -> np.ndarray:
+    """A copy of ``signals``, each channel de-meaned over the kept samples."""
+    return demean_in_place(np.array(signals, float), mask)
+
+
+def record_residual(meas, model: np.ndarray) -> np.ndarray:
+    """The record's four probe channels less ``model`` (4, N), each de-meaned over the kept
+    samples, built a channel at a time (no stacked copy of the record)."""
+    out = np.empty(np.shape(model))
+    for c, name in enumerate(CHANNELS):
+        np.subtract(meas.channels[name], model[c], out=out[c])
+    return demean_in_place(out, meas.mask)
 
 
 def nrmse(measured: np.ndarray, model: np.ndarray, mask=None) -> float:
@@ -187,7 +213,7 @@ SPLIT_BLOCK = 1 << 16      # and the record folded onto them this many samples a
 
 
 def padded_amplitude(z: np.ndarray, w: np.ndarray, n: int, shift: bool = False,
-                     one_sided: bool = False) -> np.ndarray:
+                     one_sided: bool = False, out: np.ndarray | None = None) -> np.ndarray:
     """|DFT(z w, n)| / sum(w): the amplitude spectrum of z (N,), real or complex, under the
     window w (N,), zero-padded to n >= N points: all n bins in numpy's order (0, positive,
     negative frequency), in fftshift's (``shift``), or bins 0..n/2 (``one_sided``, those
@@ -199,7 +225,8 @@ def padded_amplitude(z: np.ndarray, w: np.ndarray, n: int, shift: bool = False,
     power of two past SPLIT_POINTS, the bins k = P m + r (P = n / M, M = SPLIT_POINTS) are
     taken one residue r at a time: Z[P m + r] = sum_j (z_j w_j e^{-2 pi i r j / n})
     e^{-2 pi i j m / M}, an M-point transform of the twiddled record folded modulo M. It
-    needs the result and one M-point buffer, no more."""
+    needs the result and one M-point buffer, no more. ``out``: the array to write the
+    result into (of its length; float32 halves a long record's)."""
     import scipy.fft
     N = len(z)
     if N > n:
@@ -209,7 +236,7 @@ def padded_amplitude(z: np.ndarray, w: np.ndarray, n: int, shift: bool = False,
         while M > SPLIT_POINTS:
             M //= 2
     P, B = n // M, min(M, SPLIT_BLOCK)
-    out = np.empty(n // 2 + 1 if one_sided else n)
+    out = np.empty(n // 2 + 1 if one_sided else n) if out is None else out
     y = np.empty(M, complex)
     for r in range(P):
         y[:] = 0.0
@@ -224,12 +251,12 @@ def padded_amplitude(z: np.ndarray, w: np.ndarray, n: int, shift: bool = False,
         scipy.fft.fft(y, overwrite_x=True, workers=1)
         mine = out[r::P]                            # the bins P m + r, in the order asked for
         if one_sided:
-            np.abs(y[:len(mine)], out=mine)
+            np.abs(y[:len(mine)], out=mine, casting="same_kind")
         elif shift:                                 # fftshift: bin k sits at (k + n//2) mod n, so m at m + M//2
-            np.abs(y[M - M // 2:], out=mine[:M // 2])
-            np.abs(y[:M - M // 2], out=mine[M // 2:])
+            np.abs(y[M - M // 2:], out=mine[:M // 2], casting="same_kind")
+            np.abs(y[:M - M // 2], out=mine[M // 2:], casting="same_kind")
         else:
-            np.abs(y, out=mine)
+            np.abs(y, out=mine, casting="same_kind")
     out /= np.sum(w)
     return out
 

@@ -53,9 +53,8 @@ def record_evidence(problem: Problem, base_extra: dict, fit: Fit, base_shift) ->
     after = evaluator.lines(problem.machine_with(fit.params), fit.names)
     if len(base_shift) == evaluator.n_shift:     # the base model on the same evaluator
         evaluator.set_shift(base_shift)
-    residual = analysis.residual(evaluator.meas.displacements(),
-                                 evaluator.signals(problem.machine_with(base_extra), problem.names_with(base_extra)),
-                                 evaluator.meas.mask)
+    residual = analysis.record_residual(evaluator.meas, evaluator.signals(problem.machine_with(base_extra),
+                                                                          problem.names_with(base_extra)))
     lines = shown_by(residual, evaluator.meas, changed_lines(problem, before, after))
     if not lines:
         return [], f"the residual shows none of the lines it changes above the noise: {what}"
@@ -253,6 +252,23 @@ def unexplained_in(parts, model_signals, n: int = 8, joint: bool = False, fitted
     return [line for s in spectra for line in s.lines(n, [o for o in spectra if o is not s])]
 
 
+class DemeanedChannels:
+    """The channels of signals (4, N), each de-meaned over the kept samples when it is read:
+    one channel's copy at a time, not the whole (4, N)."""
+
+    def __init__(self, signals: np.ndarray, mask=None):
+        self.signals, self.mask = signals, mask
+
+    def __len__(self) -> int:
+        return len(self.signals)
+
+    def __getitem__(self, c: int) -> np.ndarray:
+        return analysis.demeaned(self.signals[c], self.mask)
+
+    def __iter__(self):
+        return (self[c] for c in range(len(self)))
+
+
 class Spectrum:
     """Amplitude spectra of a residual (4, N) sampled at equal steps ``d`` (s, or
     revolutions), Hann window ``w``, padded to n_fft: per channel (A, one-sided, m) and
@@ -261,19 +277,21 @@ class Spectrum:
     planes' amplitudes), with the noise's level of a line at one frequency: the record's
     local level there (``local``, twin.analysis.local_noise, on a spectrum in Hz) or one
     level per channel (``noise_rms``, m). Each a channel or a plane at a time
-    (analysis.padded_amplitude): a 10-minute record's are 2^23 bins."""
+    (analysis.padded_amplitude): a 10-minute record's are 2^23 bins, held in float32 (a
+    line's amplitude to 1e-7 of itself)."""
 
     def __init__(self, r: np.ndarray, w: np.ndarray, d: float, n_fft: int, noise_rms: np.ndarray,
                  local: LocalNoise | None = None, model: np.ndarray | None = None, budget=None):
         self.step = 1.0 / (n_fft * d)
         self.resolution = 1.0 / (r.shape[1] * d)      # 1/T (Hz), or one cycle over the record's revolutions
         self.axis = np.fft.rfftfreq(n_fft, d)
-        self.A = np.empty((len(r), n_fft // 2 + 1))
+        self.A = np.empty((len(r), n_fft // 2 + 1), np.float32)
         for c, channel in enumerate(r):
-            self.A[c] = analysis.padded_amplitude(channel, w, n_fft, one_sided=True)
+            analysis.padded_amplitude(channel, w, n_fft, one_sided=True, out=self.A[c])
         self.A *= 2
-        self.whirl = analysis.padded_amplitude(r[0] + 1j * r[1], w, n_fft)
-        np.hypot(self.whirl, analysis.padded_amplitude(r[2] + 1j * r[3], w, n_fft), out=self.whirl)
+        self.whirl = analysis.padded_amplitude(r[0] + 1j * r[1], w, n_fft, out=np.empty(n_fft, np.float32))
+        np.hypot(self.whirl, analysis.padded_amplitude(r[2] + 1j * r[3], w, n_fft, out=np.empty(n_fft, np.float32)),
+                 out=self.whirl)
         self.gain = 2 * np.sqrt(np.sum(w ** 2)) / np.sum(w)     # a line's amplitude per unit noise RMS
         self.local = local
         #: the model's own amplitude spectrum (float32) and its error budget (x, amplitudes ->
@@ -282,7 +300,8 @@ class Spectrum:
         if model is not None and budget is not None:
             self.model_A = np.empty((len(model), n_fft // 2 + 1), np.float32)
             for c, channel in enumerate(model):
-                self.model_A[c] = 2 * analysis.padded_amplitude(channel, w, n_fft, one_sided=True)
+                analysis.padded_amplitude(channel, w, n_fft, one_sided=True, out=self.model_A[c])
+            self.model_A *= 2
         self.noise_line = self.gain * (noise_rms if local is None else np.sqrt(np.min(local.level, axis=-1)))
 
     def model_error_at(self, c: int, bins: np.ndarray) -> np.ndarray:
@@ -412,11 +431,11 @@ class LineSpectra:
         meas = self.meas = problem.meas
         self.record = record
         self.fitted = frozenset(fitted)
-        r = analysis.residual(meas.displacements(), model_signals, meas.mask)
+        r = analysis.record_residual(meas, model_signals)
         N = r.shape[1]
         n_fft = int(2 ** np.ceil(np.log2(N * 2)))
         w = np.hanning(N)
-        model = analysis.residual(model_signals, np.zeros_like(model_signals), meas.mask)
+        model = DemeanedChannels(model_signals, meas.mask)
         self.freq = Spectrum(r, w, 1.0 / meas.fs, n_fft, problem.noise_rms, problem.local_noise, model,
                              problem.model_error.budget)
         self.T = N / meas.fs

@@ -24,6 +24,7 @@ from twin.analysis.local_noise import LocalNoise
 from twin.analysis.ramp_evaluator import RampEvaluator
 from twin.core.catalogue import load_entry_points
 from twin.core.errors import RecordTooShort
+from twin.core.result import DISPLACEMENTS
 from twin.effects import ALWAYS_ON, REGISTRY, Effect, lookup
 from twin.effects.linear_terms import SHAFT_ORDERS
 
@@ -110,9 +111,13 @@ def speed_departure(meas) -> tuple[float, float]:
 
 
 def channel_rms(meas) -> np.ndarray:
-    """Each channel's RMS about its mean (4,), m."""
-    measured = meas.displacements()
-    return np.sqrt(np.mean((measured - measured.mean(axis=1, keepdims=True)) ** 2, axis=1))
+    """Each channel's RMS about its mean (4,), m (a channel at a time)."""
+    return np.array([np.std(meas.channels[c]) for c in DISPLACEMENTS])
+
+
+def kept_power(meas) -> float:
+    """The record's squared displacements about each channel's mean, over the kept samples, m^2."""
+    return float(sum(np.sum(analysis.demeaned(meas.channels[c], meas.mask) ** 2) for c in DISPLACEMENTS))
 
 
 def model_floor_rms(meas) -> np.ndarray:
@@ -249,14 +254,13 @@ class Problem(ModelSpace):
         the shaft orders for the fits' tolerances and the joint weights (where it is higher
         there than the white level: coloured noise)."""
         f_rot, _ = frequencies(self.meas)
-        residual = analysis.residual(self.meas.displacements(), model, self.meas.mask)
+        residual = analysis.record_residual(self.meas, model)
         lines = self.line_frequencies()
         self.local_noise = LocalNoise(residual, self.meas.fs, lines, self.meas.mask, spacing_hz=f_rot)
         self.record_noise = RecordNoise(self.local_noise, self.white_floor, self.model_error, self.machine.tolerances)
         if lines is not None:
             random_power = self.n_kept * float(np.sum(self.local_noise.random_variance()))
-            measured = analysis.residual(self.meas.displacements(), np.zeros_like(model), self.meas.mask)
-            self.noise_floor_nrmse = max(self.noise_floor_nrmse, math.sqrt(random_power / float(np.sum(measured ** 2))))
+            self.noise_floor_nrmse = max(self.noise_floor_nrmse, math.sqrt(random_power / kept_power(self.meas)))
         near_orders = analysis.local_noise_rms(residual, self.meas.fs, [k * f_rot for k in SHAFT_ORDERS])
         self.hear_noise(np.maximum(self.probe_noise_rms, near_orders))
 
