@@ -158,6 +158,37 @@ def test_a_ramp_is_diagnosed_on_quasi_steady_windows(tmp_path):
     assert d.nrmse_by_runs < 1.25 * d.noise_floor_nrmse
 
 
+@pytest.mark.slow
+def test_a_ramp_sampled_at_2_khz_claims_nothing_its_keyphasor_put_there(tmp_path):
+    """A spin-down of the plant with anisotropy alone, 3600 -> 1600 rpm at 100 rpm/s,
+    sampled at 2 kHz: the keyphasor's crossings are known to 0.5 ms (0.19 rad of a turn
+    at 3600 rpm), and the angle's quintic through them errs by ~4 mrad RMS beyond the
+    alignment's angle and drift. Before the alignment held the quintic's own terms
+    (ramp_evaluator.angle_term_bounds), that error turned the 1X back and forth and the
+    verdict was anisotropy, ump_eddy and unbalance. Now exactly anisotropy, delta to 1%."""
+    import plant
+    from twin.core.units import RPM
+
+    fs, duration, w0 = 2000.0, 20.0, 3600 * RPM
+    alpha = -2000 * RPM / duration
+    theta = lambda t: w0 * t + 0.5 * alpha * t * t
+    slip = plant.slip_at(2600.0)
+    readings = plant.record(fs, duration, theta, lambda t: w0 + alpha * t, lambda t: np.full_like(t, alpha),
+                            gain_factors=(0.92, 1.08, 1.04, 0.96), settle=2.0)
+    rng = np.random.default_rng(6)
+    readings = readings + 0.3e-6 * rng.standard_normal(readings.shape) + rng.uniform(-5e-6, 5e-6, (4, 1))
+    t = np.arange(readings.shape[1]) / fs
+    path = tmp_path / "spin_down_2khz.csv"
+    plant.write_csv(path, t, readings, (w0 + alpha * t) / RPM, np.full_like(t, slip), plant.keyphasor(theta(t)))
+    machine = Machine.reference()
+    meas = measurement.read(path, machine)
+    assert meas.meta["angle_fit"] == "polynomial of degree 5"
+    d = diagnose(meas, machine, [])
+    assert d.verdict == ["anisotropy"]
+    assert d.fitted["anisotropy"]["delta1"] == pytest.approx(0.08, rel=0.01)
+    assert d.fitted["anisotropy"]["delta2"] == pytest.approx(-0.04, rel=0.01)
+
+
 def test_a_plain_pull_on_a_ramp_is_not_called_attenuated(tmp_path):
     """A spin-down of the plant with a strong plain pull (k_m x 2.5, no rotor-cage
     attenuation), 3000 -> 2400 rpm in 3 s at 0.7 Hz slip. Fitted at the model-as-given's

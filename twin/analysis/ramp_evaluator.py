@@ -25,10 +25,12 @@ model's floor, twin.analysis.diagnosis.problem). A record that sweeps back and f
 reads its anchors' slip and acceleration from the windows at that speed, of either sweep.
 
 The alignment is that of the whole ramp (the keyphasor's bounds for all of it; an angle
-at mid-record and a drift of omega), which each window reads at its own time; the
-windows' terms are gathered onto the anchors as moments in the omega shift, so an
-alignment costs the anchors' work (``gather``). Both shifts only turn each window's
-lines, so a fit holds them among its unknowns, their columns exact (``turned_equations``):
+at mid-record, a drift of omega and, where the angle through the keyphasor is a
+polynomial of p terms, its p - 2 terms past them: Legendre's P_2.. over the record,
+``angle_term_bounds``), which each window reads at its own time; the windows' terms are
+gathered onto the anchors as moments in the drift at each anchor, so an alignment costs
+the anchors' work (``gather``). All shifts only turn each window's lines, so a fit holds
+them among its unknowns, their columns exact (``turned_equations``):
 each candidate is fitted at its own alignment, not at the model's as given (a pull fitted
 at another model's alignment left a misalignment that an attenuated pull took up).
 
@@ -63,6 +65,28 @@ ALIGN_STEPS = 6              # and its most Gauss-Newton steps
 MAX_SHIFT_ORDER = 24         # the most terms of the anchors' expansion in the omega shift (beyond: summed exactly)
 SIGNALS_KEPT = 2             # models whose readings over the whole ramp are kept
 READING_BLOCK = 16384         # samples the readings are summed over at a time (``readings_of``)
+ANGLE_TERMS_FROM = 2         # the alignment's angle terms past the drift: Legendre's P_2, P_3, ..
+ANGLE_TERM_SIGMAS = 4        # each term's bound, in its standard deviations from the crossings' quantisation
+
+
+def angle_term_bounds(meas) -> tuple[float, ...]:
+    """Bounds (rad) on the terms of the rotor angle's error past the drift, P_2.. of time
+    over the record: the angle through the keyphasor's crossings is a polynomial of p terms
+    (measurement.rotor_angle, up to degree 5 on a ramp), so its error is one too, and the
+    alignment's angle and drift take up its first two. Each crossing is known to
+    h/sqrt(12) of time; the least-squares coefficient of P_j over n crossings then has a
+    standard deviation of omega_max h / sqrt(12) sqrt((2 j + 1) / n). A sweep's crossings
+    err alike where a revolution passes near a whole number of samples (the angle's error
+    on the plant's 2 kHz ramps 1.6 times what independent errors give), so the bound is
+    ANGLE_TERM_SIGMAS of them. None when the angle is a line or not a polynomial."""
+    terms = int(meas.meta.get("angle_terms", 2))
+    if not str(meas.meta.get("angle_fit", "")).startswith("polynomial") or terms <= 2 or "keyphasor" not in meas:
+        return ()
+    n = max(int(np.sum(meas["keyphasor"] > 0)), 1)
+    omega_max = float(np.max(np.abs(meas["speed_rpm"]))) * math.pi / 30
+    sigma = omega_max * meas.step / math.sqrt(12)
+    return tuple(ANGLE_TERM_SIGMAS * sigma * math.sqrt((2 * j + 1) / n)
+                 for j in range(ANGLE_TERMS_FROM, ANGLE_TERMS_FROM + terms - 2))
 
 
 def window_bounds(meas, max_change: float = math.inf) -> list[tuple[int, int]]:
@@ -133,8 +157,9 @@ class RampEvaluator(Evaluator):
         """``max_change``: the most the speed may change within a window, rad/s
         (``window_speed_change`` of the machine)."""
         self.meas, self.M = meas, M
-        self._bounds = keyphasor_shift_bounds(meas)
         self.tc = 0.5 * float(meas.t[0] + meas.t[-1])
+        self.half_span = max(0.5 * float(meas.t[-1] - meas.t[0]), meas.step)
+        self._bounds = (*keyphasor_shift_bounds(meas), *angle_term_bounds(meas))
         measured = meas.displacements()
         kept = np.ones(len(meas)) if meas.mask is None else meas.mask.astype(float)
         self.offset = (measured * kept).sum(axis=1) / kept.sum()    # the probe offsets: the record's mean
@@ -157,7 +182,7 @@ class RampEvaluator(Evaluator):
         self.base_phases = self.phases()
         self.gather()
         self.position = None
-        self.move_to((0.0, 0.0))          # the alignment, in units of the keyphasor's bounds
+        self.move_to(np.zeros(len(self._bounds)))     # the alignment, in units of the keyphasor's bounds
 
     def pull_offsets(self) -> np.ndarray:
         """phi per window: how far the pull axis (pi times the slip's integral since the
@@ -263,12 +288,24 @@ class RampEvaluator(Evaluator):
         self.tau_anchor = (np.bincount(rows.ravel(), (w * self.tau[:, None]).ravel(), minlength=len(total))
                            / np.where(total != 0, total, 1.0))
         rows_b = self._entries["B"][0]
-        spread = float(np.max(np.abs(self.tau[:, None] - self.tau_anchor[rows_b]), initial=0.0))
-        x_max = 2 * float(np.max(np.abs(self.angle_order))) * self._bounds[1] * spread
-        self.shift_order = taylor_order(x_max)
-        self._moments, self._moments_held, self._window_gram = None, {}, {}
-        if self.shift_order <= MAX_SHIFT_ORDER:     # the projections' now, the Gram matrices' on the lines a model holds
-            self._moments = {("B", r): self.gathered("B", r) for r in range(self.shift_order + 1)}
+        #: the turn's largest rate within an anchor's windows per unit drift (2 o_max spread)
+        self.turn_reach = 2 * float(np.max(np.abs(self.angle_order))) * float(
+            np.max(np.abs(self.tau[:, None] - self.tau_anchor[rows_b]), initial=0.0))
+        self._moments_held, self._window_gram = {}, {}
+        #: the angle terms' shapes at the anchors, their slopes there, and at the windows
+        self.term_shapes = (self.angle_terms(self.tau_anchor), self.angle_terms(self.tau_anchor, slope=True),
+                            self.angle_terms(self.tau))
+
+    # the angle's terms past the drift ----------------------------------------------------
+    def angle_terms(self, tau: np.ndarray, slope: bool = False) -> np.ndarray:
+        """The angle terms' shapes at times ``tau`` from mid-record (terms, len): Legendre's
+        P_2.. of tau over half the record's span; with ``slope`` their d/dtau, 1/s."""
+        x = np.asarray(tau, float) / self.half_span
+        out = []
+        for j in range(ANGLE_TERMS_FROM, ANGLE_TERMS_FROM + len(self._bounds) - 2):
+            P = np.polynomial.legendre.Legendre.basis(j)
+            out.append(P.deriv()(x) / self.half_span if slope else P(x))
+        return np.array(out).reshape(-1, np.size(x))
 
     def turn_order(self, name) -> np.ndarray:
         """d (phase) / d (the alignment's angle) of term ``name``'s entries: -o for the
@@ -279,7 +316,8 @@ class RampEvaluator(Evaluator):
     def gathered(self, name, r: int, d_omega: float | None = None, held: np.ndarray | None = None) -> np.ndarray:
         """Moment r of term ``name`` ("B", or j for the Gram matrices between anchors a and
         a + j) per anchor a: sum_w weight (tau_w - tau_a)^r / r! X_w; or, with ``d_omega``,
-        the whole sum at that omega shift, sum_w weight e^{j o dw (tau_w - tau_a)} X_w.
+        the whole sum at that omega shift (one per anchor, or one for all),
+        sum_w weight e^{j o dw (tau_w - tau_a)} X_w.
         ``held``: a Gram matrix's on these lines only."""
         from scipy.sparse import csr_matrix
         rows, weights = self._entries[name]
@@ -295,48 +333,54 @@ class RampEvaluator(Evaluator):
         order = self.turn_order(name)
         for a in range(shape[0]):       # exactly, anchor by anchor
             at = np.nonzero(rows == a)[0]
-            turn = np.exp(1j * order[None] * d_omega * dt[at, None, None])
+            turn = np.exp(1j * order[None] * np.broadcast_to(d_omega, shape[:1])[a] * dt[at, None, None])
             out[a] = np.einsum("w,w...->...", weights[at], X[windows[at]] * turn)
         return out
 
-    def stack(self, dth: float, dw: float) -> None:
-        """The gathered terms at the alignment (dth rad, dw rad/s): from the moments,
-        e^{j o (dth + dw tau_a)} sum_r (j o dw)^r T_r (o the lines' order, negated for
-        the projections, their difference for the Gram matrices). The Gram matrices are
-        summed only on the lines a model holds, when one asks (``held_blocks``)."""
-        self._alignment = (dth, dw)
+    def stack(self, dth: float, dw: float, terms=()) -> None:
+        """The gathered terms at the alignment (dth rad, dw rad/s, the angle terms' rad):
+        from the moments, e^{j o a(tau_a)} sum_r (j o a'(tau_a))^r T_r (o the lines' order,
+        negated for the projections, their difference for the Gram matrices; a(tau) the
+        alignment's angle at tau, a' its drift there: dw and the terms' slopes). The Gram
+        matrices are summed only on the lines a model holds, when one asks
+        (``held_blocks``)."""
+        terms = np.asarray(terms, float)
+        at_anchors, slopes, at_windows = self.term_shapes
+        self._alignment = (dth + dw * self.tau_anchor + terms @ at_anchors, dw + terms @ slopes)
         self._B = self.stacked("B", None)
-        self._turn = np.exp(1j * np.outer(dth + dw * self.tau, self.angle_order))   # each window's lines, from the base
+        angle = dth + dw * self.tau + terms @ at_windows
+        self._turn = np.exp(1j * np.outer(angle, self.angle_order))   # each window's lines, from the base
         self._phases = self.base_phases * self._turn
         self._held = {}         # the Gram blocks on subsets of the lines (held_blocks)
 
     def stacked(self, name, held: np.ndarray | None) -> np.ndarray:
         """Term ``name`` at the present alignment; a Gram matrix's on the lines ``held``."""
-        dth, dw = self._alignment
+        angle, drift = self._alignment       # at each anchor
         order = self.turn_order(name)
         if held is not None:
             order = order[np.ix_(held, held)]
-        turn = np.exp(1j * order[None] * (dth + dw * self.tau_anchor)[:, None, None])
-        if self._moments is None:
-            total = self.gathered(name, 0, d_omega=dw)
+        turn = np.exp(1j * order[None] * angle[:, None, None])
+        needed = taylor_order(self.turn_reach * float(np.max(np.abs(drift))))
+        if needed > MAX_SHIFT_ORDER:
+            total = self.gathered(name, 0, d_omega=drift)
             return turn * (total if held is None else total[:, held][:, :, held])
-        moments = self.held_moments(name, held)
-        x, power = 1j * order * dw, 1.0
+        moments = self.held_moments(name, held, needed)
+        x, power = 1j * order[None] * drift[:, None, None], 1.0
         total = np.zeros_like(moments[0])
         for moment in moments:
             total += power * moment
             power = power * x
         return turn * total
 
-    def held_moments(self, name, held: np.ndarray | None) -> list[np.ndarray]:
-        """The moments of term ``name`` (on the lines ``held``), kept for each set of lines
-        (a Gram matrix's gathered the first time a model holds them)."""
-        if held is None and name == "B":
-            return [self._moments[(name, r)] for r in range(self.shift_order + 1)]
-        key = (name, None if held is None else held.tobytes())
-        if key not in self._moments_held:
-            self._moments_held[key] = [self.gathered(name, r, held=held) for r in range(self.shift_order + 1)]
-        return self._moments_held[key]
+    def held_moments(self, name, held: np.ndarray | None, order: int) -> list[np.ndarray]:
+        """Moments 0..order of term ``name`` (on the lines ``held``), kept for each set of
+        lines and gathered as far as an alignment has needed them (the order follows the
+        drift at hand, ``stacked``: the angle terms' bounds allow drifts that a Taylor
+        series at their bounds would need tens of terms for)."""
+        kept_moments = self._moments_held.setdefault((name, None if held is None else held.tobytes()), [])
+        while len(kept_moments) <= order:
+            kept_moments.append(self.gathered(name, len(kept_moments), held=held))
+        return kept_moments[:order + 1]
 
     def apply_Q(self, Y: np.ndarray) -> np.ndarray:
         """Q Y for anchor coefficients Y (..., anchors, nodes, 4): Q block banded,
@@ -415,12 +459,12 @@ class RampEvaluator(Evaluator):
         return self.windows.nu(i) / (2 * np.pi), self.coefficients(machine, names)[i]
 
     # the alignment: the whole ramp's ---------------------------------------------------
-    def shift_bounds(self) -> tuple[float, float]:
-        """The keyphasor's bounds on the angle at mid-record (rad) and on omega (rad/s),
-        those of the whole ramp. Both shifts only turn each window's lines, by
-        e^{j o (dth + dw tau_w)}, so a fit holds them among its unknowns with exact columns
-        (``turning_shifts``, ``normal_equations``), and a move costs the gathered moments'
-        sum, not the windows'."""
+    def shift_bounds(self) -> tuple[float, ...]:
+        """The keyphasor's bounds on the angle at mid-record (rad), on omega (rad/s), those
+        of the whole ramp, and on the angle's terms past them (rad, ``angle_term_bounds``).
+        All only turn each window's lines, by e^{j o a(tau_w)}, so a fit holds them among
+        its unknowns with exact columns (``turning_shifts``, ``normal_equations``), and a
+        move costs the gathered moments' sum, not the windows'."""
         return self._bounds
 
     def turning_shifts(self) -> tuple[int, ...]:
@@ -431,21 +475,26 @@ class RampEvaluator(Evaluator):
         return self.position
 
     def set_shift(self, x) -> None:
-        """Align by x = (angle shift, omega shift) in units of the bounds; an empty x keeps it."""
+        """Align by x = (angle shift, omega shift, angle terms) in units of the bounds; an
+        empty x keeps it."""
         if len(x):
             self.move_to(x)
 
     def move_to(self, x) -> None:
-        """Align by x = (angle shift, omega shift) in units of the keyphasor's bounds."""
-        dth_max, dw_max = self._bounds
-        if self.position == (float(x[0]), float(x[1])):
+        """Align by x = (angle shift, omega shift, angle terms) in units of the keyphasor's bounds."""
+        position = tuple(float(v) for v in x)
+        if self.position == position:
             return
-        self.position = (float(x[0]), float(x[1]))
-        self.stack(self.position[0] * dth_max, self.position[1] * dw_max)
+        self.position = position
+        values = np.array(position) * np.array(self._bounds)
+        self.stack(values[0], values[1], values[2:])
 
     def alignment(self) -> dict:
-        dth_max, dw_max = self._bounds
-        return {"angle_shift_rad": self.position[0] * dth_max, "omega_shift_rad_s": self.position[1] * dw_max}
+        values = np.array(self.position) * np.array(self._bounds)
+        out = {"angle_shift_rad": float(values[0]), "omega_shift_rad_s": float(values[1])}
+        if len(values) > 2:
+            out["angle_terms_rad"] = [float(v) for v in values[2:]]
+        return out
 
     def align(self, machine, names) -> dict:
         """Gauss-Newton in the two shifts (``normal_equations`` with no parameters), each step
@@ -454,7 +503,7 @@ class RampEvaluator(Evaluator):
         sse = float(np.sum(self.sse(machine, names)))
         turning = list(self.turning_shifts())
         for _ in range(ALIGN_STEPS if turning else 0):
-            step = np.zeros(2)
+            step = np.zeros(len(self._bounds))
             step[turning] = equilibrated_solve(*self.normal_equations(lambda x: machine, names, 0, 1.0, turning=True))
             before = self.position
             self.move_to(np.clip(np.array(before) + step, -1.0, 1.0))
@@ -493,15 +542,17 @@ class RampEvaluator(Evaluator):
         """Normal equations in the anchors' columns and the turning shifts, at the present
         alignment, on the windows' own terms (the gathered ones' sources, ``gather``): window
         w's coefficients are its interpolated anchors turned by e^{j o (dth + dw tau_w)},
-        so the shifts' columns are j o Y_w dth_max and j o tau_w Y_w dw_max (per unit).
-        Only the lines the model or a column holds are summed."""
-        dth_max, dw_max = self._bounds
+        so the shifts' columns are j o Y_w dth_max, j o tau_w Y_w dw_max and j o P_j(tau_w)
+        Y_w c_j,max (per unit). Only the lines the model or a column holds are summed."""
+        dth_max, dw_max = self._bounds[:2]
         at_anchor = np.array([Y0, *columns])                 # (1 + columns, anchors, nodes, 4)
         held = np.nonzero(np.any(at_anchor != 0, axis=(0, 1, 3)))[0]
         windows = self.interpolated(np.moveaxis(at_anchor[:, :, held], 0, 1)) * self._turn[:, None, held, None]
         Y, D = windows[:, 0], list(np.moveaxis(windows[:, 1:], 1, 0))   # (windows, held, 4) each
         jo_Y = 1j * self.angle_order[held][None, :, None] * Y
-        shift_columns = (jo_Y * dth_max, jo_Y * self.tau[:, None, None] * dw_max)
+        shift_columns = (jo_Y * dth_max, jo_Y * self.tau[:, None, None] * dw_max,
+                         *[jo_Y * (shape * bound)[:, None, None]
+                           for shape, bound in zip(self.term_shapes[2], self._bounds[2:])])
         D += [shift_columns[i] for i in self.turning_shifts()]
         if not D:
             return np.zeros((0, 0)), np.zeros(0)
