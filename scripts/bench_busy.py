@@ -64,3 +64,14 @@ def main():
 
 if __name__ == "__main__":
     main()
+
+
+#: Python that prints, last on stderr, the process's own peak resident size in kB: VmHWM
+#: from /proc (Linux), which a new program starts afresh. getrusage's ru_maxrss does not:
+#: a child forked from a large benchmark process reports the parent's peak if its own is
+#: lower (a 1.2 GB parent made an idle child read 1.2 GB)
+PEAK_KB = ("import sys; print(next((int(line.split()[1]) for line in open('/proc/self/status') "
+           "if line.startswith('VmHWM')), None) or __import__('resource').getrusage(__import__('resource').RUSAGE_SELF)"
+           ".ru_maxrss, file=sys.stderr)")
+#: ``python -c CLI args`` runs twin's command line, then prints its peak as PEAK_KB does
+CLI = "import sys; from twin.cli.main import main; rc = main(sys.argv[1:]); " + PEAK_KB + "; sys.exit(rc)"

@@ -15,10 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_busy import load_line, quiet_and_busy
+from bench_busy import CLI, load_line, quiet_and_busy
 
-CLI = ("import resource, sys; from twin.cli.main import main; rc = main(sys.argv[1:]); "
-       "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); sys.exit(rc)")
 
 
 def run(args) -> tuple[float, float]:

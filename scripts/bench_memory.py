@@ -17,10 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_busy import load_line, quiet_and_busy
+from bench_busy import CLI, PEAK_KB, load_line, quiet_and_busy
 
-PEAK = "import resource, sys; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)"
-CLI = "import sys; from twin.cli.main import main; rc = main(sys.argv[1:]); " + PEAK + "; sys.exit(rc)"
 STREAMED = """
 import gzip, sys
 from twin.analysis import measurement
@@ -34,7 +32,7 @@ m = Machine.reference()
 simulate(m, ["ump", "anisotropy", "touchdown"], rpm=2200, duration=float(sys.argv[1]), settle=1.0,
          options=Options(progress=False), on_block=write, keep=False)
 out.close()
-""" + PEAK
+""" + PEAK_KB
 
 
 def peak_mb(code, args) -> tuple[float, float]:

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_busy import load_line, one_core_busy
+from bench_busy import CLI, load_line, one_core_busy
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -29,8 +29,6 @@ from twin.sim.engine import Options, simulate  # noqa: E402
 from twin.sim.sensors import add_sensor_errors  # noqa: E402
 
 READ_GOAL, MEMORY_GOAL_MB = 10.0, 500.0
-CLI = ("import resource, sys; from twin.cli.main import main; rc = main(sys.argv[1:]); "
-       "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); sys.exit(rc)")
 
 
 def make_record(duration: float, folder: Path) -> dict[str, Path]:
