@@ -192,7 +192,7 @@ class SteadyStates:
         def compute():
             X_force, C_pulls, H = self._pull_receptance()
             P_up = self._turning_pull_matrix()
-            return (X_force, C_pulls, P_up, *[self._chain_inverse(H[:, chain], P_up) for chain in self.chains()])
+            return X_force, C_pulls, P_up, self._chain_inverses(H[:, self.chains()], P_up)
 
         angles = tuple(t.field_angle for t in model.pulls)
         return model.kept(("pull response", self.nu.tobytes(), self.slip_hz.tobytes(), self.theta0, angles), compute)
@@ -223,36 +223,40 @@ class SteadyStates:
         return P_up
 
     @staticmethod
-    def _chain_inverse(Hc: np.ndarray, P_up: np.ndarray) -> np.ndarray:
-        """The inverse of the system I - H P of one chain of lines (S, n npf, n npf), Hc its
-        lines' receptances (S, n, npf, npf): line m feels m - 1 through P_up, m + 1 through
-        conj(P_up)."""
-        S, n, npf = Hc.shape[0], Hc.shape[1], P_up.shape[-1]
-        system = np.zeros((S, n, npf, n, npf), complex)
-        system[:, np.arange(n), :, np.arange(n), :] = np.eye(npf)
+    def _chain_inverses(Hc: np.ndarray, P_up: np.ndarray) -> np.ndarray:
+        """The inverses of the systems I - H P of the chains of lines (S, chains, n npf,
+        n npf), Hc their lines' receptances (S, chains, n, npf, npf): line m feels m - 1
+        through P_up, m + 1 through conj(P_up). All chains in one batched inverse."""
+        S, C, n, npf = Hc.shape[0], Hc.shape[1], Hc.shape[2], P_up.shape[-1]
+        system = np.zeros((S, C, n, npf, n, npf), complex)
+        system[:, :, np.arange(n), :, np.arange(n), :] = np.eye(npf)
         lower, upper = np.arange(n - 1), np.arange(1, n)
-        system[:, upper, :, lower, :] -= np.swapaxes(Hc[:, 1:] @ P_up[:, None], 0, 1)   # d of m - 1
-        system[:, lower, :, upper, :] -= np.swapaxes(Hc[:, :-1] @ np.conj(P_up)[:, None], 0, 1)
-        return np.linalg.inv(system.reshape(S, n * npf, n * npf))
+        up, down = P_up[:, None, None], np.conj(P_up)[:, None, None]
+        system[:, :, upper, :, lower, :] -= np.moveaxis(Hc[:, :, 1:] @ up, 2, 0)      # d of m - 1
+        system[:, :, lower, :, upper, :] -= np.moveaxis(Hc[:, :, :-1] @ down, 2, 0)   # d of m + 1
+        return np.linalg.inv(system.reshape(S, C, n * npf, n * npf))
 
-    def chains(self) -> list[np.ndarray]:
-        """The lines of each order k, by m ascending (the nodes list them so: k, then m)."""
-        ks = np.array([k for k, _ in self.nodes])
-        return [np.nonzero(ks == k)[0] for k in dict.fromkeys(ks.tolist())]
+    def chains(self) -> np.ndarray:
+        """The lines of each order k, by m ascending (chains, lines of one; the nodes list
+        them so: k, then m, each order with the same m)."""
+        if "_chains" not in self.__dict__:
+            ks = np.array([k for k, _ in self.nodes])
+            self._chains = np.array([np.nonzero(ks == k)[0] for k in dict.fromkeys(ks.tolist())])
+        return self._chains
 
     def _pull_coupling(self, X_direct) -> np.ndarray:
         """The states the turning part of the pulls adds at each point and node (S, nodes, 16)
         (``_pull_response``)."""
-        X_force, C_pulls, P_up, *inverses = self._pull_response()
+        X_force, C_pulls, P_up, inverses = self._pull_response()
         S, N = self.nu.shape
         npf = C_pulls.shape[0]
+        chains = self.chains()
+        C, n = chains.shape
         d_direct = X_direct @ C_pulls.T                     # (S, nodes, 2 pulls)
+        d = (inverses @ d_direct[:, chains].reshape(S, C, n * npf, 1)).reshape(S, C, n, npf)
         force = np.zeros((S, N, npf), complex)              # the turning pull force at each node
-        for chain, inverse in zip(self.chains(), inverses):
-            n = len(chain)
-            d = (inverse @ d_direct[:, chain].reshape(S, n * npf, 1)).reshape(S, n, npf)
-            force[:, chain[1:]] += d[:, :-1] @ np.swapaxes(P_up, 1, 2)       # from m - 1 through P_up
-            force[:, chain[:-1]] += d[:, 1:] @ np.swapaxes(np.conj(P_up), 1, 2)
+        force[:, chains[:, 1:]] += d[:, :, :-1] @ np.swapaxes(P_up, 1, 2)[:, None]          # from m - 1 through P_up
+        force[:, chains[:, :-1]] += d[:, :, 1:] @ np.swapaxes(np.conj(P_up), 1, 2)[:, None]
         return np.einsum("snab,snb->sna", X_force, force)
 
 
