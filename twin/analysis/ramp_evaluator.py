@@ -78,7 +78,7 @@ def angle_term_bounds(meas) -> tuple[float, ...]:
     standard deviation of omega_max h / sqrt(12) sqrt((2 j + 1) / n). A sweep's crossings
     err alike where a revolution passes near a whole number of samples (the angle's error
     on the plant's 2 kHz ramps 1.6 times what independent errors give), so the bound is
-    ANGLE_TERM_SIGMAS of them. None when the angle is a line or not a polynomial."""
+    ANGLE_TERM_SIGMAS of them. Empty when the angle is a line or not a polynomial."""
     terms = int(meas.meta.get("angle_terms", 2))
     if not str(meas.meta.get("angle_fit", "")).startswith("polynomial") or terms <= 2 or "keyphasor" not in meas:
         return ()
