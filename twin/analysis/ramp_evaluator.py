@@ -272,9 +272,12 @@ class RampEvaluator(Evaluator):
         mid-record; within a window the shift's o_n dw (t - t_w) is left out (at most
         11 dw T_w / 2, ~1e-3 rad on a 20 s ramp's keyphasor bounds). Each anchor's sums are
         kept as moments in dw about the anchor's own mean time tau_a,
-        sum_r (j o dw)^r / r! sum_w weight G~ (tau_w - tau_a)^r, so an alignment costs no
-        new sums; where the terms needed pass MAX_SHIFT_ORDER (a keyphasor with long
-        gaps) the sums are taken anew at each alignment."""
+        sum_r (j o dw)^r / r! sum_w weight G~ (tau_w - tau_a)^r, so an alignment whose
+        angle is a line costs no new sums; where the terms needed pass MAX_SHIFT_ORDER (a
+        keyphasor with long gaps) the sums are taken anew at each alignment. An alignment
+        with the angle's terms past the drift (``angle_term_bounds``: an angle a(tau) that
+        is no line, whose curvature the moments do not hold) sums each window's own turn
+        e^{j o a(tau_w)} (``turned_sum``)."""
         P = self.base_phases
         self._B_w = self.windows.B * P.conj()[:, :, None]
         self._G_w = self.windows.G * P.conj()[:, :, None] * P[:, None, :]
@@ -347,14 +350,19 @@ class RampEvaluator(Evaluator):
         terms = np.asarray(terms, float)
         at_anchors, slopes, at_windows = self.term_shapes
         self._alignment = (dth + dw * self.tau_anchor + terms @ at_anchors, dw + terms @ slopes)
+        self._window_angle = dth + dw * self.tau + terms @ at_windows
+        self._curved = bool(np.any(terms))     # the angle is no line: its sums are taken window by window
+        self._turn = np.exp(1j * np.outer(self._window_angle, self.angle_order))   # each window's lines, from the base
         self._B = self.stacked("B", None)
-        angle = dth + dw * self.tau + terms @ at_windows
-        self._turn = np.exp(1j * np.outer(angle, self.angle_order))   # each window's lines, from the base
         self._phases = self.base_phases * self._turn
         self._held = {}         # the Gram blocks on subsets of the lines (held_blocks)
 
     def stacked(self, name, held: np.ndarray | None) -> np.ndarray:
-        """Term ``name`` at the present alignment; a Gram matrix's on the lines ``held``."""
+        """Term ``name`` at the present alignment; a Gram matrix's on the lines ``held``.
+        Where the angle terms past the drift are not zero, each window's own turn (the
+        moments hold the angle's line about each anchor, not its curvature)."""
+        if self._curved:
+            return self.turned_sum(name, held)
         angle, drift = self._alignment       # at each anchor
         order = self.turn_order(name)
         if held is not None:
@@ -371,6 +379,22 @@ class RampEvaluator(Evaluator):
             total += power * moment
             power = power * x
         return turn * total
+
+    def turned_sum(self, name, held: np.ndarray | None) -> np.ndarray:
+        """Term ``name`` (on the lines ``held``) at the present alignment, exactly: each window's
+        own terms turned by e^{j o a(tau_w)} and summed onto its anchors with their weights."""
+        from scipy.sparse import csr_matrix
+        rows, weights = self._entries[name]
+        windows = np.repeat(np.arange(len(self.windows)), rows.shape[1])
+        turn = self._turn if held is None else self._turn[:, held]        # e^{j o a(tau_w)} (windows, lines)
+        if name == "B":
+            turned = self._B_w * np.conj(turn)[:, :, None]
+        else:      # entry (n, m) turns by e^{j (o_m - o_n) a}
+            X = self._G_w if held is None else self.window_gram(held)
+            turned = X * np.conj(turn)[:, :, None] * turn[:, None, :]
+        W, A = len(turned), len(self.anchor_speeds)
+        to_anchor = csr_matrix((weights.ravel(), (rows.ravel(), windows)), shape=(A, W))
+        return (to_anchor @ turned.reshape(W, -1)).reshape((A,) + turned.shape[1:])
 
     def held_moments(self, name, held: np.ndarray | None, order: int) -> list[np.ndarray]:
         """Moments 0..order of term ``name`` (on the lines ``held``), kept for each set of
@@ -471,7 +495,7 @@ class RampEvaluator(Evaluator):
         return tuple(i for i, b in enumerate(self._bounds) if b > 0)
 
     @property
-    def shift(self) -> tuple[float, float]:
+    def shift(self) -> tuple[float, ...]:
         return self.position
 
     def set_shift(self, x) -> None:
@@ -497,7 +521,7 @@ class RampEvaluator(Evaluator):
         return out
 
     def align(self, machine, names) -> dict:
-        """Gauss-Newton in the two shifts (``normal_equations`` with no parameters), each step
+        """Gauss-Newton in the shifts (``normal_equations`` with no parameters), each step
         kept only if it lowers the squared error, until a step moves less than ALIGN_TOL of
         the bounds (at most ALIGN_STEPS steps); within the bounds."""
         sse = float(np.sum(self.sse(machine, names)))
@@ -541,8 +565,8 @@ class RampEvaluator(Evaluator):
     def turned_equations(self, Y0: np.ndarray, columns: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Normal equations in the anchors' columns and the turning shifts, at the present
         alignment, on the windows' own terms (the gathered ones' sources, ``gather``): window
-        w's coefficients are its interpolated anchors turned by e^{j o (dth + dw tau_w)},
-        so the shifts' columns are j o Y_w dth_max, j o tau_w Y_w dw_max and j o P_j(tau_w)
+        w's coefficients are its interpolated anchors turned by e^{j o a(tau_w)},
+        a(tau) = dth + dw tau + sum_j c_j P_j(tau), so the shifts' columns are j o Y_w dth_max, j o tau_w Y_w dw_max and j o P_j(tau_w)
         Y_w c_j,max (per unit). Only the lines the model or a column holds are summed."""
         dth_max, dw_max = self._bounds[:2]
         at_anchor = np.array([Y0, *columns])                 # (1 + columns, anchors, nodes, 4)

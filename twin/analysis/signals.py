@@ -218,7 +218,7 @@ def padded_amplitude(z: np.ndarray, w: np.ndarray, n: int, shift: bool = False,
     window w (N,), zero-padded to n >= N points: all n bins in numpy's order (0, positive,
     negative frequency), in fftshift's (``shift``), or bins 0..n/2 (``one_sided``, those
     of np.fft.rfft for a real z). The values of np.abs(np.fft.fft(z * w, n)) / np.sum(w)
-    to rounding (~1e-16 of the largest).
+    to rounding (~1e-16 of the largest; ~1e-7 of itself into a float32 ``out``).
 
     A padded 10-minute record is 2^23-2^24 points, and the plain transform held the padded
     copy, its transform, the magnitudes and their shift at once (~0.8 GB). Here, for n a

@@ -21,7 +21,7 @@ from twin.analysis.evaluator import Evaluator
 from twin.analysis.joint_evaluator import JointEvaluator
 from twin.analysis.likelihood import Change, ModelError, RecordNoise, combined, spectral_change
 from twin.analysis.local_noise import LocalNoise
-from twin.analysis.ramp_evaluator import RampEvaluator
+from twin.analysis.ramp_evaluator import RampEvaluator, angle_term_bounds
 from twin.core.catalogue import load_entry_points
 from twin.core.errors import RecordTooShort
 from twin.core.result import DISPLACEMENTS
@@ -83,15 +83,17 @@ class NoiseStatistics:
 ALIGNED_TERMS = 2
 
 
-def keyphasor_timing_s(meas) -> float:
+def keyphasor_timing_s(meas, aligned: int = ALIGNED_TERMS) -> float:
     """The keyphasor's timing error that the alignment leaves, s RMS. A crossing is known to
     a sample (h/sqrt(12)); the rotor angle is a polynomial of p terms fitted through the n
     crossings (measurement.rotor_angle: a line on a steady record, up to degree 5 on a
-    ramp), whose error, averaged over the record, has variance p/n of one crossing's. The
-    alignment takes up its line (ALIGNED_TERMS), which leaves p - 2 (at least 1) of the
-    p: on a ramp's quintic twice the error of one crossing averaged over all."""
+    ramp), whose error, averaged over the record, has variance p/n of one crossing's. An
+    alignment that takes up ``aligned`` of its terms (the angle and drift, ALIGNED_TERMS;
+    the ramp's windows all of them, twin.analysis.ramp_evaluator) leaves p - aligned (at
+    least 1) of the p: on a ramp's quintic fitted by MuJoCo runs, twice the error of one
+    crossing averaged over all."""
     pulses = int(np.sum(meas["keyphasor"] > 0)) if "keyphasor" in meas else 0
-    left = max(int(meas.meta.get("angle_terms", ALIGNED_TERMS)) - ALIGNED_TERMS, 1)
+    left = max(int(meas.meta.get("angle_terms", ALIGNED_TERMS)) - aligned, 1)
     return meas.step * np.sqrt(left / (12 * max(pulses, 1)))
 
 
@@ -120,11 +122,11 @@ def kept_power(meas) -> float:
     return float(sum(np.sum(analysis.demeaned(meas.channels[c], meas.mask) ** 2) for c in DISPLACEMENTS))
 
 
-def model_floor_rms(meas) -> np.ndarray:
+def model_floor_rms(meas, aligned: int = ALIGNED_TERMS) -> np.ndarray:
     """The model's floor per channel, m: MODEL_FLOOR of each channel's RMS, and the
-    keyphasor's timing (a crossing is known to a sample, h/sqrt(12) RMS, averaged over the
-    pulses) times the channel's rate of change with the angle (~ its RMS for 1X)."""
-    timing = 2 * np.pi * float(np.mean(meas["speed_rpm"])) / 60 * keyphasor_timing_s(meas)
+    keyphasor's timing that the alignment leaves (``keyphasor_timing_s``) times the
+    channel's rate of change with the angle (~ its RMS for 1X)."""
+    timing = 2 * np.pi * float(np.mean(meas["speed_rpm"])) / 60 * keyphasor_timing_s(meas, aligned)
     return channel_rms(meas) * np.hypot(MODEL_FLOOR, timing)
 
 
@@ -212,18 +214,21 @@ class Problem(ModelSpace):
         self.meas, self.machine = meas, machine
         self.base = [n for n in model_names if n not in (*ALWAYS_ON, "touchdown")]
         self.probe_noise_rms, self.noise_floor_nrmse = noise_floor(meas)
+        self.aligned_terms = ALIGNED_TERMS        # the angle's terms the alignment takes up
         self.floor_rms = model_floor_rms(meas)
         self.n_kept = len(meas) if meas.mask is None else int(np.sum(meas.mask))
         self.hear_noise(self.probe_noise_rms)
         self.evaluators = Evaluators(meas, window=TIME_DOMAIN_WINDOW_S, machine=machine if ramp_windows else None,
                                      field_free=field_free)
         if self.evaluators.engine == RampEvaluator.kind:     # the quasi-steady windows' own error
-            self.floor_rms = np.hypot(self.floor_rms, quasi_steady_floor_rms(meas, self.evaluators.sweep_rate))
+            self.aligned_terms = ALIGNED_TERMS + len(angle_term_bounds(meas))    # the windows align its every term
+            self.floor_rms = np.hypot(model_floor_rms(meas, self.aligned_terms),
+                                      quasi_steady_floor_rms(meas, self.evaluators.sweep_rate))
             self.hear_noise(self.probe_noise_rms)
         self.engine = self.evaluators.engine
         self.measured_power = self.evaluators.measured_power
         wander, spread = self.wander_error()
-        self.model_error = ModelError(MODEL_FLOOR, keyphasor_timing_s(meas), wander, spread)
+        self.model_error = ModelError(MODEL_FLOOR, keyphasor_timing_s(meas, self.aligned_terms), wander, spread)
         self.white_floor = WHITE_FLOOR * channel_rms(meas)
         self.local_noise: LocalNoise | None = None
 
