@@ -54,6 +54,3 @@ def pytest_collection_modifyitems(config, items):
         if shared:
             values = sorted(f"{name}={params[name]}" for name in shared if name in params)
             item.add_marker(pytest.mark.xdist_group(f"{module}[{','.join(values)}]" if values else module))
-    # the slow cases first, so that the workers end together on the quick ones (a slow case
-    # handed out last kept one worker busy alone); otherwise the collection's order
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
