@@ -316,29 +316,25 @@ class RampEvaluator(Evaluator):
         o = self.angle_order
         return -o[:, None] * np.ones(4)[None] if name == "B" else o[None, :] - o[:, None]
 
-    def gathered(self, name, r: int, d_omega: float | None = None, held: np.ndarray | None = None) -> np.ndarray:
+    def gathered(self, name, r: int, held: np.ndarray | None = None) -> np.ndarray:
         """Moment r of term ``name`` ("B", or j for the Gram matrices between anchors a and
-        a + j) per anchor a: sum_w weight (tau_w - tau_a)^r / r! X_w; or, with ``d_omega``,
-        the whole sum at that omega shift (one per anchor, or one for all),
-        sum_w weight e^{j o dw (tau_w - tau_a)} X_w.
-        ``held``: a Gram matrix's on these lines only."""
+        a + j) per anchor a: sum_w weight (tau_w - tau_a)^r / r! X_w. ``held``: a Gram
+        matrix's on these lines only."""
+        X = self._B_w if name == "B" else (self._G_w if held is None else self.window_gram(held))
+        rows = self._entries[name][0]
+        dt = self.tau[:, None] - self.tau_anchor[rows]            # (windows, anchors of each)
+        return self.onto_anchors(name, X, dt ** r / math.factorial(r))
+
+    def onto_anchors(self, name, X: np.ndarray, factor=1.0) -> np.ndarray:
+        """sum_w weight factor X_w per anchor (anchors, ...) of the windows' terms X
+        (windows, ...), with the entries of term ``name`` (``gather``); ``factor`` per entry
+        (windows, anchors of each) or one for all."""
         from scipy.sparse import csr_matrix
         rows, weights = self._entries[name]
         windows = np.repeat(np.arange(len(self.windows)), rows.shape[1])
-        rows, weights = rows.ravel(), weights.ravel()
-        X = self._B_w if name == "B" else (self._G_w if held is None else self.window_gram(held))
-        dt = self.tau[windows] - self.tau_anchor[rows]
         shape = (len(self.anchor_speeds), len(self.windows))
-        if d_omega is None:
-            to_anchor = csr_matrix((weights * dt ** r / math.factorial(r), (rows, windows)), shape=shape)
-            return (to_anchor @ X.reshape(len(X), -1)).reshape((shape[0],) + X.shape[1:])
-        out = np.zeros((shape[0],) + X.shape[1:], complex)
-        order = self.turn_order(name)
-        for a in range(shape[0]):       # exactly, anchor by anchor
-            at = np.nonzero(rows == a)[0]
-            turn = np.exp(1j * order[None] * np.broadcast_to(d_omega, shape[:1])[a] * dt[at, None, None])
-            out[a] = np.einsum("w,w...->...", weights[at], X[windows[at]] * turn)
-        return out
+        to_anchor = csr_matrix(((weights * factor).ravel(), (rows.ravel(), windows)), shape=shape)
+        return (to_anchor @ X.reshape(len(X), -1)).reshape((shape[0],) + X.shape[1:])
 
     def stack(self, dth: float, dw: float, terms=()) -> None:
         """The gathered terms at the alignment (dth rad, dw rad/s, the angle terms' rad):
@@ -359,19 +355,17 @@ class RampEvaluator(Evaluator):
 
     def stacked(self, name, held: np.ndarray | None) -> np.ndarray:
         """Term ``name`` at the present alignment; a Gram matrix's on the lines ``held``.
-        Where the angle terms past the drift are not zero, each window's own turn (the
-        moments hold the angle's line about each anchor, not its curvature)."""
-        if self._curved:
-            return self.turned_sum(name, held)
+        Where the angle terms past the drift are not zero (the moments hold the angle's line
+        about each anchor, not its curvature), or the drift needs more than MAX_SHIFT_ORDER
+        of the moments, each window's own turn (``turned_sum``)."""
         angle, drift = self._alignment       # at each anchor
+        needed = taylor_order(self.turn_reach * float(np.max(np.abs(drift))))
+        if self._curved or needed > MAX_SHIFT_ORDER:
+            return self.turned_sum(name, held)
         order = self.turn_order(name)
         if held is not None:
             order = order[np.ix_(held, held)]
         turn = np.exp(1j * order[None] * angle[:, None, None])
-        needed = taylor_order(self.turn_reach * float(np.max(np.abs(drift))))
-        if needed > MAX_SHIFT_ORDER:
-            total = self.gathered(name, 0, d_omega=drift)
-            return turn * (total if held is None else total[:, held][:, :, held])
         moments = self.held_moments(name, held, needed)
         x, power = 1j * order[None] * drift[:, None, None], 1.0
         total = np.zeros_like(moments[0])
@@ -383,18 +377,13 @@ class RampEvaluator(Evaluator):
     def turned_sum(self, name, held: np.ndarray | None) -> np.ndarray:
         """Term ``name`` (on the lines ``held``) at the present alignment, exactly: each window's
         own terms turned by e^{j o a(tau_w)} and summed onto its anchors with their weights."""
-        from scipy.sparse import csr_matrix
-        rows, weights = self._entries[name]
-        windows = np.repeat(np.arange(len(self.windows)), rows.shape[1])
         turn = self._turn if held is None else self._turn[:, held]        # e^{j o a(tau_w)} (windows, lines)
         if name == "B":
             turned = self._B_w * np.conj(turn)[:, :, None]
         else:      # entry (n, m) turns by e^{j (o_m - o_n) a}
             X = self._G_w if held is None else self.window_gram(held)
             turned = X * np.conj(turn)[:, :, None] * turn[:, None, :]
-        W, A = len(turned), len(self.anchor_speeds)
-        to_anchor = csr_matrix((weights.ravel(), (rows.ravel(), windows)), shape=(A, W))
-        return (to_anchor @ turned.reshape(W, -1)).reshape((A,) + turned.shape[1:])
+        return self.onto_anchors(name, turned)
 
     def held_moments(self, name, held: np.ndarray | None, order: int) -> list[np.ndarray]:
         """Moments 0..order of term ``name`` (on the lines ``held``), kept for each set of

@@ -19,19 +19,6 @@ from twin.analysis.welch import welch
 from twin.core.result import DISPLACEMENTS as CHANNELS   # the probe channels, in the order of every (4, N) array
 
 
-def _demean(a: np.ndarray) -> np.ndarray:
-    return a - a.mean(axis=-1, keepdims=True)
-
-
-def _demean_kept(a: np.ndarray, mask) -> np.ndarray:
-    """De-meaned over the kept samples; masked samples (mask False) set to zero."""
-    a = np.asarray(a, float)
-    if mask is None:
-        return _demean(a)
-    w = np.asarray(mask, float)
-    return (a - (a * w).sum(axis=-1, keepdims=True) / w.sum()) * w
-
-
 def demean_in_place(a: np.ndarray, mask=None) -> np.ndarray:
     """``a`` (float, (..., N)) de-meaned over the kept samples in place, masked samples
     (mask False) set to zero: no copy of a long record is made."""
@@ -65,13 +52,13 @@ def record_residual(meas, model: np.ndarray) -> np.ndarray:
 
 def nrmse(measured: np.ndarray, model: np.ndarray, mask=None) -> float:
     """Overall NRMSE of (4, N) arrays (docs/physics.md error measure), over the kept samples."""
-    m = _demean_kept(measured, mask)
+    m = demeaned(measured, mask)
     return float(np.sqrt(np.sum(residual(measured, model, mask) ** 2) / np.sum(m ** 2)))
 
 
 def nrmse_channels(measured: np.ndarray, model: np.ndarray, mask=None) -> list[float]:
     """Per-channel NRMSE, each normalised by its own measured mean square."""
-    m, r = _demean_kept(measured, mask), residual(measured, model, mask)
+    m, r = demeaned(measured, mask), residual(measured, model, mask)
     return [float(np.sqrt(np.sum(b ** 2) / np.sum(a ** 2))) for a, b in zip(m, r)]
 
 

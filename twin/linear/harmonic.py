@@ -214,7 +214,8 @@ class SteadyStates:
 
     def _turning_pull_matrix(self) -> np.ndarray:
         """P_up (S, 2 pulls, 2 pulls): the turning part's force F = c0 conj(d) e^{2 j Omega t},
-        c0 = k_c / 2 e^{2 j (field angle + theta0)}, on (F_x, F_y) per unit (X, Y)."""
+        c0 = k_c / 2 e^{2 j (field angle + theta0)} (k_c the pull's stiffness at the slip,
+        N/m; docs/physics.md, "Unbalanced magnetic pull", paper eqs 1-15), on (F_x, F_y) per unit (X, Y), N/m."""
         pulls, strengths = self.model.pulls, self.model.pull_strengths(self.slip_hz)
         P_up = np.zeros((len(self.omega), 2 * len(pulls), 2 * len(pulls)), complex)
         for i, t in enumerate(pulls):
